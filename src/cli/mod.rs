@@ -1,0 +1,48 @@
+//! The command-line interface: one clap subcommand per job. Each subcommand lives in its own file
+//! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
+
+use clap::{Parser, Subcommand};
+
+/// Errors surfaced to the user of the command-line program.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// An I/O error with the path it concerns.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory that could not be read or written.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+}
+
+/// `mmdegat`: reproduce the MM-DEGAT paper on an ordinary machine.
+#[derive(Debug, Parser)]
+#[command(name = "mmdegat", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the crate version and the paper it reproduces.
+    Info,
+}
+
+/// Parses `std::env::args` and runs the chosen subcommand.
+pub fn run() -> Result<(), CliError> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info => {
+            println!(
+                "mmdegat {}: reproduces \"A Multi-Modal DRL Framework for Fair and Efficient \
+                 Multi-UAV Communication Coverage\" (MM-DEGAT)",
+                env!("CARGO_PKG_VERSION")
+            );
+            Ok(())
+        }
+    }
+}

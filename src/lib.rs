@@ -1,0 +1,18 @@
+//! # mmdegat
+//!
+//! A pure-Rust, from-scratch research kernel that reproduces *"A Multi-Modal DRL Framework for Fair
+//! and Efficient Multi-UAV Communication Coverage"* (MM-DEGAT).
+//!
+//! The crate is layered; data flows one way:
+//!
+//! ```text
+//! env -> observation -> nn encoder -> policy -> action -> env
+//! rollouts -> rl -> nn gradients (autodiff) -> optimizer
+//! ```
+//!
+//! - [`autodiff`]: a small reverse-mode automatic differentiation engine over `ndarray`, generic over
+//!   `f32`/`f64`, with every operation's gradient checked against finite differences.
+//! - [`cli`]: the command-line program's subcommands (the `mmdegat` binary is a thin wrapper).
+
+pub mod autodiff;
+pub mod cli;
