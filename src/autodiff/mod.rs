@@ -1,1 +1,39 @@
-//! Reverse-mode automatic differentiation (see the module files).
+//! A small reverse-mode automatic differentiation engine over `ndarray`.
+//!
+//! ```text
+//! Tape::new() --param/constant--> Var ids --ops (tape methods)--> loss Var
+//!      backward(loss): reverse loop over the tape, each op's backward accumulates (+=)
+//!      grad(param) -> d loss / d param
+//! ```
+//!
+//! - [`tape`]: the tape (a `Vec` of nodes with integer ids), [`Var`], the backward loop, the
+//!   inference mode and allocation reuse.
+//! - [`ops`]: every op, its forward and backward side by side.
+//! - [`gradcheck`]: the finite-difference checker every op is tested with, and [`checks`]: the
+//!   suite of named op checks run by the tests and by `mmdegat gradcheck`.
+//!
+//! The engine is generic over [`Real`] (`f32` for training, `f64` for gradient checks): one
+//! implementation, checked in the precision it is verified in, trained in the precision that
+//! is fast.
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![2], vec![1.0, 2.0]).unwrap());
+//! let y = t.mul(x, x).unwrap(); // x^2, x used twice: both uses contribute
+//! let s = t.sum_all(y);
+//! t.backward(s).unwrap();
+//! assert_eq!(t.grad(x).unwrap().as_slice().unwrap(), &[2.0, 4.0]);
+//! ```
+
+pub mod checks;
+pub mod error;
+pub mod gradcheck;
+pub mod ops;
+pub mod scalar;
+pub mod tape;
+
+pub use error::{AutodiffError, Result};
+pub use gradcheck::{GradCheck, GradReport};
+pub use scalar::Real;
+pub use tape::{CustomBackward, Indices, Tape, Tensor, Var};

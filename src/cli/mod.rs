@@ -1,11 +1,16 @@
 //! The command-line interface: one clap subcommand per job. Each subcommand lives in its own file
 //! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
 
+mod gradcheck;
+
 use clap::{Parser, Subcommand};
 
 /// Errors surfaced to the user of the command-line program.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
+    /// A gradient check failed (the message names the checks).
+    #[error("{0}")]
+    Check(String),
     /// An I/O error with the path it concerns.
     #[error("{path}: {source}")]
     Io {
@@ -30,12 +35,15 @@ pub struct Cli {
 pub enum Command {
     /// Print the crate version and the paper it reproduces.
     Info,
+    /// Check every autodiff op's gradient against central finite differences (f64).
+    Gradcheck(gradcheck::Args),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
 pub fn run() -> Result<(), CliError> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Gradcheck(args) => gradcheck::run(&args),
         Command::Info => {
             println!(
                 "mmdegat {}: reproduces \"A Multi-Modal DRL Framework for Fair and Efficient \

@@ -1,0 +1,278 @@
+//! 2-D convolution (cross-correlation, as in PyTorch) by im2col + GEMM.
+//!
+//! For each image `b` of the batch, im2col unrolls every `C x KH x KW` input patch into a column
+//! of `cols_b` (`[C KH KW, OH OW]`, zeros where the patch hangs over the padding). The
+//! convolution is then one matrix product with the weight viewed as `[O, C KH KW]`:
+//!
+//! ```text
+//! y_b = W cols_b + bias            [O, OH OW]
+//! dW += g_b cols_b^T               (summed over the batch in index order)
+//! dbias += sum_{pixels} g_b
+//! dcols_b = W^T g_b, then col2im scatters dcols_b back onto dx_b (the adjoint of im2col)
+//! ```
+//!
+//! Shapes: `x [B, C, H, W]`, `w [O, C, KH, KW]`, `bias [O]`, `y [B, O, OH, OW]` with
+//! `OH = (H + 2 pad - KH) / stride + 1` (floor), likewise `OW`. The im2col matrices are saved for
+//! backward (recording tapes only). Images are independent, so the batch is split across rayon
+//! threads; `dW` is summed over fixed-size groups of images in index order, so the result has the
+//! same bits for any thread count.
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{ArrayView2, ArrayViewMut2};
+use rayon::prelude::*;
+
+use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::scalar::Real;
+use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+
+/// Images per group for the batch-parallel weight gradient. Fixed (not derived from the thread
+/// count) so the summation order, and therefore every bit of `dW`, never depends on threads.
+const DW_GROUP: usize = 8;
+
+/// The geometry of one convolution call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeom {
+    /// Batch size.
+    pub batch: usize,
+    /// Input channels.
+    pub c_in: usize,
+    /// Input height and width.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel height.
+    pub kh: usize,
+    /// Kernel width.
+    pub kw: usize,
+    /// Stride (both axes).
+    pub stride: usize,
+    /// Zero padding (both axes, both sides).
+    pub pad: usize,
+    /// Output height.
+    pub oh: usize,
+    /// Output width.
+    pub ow: usize,
+}
+
+impl ConvGeom {
+    /// Validates the shapes and computes the output size.
+    pub fn new(x: &[usize], w: &[usize], stride: usize, pad: usize) -> Result<ConvGeom> {
+        let bad = |reason: String| AutodiffError::Shape { op: "conv2d", lhs: x.to_vec(), rhs: w.to_vec(), reason };
+        if x.len() != 4 || w.len() != 4 {
+            return Err(bad("expected x [B, C, H, W] and w [O, C, KH, KW]".into()));
+        }
+        if x[1..].contains(&0) || w.contains(&0) {
+            return Err(bad("channels, spatial sizes and kernel sizes must be non-zero".into()));
+        }
+        if x[1] != w[1] {
+            return Err(bad(format!("input has {} channels, weight expects {}", x[1], w[1])));
+        }
+        if stride == 0 {
+            return Err(AutodiffError::Invalid { op: "conv2d", reason: "stride must be >= 1".into() });
+        }
+        if x[2] + 2 * pad < w[2] || x[3] + 2 * pad < w[3] {
+            return Err(bad(format!("kernel {}x{} does not fit the padded input", w[2], w[3])));
+        }
+        Ok(ConvGeom {
+            batch: x[0],
+            c_in: x[1],
+            h: x[2],
+            w: x[3],
+            c_out: w[0],
+            kh: w[2],
+            kw: w[3],
+            stride,
+            pad,
+            oh: (x[2] + 2 * pad - w[2]) / stride + 1,
+            ow: (x[3] + 2 * pad - w[3]) / stride + 1,
+        })
+    }
+
+    /// Rows of an im2col matrix: `C KH KW`.
+    pub fn patch(&self) -> usize {
+        self.c_in * self.kh * self.kw
+    }
+
+    /// Output pixels per image: `OH OW`.
+    pub fn pixels(&self) -> usize {
+        self.oh * self.ow
+    }
+
+    /// For kernel offset `k` along an axis, the output positions `o` whose input coordinate
+    /// `o stride + k - pad` lies inside `0..len`, as a half-open range.
+    fn valid(&self, k: usize, len: usize, out: usize) -> (usize, usize) {
+        let (s, p) = (self.stride, self.pad);
+        // o s + k >= p  <=>  o >= ceil((p - k) / s)
+        let lo = if k >= p { 0 } else { (p - k).div_ceil(s) };
+        // o s + k - p <= len - 1  <=>  o <= (len - 1 + p - k) / s
+        let hi = if len + p > k { ((len - 1 + p - k) / s + 1).min(out) } else { 0 };
+        (lo.min(hi), hi)
+    }
+
+    /// Unrolls one image `x_b` (`[C, H, W]`) into `cols` (`[C KH KW, OH OW]`, pre-zeroed).
+    fn im2col<T: Real>(&self, x: &[T], cols: &mut [T]) {
+        let (np, s) = (self.pixels(), self.stride);
+        for c in 0..self.c_in {
+            for ki in 0..self.kh {
+                let (oh0, oh1) = self.valid(ki, self.h, self.oh);
+                for kj in 0..self.kw {
+                    let (ow0, ow1) = self.valid(kj, self.w, self.ow);
+                    let row = &mut cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
+                    for oh in oh0..oh1 {
+                        let ih = oh * s + ki - self.pad;
+                        let src = &x[(c * self.h + ih) * self.w..][..self.w];
+                        let dst = &mut row[oh * self.ow..][..self.ow];
+                        for ow in ow0..ow1 {
+                            dst[ow] = src[ow * s + kj - self.pad];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The adjoint of [`ConvGeom::im2col`]: accumulates `cols` back onto one image's gradient.
+    fn col2im<T: Real>(&self, cols: &[T], dx: &mut [T]) {
+        let (np, s) = (self.pixels(), self.stride);
+        for c in 0..self.c_in {
+            for ki in 0..self.kh {
+                let (oh0, oh1) = self.valid(ki, self.h, self.oh);
+                for kj in 0..self.kw {
+                    let (ow0, ow1) = self.valid(kj, self.w, self.ow);
+                    let row = &cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
+                    for oh in oh0..oh1 {
+                        let ih = oh * s + ki - self.pad;
+                        let dst = &mut dx[(c * self.h + ih) * self.w..][..self.w];
+                        let src = &row[oh * self.ow..][..self.ow];
+                        for ow in ow0..ow1 {
+                            dst[ow * s + kj - self.pad] += src[ow];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn mat<T>(s: &[T], rows: usize, cols: usize) -> ArrayView2<'_, T> {
+    ArrayView2::from_shape((rows, cols), s).expect("slice holds rows x cols")
+}
+
+fn mat_mut<T>(s: &mut [T], rows: usize, cols: usize) -> ArrayViewMut2<'_, T> {
+    ArrayViewMut2::from_shape((rows, cols), s).expect("slice holds rows x cols")
+}
+
+pub(crate) fn backward<T: Real>(
+    acc: &mut Grads<'_, T>,
+    x: Var,
+    w: Var,
+    b: Option<Var>,
+    geom: &ConvGeom,
+    cols: &[T],
+    g: &Tensor<T>,
+) {
+    let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
+    let gs = g.as_slice().expect("row-major");
+    if let Some(b) = b.filter(|&b| acc.wants(b)) {
+        let mut db = acc.zeros(&[o]);
+        let d = db.as_slice_mut().expect("1-D");
+        for gb in gs.chunks_exact(o * np) {
+            for (oc, px) in gb.chunks_exact(np).enumerate() {
+                d[oc] += px.iter().copied().sum::<T>();
+            }
+        }
+        acc.add(b, db);
+    }
+    if acc.wants(w) {
+        // Per-group partial sums in parallel, then combined in group order (fixed bits).
+        let partials: Vec<Vec<T>> = gs
+            .par_chunks(DW_GROUP * o * np)
+            .zip(cols.par_chunks(DW_GROUP * kk * np))
+            .map(|(gg, cg)| {
+                let mut part = vec![T::zero(); o * kk];
+                let mut pv = mat_mut(&mut part, o, kk);
+                for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
+                    general_mat_mul(T::one(), &mat(gb, o, np), &mat(cb, kk, np).t(), T::one(), &mut pv);
+                }
+                part
+            })
+            .collect();
+        let wshape = acc.value(w).shape().to_vec();
+        let mut dw = acc.zeros(&wshape);
+        let d = dw.as_slice_mut().expect("row-major");
+        for part in partials {
+            d.iter_mut().zip(part).for_each(|(d, p)| *d += p);
+        }
+        acc.add(w, dw);
+    }
+    if acc.wants(x) {
+        let img = geom.c_in * geom.h * geom.w;
+        let (wval, dx) = acc.value_and_slot(w, x);
+        let wv = mat(wval.as_slice().expect("row-major"), o, kk);
+        let dx = dx.as_slice_mut().expect("row-major");
+        dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
+            || vec![T::zero(); kk * np],
+            |dcols, (dxb, gb)| {
+                general_mat_mul(T::one(), &wv.t(), &mat(gb, o, np), T::zero(), &mut mat_mut(dcols, kk, np));
+                geom.col2im(dcols, dxb);
+            },
+        );
+    }
+}
+
+impl<T: Real> Tape<T> {
+    /// 2-D convolution of `x [B, C, H, W]` with `w [O, C, KH, KW]` and optional `bias [O]`.
+    pub fn conv2d(&mut self, x: Var, w: Var, bias: Option<Var>, stride: usize, pad: usize) -> Result<Var> {
+        let geom = ConvGeom::new(self.shape(x), self.shape(w), stride, pad)?;
+        if let Some(b) = bias {
+            if self.shape(b) != [geom.c_out] {
+                return Err(AutodiffError::Shape {
+                    op: "conv2d",
+                    lhs: self.shape(w).to_vec(),
+                    rhs: self.shape(b).to_vec(),
+                    reason: format!("bias must have shape [{}]", geom.c_out),
+                });
+            }
+        }
+        let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
+        let inputs: Vec<Var> = [Some(x), Some(w), bias].into_iter().flatten().collect();
+        let keep = self.is_recording() && inputs.iter().any(|&v| self.requires_grad(v));
+        let mut y = self.zeros(&[geom.batch, o, geom.oh, geom.ow]);
+        // Saved im2col matrices (recording), or one scratch matrix per thread (inference).
+        let mut cols = if keep { self.pool.zeros(geom.batch * kk * np) } else { Vec::new() };
+        {
+            let xs = self.value(x).as_slice().expect("row-major");
+            let wv = mat(self.value(w).as_slice().expect("row-major"), o, kk);
+            let bv = bias.map(|b| self.value(b).as_slice().expect("1-D"));
+            let img = geom.c_in * geom.h * geom.w;
+            let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
+                geom.im2col(xb, cb);
+                let mut yv = mat_mut(yb, o, np);
+                if let Some(bv) = bv {
+                    for (oc, mut row) in yv.rows_mut().into_iter().enumerate() {
+                        row.fill(bv[oc]);
+                    }
+                }
+                general_mat_mul(T::one(), &wv, &mat(cb, kk, np), T::one(), &mut yv);
+            };
+            let ys = y.as_slice_mut().expect("row-major");
+            if keep {
+                xs.par_chunks(img)
+                    .zip(ys.par_chunks_mut(o * np))
+                    .zip(cols.par_chunks_mut(kk * np))
+                    .for_each(|((xb, yb), cb)| one_image(xb, yb, cb));
+            } else {
+                xs.par_chunks(img).zip(ys.par_chunks_mut(o * np)).for_each_init(
+                    || vec![T::zero(); kk * np],
+                    |cb, (xb, yb)| {
+                        cb.iter_mut().for_each(|v| *v = T::zero());
+                        one_image(xb, yb, cb)
+                    },
+                );
+            }
+        }
+        Ok(self.push(y, &inputs, Op::Conv2d { x, w, b: bias, geom, cols }))
+    }
+}

@@ -1,0 +1,96 @@
+//! Row gathers and scatters by an index vector: the message-passing primitives of graph layers.
+//!
+//! - `index_select(x, idx)`: `y[e] = x[idx[e]]` (rows). Backward scatters: `dx[idx[e]] += g[e]`.
+//! - `scatter_add(x, idx, num)`: `y[s] = sum_{e: idx[e] = s} x[e]`, a *segment sum* into `num`
+//!   rows (rows nobody points to stay zero). Backward gathers: `dx[e] = g[idx[e]]`.
+//!
+//! The two are each other's adjoint. Rows are everything after axis 0, handled as flat slices.
+
+use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::scalar::Real;
+use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
+
+/// Checks every index is `< bound`.
+pub(crate) fn check_indices(op: &'static str, index: &[usize], bound: usize) -> Result<()> {
+    match index.iter().position(|&i| i >= bound) {
+        Some(p) => Err(AutodiffError::Index { op, index: index[p], position: p, bound }),
+        None => Ok(()),
+    }
+}
+
+/// Elements per row (product of all axes after the first).
+pub(crate) fn row_len(shape: &[usize]) -> usize {
+    shape[1..].iter().product()
+}
+
+/// `out[idx[e]] += src[e]` over rows.
+pub(crate) fn scatter_rows<T: Real>(src: &[T], index: &[usize], out: &mut [T], rl: usize) {
+    for (e, &i) in index.iter().enumerate() {
+        let (o, s) = (&mut out[i * rl..(i + 1) * rl], &src[e * rl..(e + 1) * rl]);
+        o.iter_mut().zip(s).for_each(|(o, &s)| *o += s);
+    }
+}
+
+/// `out[e] = src[idx[e]]` over rows.
+pub(crate) fn gather_rows<T: Real>(src: &[T], index: &[usize], out: &mut [T], rl: usize) {
+    for (e, &i) in index.iter().enumerate() {
+        out[e * rl..(e + 1) * rl].copy_from_slice(&src[i * rl..(i + 1) * rl]);
+    }
+}
+
+pub(crate) fn index_select_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
+    let rl = row_len(g.shape());
+    let dx = acc.slot(x).as_slice_mut().expect("row-major");
+    scatter_rows(g.as_slice().expect("row-major"), index, dx, rl);
+}
+
+pub(crate) fn scatter_add_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
+    let shape = acc.value(x).shape().to_vec();
+    let mut dx = acc.zeros(&shape);
+    gather_rows(g.as_slice().expect("row-major"), index, dx.as_slice_mut().expect("row-major"), row_len(&shape));
+    acc.add(x, dx);
+}
+
+fn rows_shape(op: &'static str, shape: &[usize]) -> Result<()> {
+    if shape.is_empty() {
+        return Err(AutodiffError::Invalid { op, reason: "needs a tensor of rank >= 1 (rows on axis 0)".into() });
+    }
+    Ok(())
+}
+
+impl<T: Real> Tape<T> {
+    /// Gathers rows: `y[e] = x[index[e]]`, shape `[index.len(), x.shape[1..]]`.
+    pub fn index_select(&mut self, x: Var, index: &Indices) -> Result<Var> {
+        let shape = self.shape(x).to_vec();
+        rows_shape("index_select", &shape)?;
+        check_indices("index_select", index, shape[0])?;
+        let mut out_shape = shape.clone();
+        out_shape[0] = index.len();
+        let mut y = self.zeros(&out_shape);
+        let rl = row_len(&shape);
+        gather_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
+        Ok(self.push(y, &[x], Op::IndexSelect { x, index: index.clone() }))
+    }
+
+    /// Segment sum: `y[s] = sum over e with index[e] = s of x[e]`, shape `[num, x.shape[1..]]`.
+    /// `index.len()` must equal `x.shape[0]`; empty segments give zero rows.
+    pub fn scatter_add(&mut self, x: Var, index: &Indices, num: usize) -> Result<Var> {
+        let shape = self.shape(x).to_vec();
+        rows_shape("scatter_add", &shape)?;
+        if index.len() != shape[0] {
+            return Err(AutodiffError::Shape {
+                op: "scatter_add",
+                lhs: shape,
+                rhs: vec![index.len()],
+                reason: "the index must have one entry per row".into(),
+            });
+        }
+        check_indices("scatter_add", index, num)?;
+        let mut out_shape = shape.clone();
+        out_shape[0] = num;
+        let mut y = self.zeros(&out_shape);
+        let rl = row_len(&shape);
+        scatter_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
+        Ok(self.push(y, &[x], Op::ScatterAdd { x, index: index.clone() }))
+    }
+}

@@ -1,0 +1,135 @@
+//! Matrix products, the engine's main arithmetic. `C = A B` gives `dA += G B^T` and
+//! `dB += A^T G`; transposes are strided views, so no copy is made before the GEMM
+//! (`ndarray::linalg::general_mat_mul`, which runs `matrixmultiply`'s packed kernels).
+//!
+//! Supported shapes:
+//! - `[m, k] x [k, n] -> [m, n]`
+//! - `[b, m, k] x [b, k, n] -> [b, m, n]` (one product per batch entry)
+//! - `[b, m, k] x [k, n] -> [b, m, n]` (a shared right matrix: computed as one `[b m, k]` GEMM)
+
+use ndarray::linalg::general_mat_mul;
+use ndarray::{ArrayView2, ArrayViewMut2, Axis, Ix2, Ix3};
+
+use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::scalar::Real;
+use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+
+#[derive(Clone, Copy)]
+enum Layout {
+    /// `[m, k] x [k, n]`, or `[b, m, k] x [k, n]` flattened to `[b m, k] x [k, n]`.
+    Flat { rows: usize },
+    /// `[b, m, k] x [b, k, n]`.
+    Batched,
+}
+
+fn layout(a: &[usize], b: &[usize]) -> Result<(Layout, Vec<usize>)> {
+    let err = |reason: String| AutodiffError::Shape { op: "matmul", lhs: a.to_vec(), rhs: b.to_vec(), reason };
+    match (a.len(), b.len()) {
+        (2, 2) | (3, 2) => {
+            let (k, n) = (b[0], b[1]);
+            if a[a.len() - 1] != k {
+                return Err(err(format!("inner dimensions {} and {k} differ", a[a.len() - 1])));
+            }
+            let rows = a[..a.len() - 1].iter().product();
+            let mut out = a[..a.len() - 1].to_vec();
+            out.push(n);
+            Ok((Layout::Flat { rows }, out))
+        }
+        (3, 3) => {
+            if a[0] != b[0] {
+                return Err(err(format!("batch sizes {} and {} differ", a[0], b[0])));
+            }
+            if a[2] != b[1] {
+                return Err(err(format!("inner dimensions {} and {} differ", a[2], b[1])));
+            }
+            Ok((Layout::Batched, vec![a[0], a[1], b[2]]))
+        }
+        _ => Err(err("expected [m,k]x[k,n], [b,m,k]x[b,k,n] or [b,m,k]x[k,n]".into())),
+    }
+}
+
+/// `c = beta c + a b` on 2-D views.
+#[inline]
+fn gemm<T: Real>(a: ArrayView2<'_, T>, b: ArrayView2<'_, T>, beta: T, c: &mut ArrayViewMut2<'_, T>) {
+    general_mat_mul(T::one(), &a, &b, beta, c);
+}
+
+fn view2<T: Real>(t: &Tensor<T>, rows: usize) -> ArrayView2<'_, T> {
+    let cols = t.len().checked_div(rows).unwrap_or(0);
+    t.view().into_shape_with_order((rows, cols)).expect("row-major value reshapes to 2-D")
+}
+
+pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, g: &Tensor<T>) {
+    let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
+    let (lay, _) = layout(&sa, &sb).expect("checked in forward");
+    if acc.wants(a) {
+        let mut da = acc.zeros(&sa);
+        match lay {
+            Layout::Flat { rows } => {
+                let mut d2 = da.view_mut().into_shape_with_order((rows, sa[sa.len() - 1])).expect("2-D");
+                let bv = acc.value(b).view().into_dimensionality::<Ix2>().expect("2-D");
+                gemm(view2(g, rows), bv.t(), T::zero(), &mut d2);
+            }
+            Layout::Batched => {
+                let g3 = g.view().into_dimensionality::<Ix3>().expect("3-D");
+                let b3 = acc.value(b).view().into_dimensionality::<Ix3>().expect("3-D");
+                let mut d3 = da.view_mut().into_dimensionality::<Ix3>().expect("3-D");
+                for i in 0..sa[0] {
+                    let bi = b3.index_axis(Axis(0), i);
+                    gemm(g3.index_axis(Axis(0), i), bi.t(), T::zero(), &mut d3.index_axis_mut(Axis(0), i));
+                }
+            }
+        }
+        acc.add(a, da);
+    }
+    if acc.wants(b) {
+        let mut db = acc.zeros(&sb);
+        match lay {
+            Layout::Flat { rows } => {
+                let mut d2 = db.view_mut().into_dimensionality::<Ix2>().expect("2-D");
+                let a2 = view2(acc.value(a), rows);
+                gemm(a2.t(), view2(g, rows), T::zero(), &mut d2);
+            }
+            Layout::Batched => {
+                let g3 = g.view().into_dimensionality::<Ix3>().expect("3-D");
+                let a3 = acc.value(a).view().into_dimensionality::<Ix3>().expect("3-D");
+                let mut d3 = db.view_mut().into_dimensionality::<Ix3>().expect("3-D");
+                for i in 0..sb[0] {
+                    let ai = a3.index_axis(Axis(0), i);
+                    gemm(ai.t(), g3.index_axis(Axis(0), i), T::zero(), &mut d3.index_axis_mut(Axis(0), i));
+                }
+            }
+        }
+        acc.add(b, db);
+    }
+}
+
+impl<T: Real> Tape<T> {
+    /// Matrix product (see the module docs for the accepted shapes).
+    pub fn matmul(&mut self, a: Var, b: Var) -> Result<Var> {
+        let (lay, out_shape) = layout(self.shape(a), self.shape(b))?;
+        let mut y = self.zeros(&out_shape);
+        match lay {
+            Layout::Flat { rows } => {
+                let n = out_shape[out_shape.len() - 1];
+                let mut y2 = y.view_mut().into_shape_with_order((rows, n)).expect("2-D");
+                let bv = self.value(b).view().into_dimensionality::<Ix2>().expect("2-D");
+                gemm(view2(self.value(a), rows), bv, T::zero(), &mut y2);
+            }
+            Layout::Batched => {
+                let a3 = self.value(a).view().into_dimensionality::<Ix3>().expect("3-D");
+                let b3 = self.value(b).view().into_dimensionality::<Ix3>().expect("3-D");
+                let mut y3 = y.view_mut().into_dimensionality::<Ix3>().expect("3-D");
+                for i in 0..out_shape[0] {
+                    gemm(
+                        a3.index_axis(Axis(0), i),
+                        b3.index_axis(Axis(0), i),
+                        T::zero(),
+                        &mut y3.index_axis_mut(Axis(0), i),
+                    );
+                }
+            }
+        }
+        Ok(self.push(y, &[a, b], Op::Matmul { a, b }))
+    }
+}

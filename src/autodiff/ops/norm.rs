@@ -1,0 +1,100 @@
+//! Layer normalisation over the last axis, as one fused op (eqs. 24-25 of the paper):
+//! `xhat = (x - mean) * rstd`, `rstd = 1 / sqrt(var + eps)` (biased variance), `y = gamma xhat + beta`.
+//!
+//! Backward, per row of length `D` with `dxhat = g gamma`:
+//! `dx = rstd (dxhat - mean(dxhat) - xhat mean(dxhat xhat))`, `dgamma = sum_rows g xhat`,
+//! `dbeta = sum_rows g`.
+
+use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::scalar::Real;
+use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+
+pub(crate) fn layer_norm_backward<T: Real>(
+    acc: &mut Grads<'_, T>,
+    x: Var,
+    gamma: Var,
+    beta: Var,
+    xhat: &Tensor<T>,
+    rstd: &[T],
+    g: &Tensor<T>,
+) {
+    let d = *xhat.shape().last().expect("rank >= 1");
+    let (xh, gs) = (xhat.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+    if acc.wants(gamma) || acc.wants(beta) {
+        let (mut dg, mut db) = (vec![T::zero(); d], vec![T::zero(); d]);
+        for (xr, gr) in xh.chunks_exact(d).zip(gs.chunks_exact(d)) {
+            for i in 0..d {
+                dg[i] += gr[i] * xr[i];
+                db[i] += gr[i];
+            }
+        }
+        let (dg, db) = (Tensor::from_shape_vec(vec![d], dg), Tensor::from_shape_vec(vec![d], db));
+        acc.add(gamma, dg.expect("length d"));
+        acc.add(beta, db.expect("length d"));
+    }
+    if acc.wants(x) {
+        let inv_d = T::one() / T::c(d as f64);
+        let (gam, dx) = acc.value_and_slot(gamma, x);
+        let (gam, dx) = (gam.as_slice().expect("1-D"), dx.as_slice_mut().expect("row-major"));
+        for (r, ((xr, gr), dr)) in xh.chunks_exact(d).zip(gs.chunks_exact(d)).zip(dx.chunks_exact_mut(d)).enumerate() {
+            let (mut m1, mut m2) = (T::zero(), T::zero());
+            for i in 0..d {
+                let dxh = gr[i] * gam[i];
+                m1 += dxh;
+                m2 += dxh * xr[i];
+            }
+            m1 *= inv_d;
+            m2 *= inv_d;
+            for i in 0..d {
+                dr[i] += rstd[r] * (gr[i] * gam[i] - m1 - xr[i] * m2);
+            }
+        }
+    }
+}
+
+impl<T: Real> Tape<T> {
+    /// Layer normalisation of `x` (`[..., D]`) over its last axis with affine `gamma`, `beta` (`[D]`).
+    pub fn layer_norm(&mut self, x: Var, gamma: Var, beta: Var, eps: T) -> Result<Var> {
+        let shape = self.shape(x).to_vec();
+        let Some(&d) = shape.last() else {
+            return Err(AutodiffError::Invalid { op: "layer_norm", reason: "needs rank >= 1".into() });
+        };
+        for p in [gamma, beta] {
+            if self.shape(p) != [d] {
+                return Err(AutodiffError::Shape {
+                    op: "layer_norm",
+                    lhs: shape.clone(),
+                    rhs: self.shape(p).to_vec(),
+                    reason: format!("gamma and beta must have shape [{d}]"),
+                });
+            }
+        }
+        if d == 0 {
+            return Err(AutodiffError::Invalid { op: "layer_norm", reason: "last axis is empty".into() });
+        }
+        let rows = self.value(x).len() / d;
+        let mut xhat = self.zeros(&shape);
+        let mut y = self.zeros(&shape);
+        let mut rstd = vec![T::zero(); rows];
+        {
+            let xs = self.value(x).as_slice().expect("row-major");
+            let (gam, bet) = (self.value(gamma).as_slice().expect("1-D"), self.value(beta).as_slice().expect("1-D"));
+            let inv_d = T::one() / T::c(d as f64);
+            let xh = xhat.as_slice_mut().expect("row-major");
+            let ys = y.as_slice_mut().expect("row-major");
+            for r in 0..rows {
+                let row = &xs[r * d..(r + 1) * d];
+                let mean = row.iter().copied().sum::<T>() * inv_d;
+                let var = row.iter().map(|&v| (v - mean) * (v - mean)).sum::<T>() * inv_d;
+                let rs = T::one() / (var + eps).sqrt();
+                rstd[r] = rs;
+                for i in 0..d {
+                    let h = (row[i] - mean) * rs;
+                    xh[r * d + i] = h;
+                    ys[r * d + i] = h * gam[i] + bet[i];
+                }
+            }
+        }
+        Ok(self.push(y, &[x, gamma, beta], Op::LayerNorm { x, gamma, beta, xhat, rstd }))
+    }
+}

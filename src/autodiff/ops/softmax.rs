@@ -1,0 +1,55 @@
+//! Softmax and log-softmax along an axis (max-subtracted for stability).
+//!
+//! - softmax: `y = e^{x - m} / sum e^{x - m}`; backward `dx = y (g - sum(g y))` along the axis.
+//! - log-softmax: `y = x - m - ln sum e^{x - m}`; backward `dx = g - e^y sum(g)` along the axis.
+
+use ndarray::{Axis, Zip};
+
+use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::scalar::Real;
+use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+
+pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, axis: usize, log: bool, y: &Tensor<T>, g: &Tensor<T>) {
+    let mut dx = acc.zeros(y.shape());
+    Zip::from(dx.lanes_mut(Axis(axis))).and(y.lanes(Axis(axis))).and(g.lanes(Axis(axis))).for_each(|mut d, yl, gl| {
+        if log {
+            let gsum: T = gl.iter().copied().sum();
+            Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = gv - yv.exp() * gsum);
+        } else {
+            let dot: T = yl.iter().zip(gl.iter()).map(|(&a, &b)| a * b).sum();
+            Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = yv * (gv - dot));
+        }
+    });
+    acc.add(x, dx);
+}
+
+impl<T: Real> Tape<T> {
+    fn softmax_impl(&mut self, x: Var, axis: usize, log: bool) -> Result<Var> {
+        let shape = self.shape(x).to_vec();
+        if axis >= shape.len() {
+            return Err(AutodiffError::Axis { op: if log { "log_softmax" } else { "softmax" }, axis, shape });
+        }
+        let mut y = self.zeros(&shape);
+        Zip::from(y.lanes_mut(Axis(axis))).and(self.value(x).lanes(Axis(axis))).for_each(|mut yl, xl| {
+            let m = xl.iter().copied().fold(T::neg_infinity(), T::max);
+            let den: T = xl.iter().map(|&v| (v - m).exp()).sum();
+            if log {
+                let lse = m + den.ln();
+                Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = v - lse);
+            } else {
+                Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = (v - m).exp() / den);
+            }
+        });
+        Ok(self.push(y, &[x], Op::Softmax { x, axis, log }))
+    }
+
+    /// Softmax along `axis`.
+    pub fn softmax(&mut self, x: Var, axis: usize) -> Result<Var> {
+        self.softmax_impl(x, axis, false)
+    }
+
+    /// Log-softmax along `axis`.
+    pub fn log_softmax(&mut self, x: Var, axis: usize) -> Result<Var> {
+        self.softmax_impl(x, axis, true)
+    }
+}

@@ -1,0 +1,414 @@
+//! The tape: a plain `Vec` of nodes addressed by integer ids ([`Var`]).
+//!
+//! Recording a computation appends one node per op, holding the op's output value and what its
+//! backward pass needs (the ids of its inputs, and any saved intermediate). Because a node can
+//! only refer to nodes recorded before it, the tape is already in topological order: backward is
+//! a single reverse loop over the `Vec` — no sort, no hash map, the same order every time — and
+//! one `match` that hands each node's gradient to its op's backward function. Every backward
+//! function *accumulates* (`+=`) into its inputs' gradients, so a value used twice receives both
+//! contributions.
+//!
+//! Two modes:
+//! - [`Tape::new`] records ops for backward.
+//! - [`Tape::inference`] computes values only: no op, index vector or saved intermediate is kept,
+//!   and `backward` is an error. Rollouts call the network thousands of times this way.
+//!
+//! [`Tape::reset`] empties a tape for the next step while keeping its allocations: the node
+//! `Vec`'s capacity and every value and gradient buffer, which go to a [`BufferPool`] that later
+//! ops draw from, so a training loop stops paying for fresh page-faulting allocations.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use ndarray::{ArrayD, IxDyn};
+
+use super::error::{AutodiffError, Result};
+use super::ops;
+use super::scalar::Real;
+
+/// A tensor: an owned, dynamically-shaped, row-major ndarray.
+pub type Tensor<T> = ArrayD<T>;
+
+/// A shared index vector (gather rows, scatter targets, segment ids). Shared because a graph's
+/// edge lists are reused by every layer of a forward pass.
+pub type Indices = Arc<[usize]>;
+
+/// The id of a value recorded on a [`Tape`]. Only meaningful for the tape that created it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Var(pub(crate) usize);
+
+impl Var {
+    /// The position of this value on its tape.
+    pub fn id(self) -> usize {
+        self.0
+    }
+}
+
+/// A user-supplied backward for [`Tape::custom`]: given the output gradient, the inputs' values
+/// and the output value, return one gradient per input (same shapes as the inputs).
+pub type CustomBackward<T> = Box<dyn Fn(&Tensor<T>, &[&Tensor<T>], &Tensor<T>) -> Vec<Tensor<T>> + Send + Sync>;
+
+/// How a node's value was computed, with what its backward needs. One variant per op family;
+/// each family's forward and backward live together in `autodiff::ops::*`.
+pub(crate) enum Op<T: Real> {
+    /// An input: a constant or a parameter. Nothing to propagate further.
+    Leaf,
+    /// Elementwise function of one input.
+    Unary { x: Var, kind: ops::unary::UnaryKind<T> },
+    /// Elementwise function of two inputs, numpy broadcasting.
+    Binary { a: Var, b: Var, kind: ops::binary::BinaryKind },
+    /// Sum (or mean, with `scale = 1/count`) over axes.
+    Sum { x: Var, axes: Vec<usize>, keepdim: bool, scale: T },
+    /// Matrix product, 2-D or batched.
+    Matmul { a: Var, b: Var },
+    /// Same data, new shape.
+    Reshape { x: Var },
+    /// Axis permutation.
+    Permute { x: Var, axes: Vec<usize> },
+    /// Concatenation along an axis.
+    Concat { xs: Vec<Var>, axis: usize },
+    /// A contiguous range along one axis.
+    Slice { x: Var, axis: usize, start: usize },
+    /// Gather rows by index.
+    IndexSelect { x: Var, index: Indices },
+    /// Sum rows into `num` segments by index.
+    ScatterAdd { x: Var, index: Indices },
+    /// Softmax within groups of rows given by an index.
+    SegmentSoftmax { x: Var, index: Indices, num: usize },
+    /// Softmax (or log-softmax) along an axis.
+    Softmax { x: Var, axis: usize, log: bool },
+    /// 2-D convolution via im2col + GEMM; `cols` are the saved im2col matrices.
+    Conv2d { x: Var, w: Var, b: Option<Var>, geom: ops::conv::ConvGeom, cols: Vec<T> },
+    /// Layer normalisation over the last axis, with saved normalised input and 1/std.
+    LayerNorm { x: Var, gamma: Var, beta: Var, xhat: Tensor<T>, rstd: Vec<T> },
+    /// An op defined outside the crate by its forward value and a backward closure.
+    Custom { inputs: Vec<Var>, backward: CustomBackward<T> },
+}
+
+struct Node<T: Real> {
+    value: Tensor<T>,
+    op: Op<T>,
+    requires_grad: bool,
+}
+
+/// Recycled buffers, keyed by exact length. Training steps repeat the same shapes, so an exact
+/// match is the common case and keeps the pool trivially simple.
+#[derive(Default)]
+pub(crate) struct BufferPool<T> {
+    free: HashMap<usize, Vec<Vec<T>>>,
+}
+
+impl<T: Real> BufferPool<T> {
+    /// A zero-filled buffer of `len` elements, recycled when one is available.
+    pub(crate) fn zeros(&mut self, len: usize) -> Vec<T> {
+        match self.free.get_mut(&len).and_then(Vec::pop) {
+            Some(mut v) => {
+                v.iter_mut().for_each(|x| *x = T::zero());
+                v
+            }
+            None => vec![T::zero(); len],
+        }
+    }
+
+    /// Returns a buffer to the pool.
+    pub(crate) fn recycle_vec(&mut self, v: Vec<T>) {
+        if !v.is_empty() {
+            self.free.entry(v.len()).or_default().push(v);
+        }
+    }
+
+    /// Returns an array's storage to the pool (if it owns a whole, row-major buffer).
+    pub(crate) fn recycle(&mut self, a: Tensor<T>) {
+        if a.is_standard_layout() && !a.is_empty() {
+            let n = a.len();
+            let (v, offset) = a.into_raw_vec_and_offset();
+            if v.len() == n && offset.unwrap_or(0) == 0 {
+                self.recycle_vec(v);
+            }
+        }
+    }
+}
+
+/// A recording of a computation, and its reverse-mode gradients once [`Tape::backward`] ran.
+pub struct Tape<T: Real> {
+    nodes: Vec<Node<T>>,
+    grads: Vec<Option<Tensor<T>>>,
+    record: bool,
+    pub(crate) pool: BufferPool<T>,
+}
+
+impl<T: Real> Default for Tape<T> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<T: Real> Tape<T> {
+    /// A tape that records every op for a later [`Tape::backward`].
+    pub fn new() -> Self {
+        Tape { nodes: Vec::new(), grads: Vec::new(), record: true, pool: BufferPool::default() }
+    }
+
+    /// A tape that only computes values (no backward graph, no saved intermediates).
+    pub fn inference() -> Self {
+        Tape { record: false, ..Self::new() }
+    }
+
+    /// Whether this tape records ops for backward.
+    pub fn is_recording(&self) -> bool {
+        self.record
+    }
+
+    /// Number of values recorded so far.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Whether nothing has been recorded.
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+
+    /// Forgets every value and gradient but keeps the allocations for the next step.
+    /// All [`Var`]s of this tape become invalid.
+    pub fn reset(&mut self) {
+        for node in self.nodes.drain(..) {
+            self.pool.recycle(node.value);
+            match node.op {
+                Op::LayerNorm { xhat, .. } => self.pool.recycle(xhat),
+                Op::Conv2d { cols, .. } => self.pool.recycle_vec(cols),
+                _ => {}
+            }
+        }
+        for g in self.grads.drain(..).flatten() {
+            self.pool.recycle(g);
+        }
+    }
+
+    /// Records a constant input: no gradient is computed for it.
+    pub fn constant(&mut self, value: Tensor<T>) -> Var {
+        self.push_leaf(value.into_dyn(), false)
+    }
+
+    /// Records a parameter (or any input to differentiate with respect to). On an inference
+    /// tape it is a constant.
+    pub fn param(&mut self, value: Tensor<T>) -> Var {
+        let rg = self.record;
+        self.push_leaf(value.into_dyn(), rg)
+    }
+
+    /// Records a constant copied from a slice with the given shape.
+    pub fn constant_from(&mut self, shape: &[usize], data: &[T]) -> Result<Var> {
+        if shape.iter().product::<usize>() != data.len() {
+            return Err(AutodiffError::Shape {
+                op: "constant_from",
+                lhs: vec![data.len()],
+                rhs: shape.to_vec(),
+                reason: "data length must equal the product of the shape".into(),
+            });
+        }
+        let mut buf = self.pool.zeros(data.len());
+        buf.copy_from_slice(data);
+        let value = self.array(shape, buf);
+        Ok(self.push_leaf(value, false))
+    }
+
+    fn push_leaf(&mut self, value: Tensor<T>, requires_grad: bool) -> Var {
+        self.nodes.push(Node { value: value.as_standard_layout().into_owned(), op: Op::Leaf, requires_grad });
+        Var(self.nodes.len() - 1)
+    }
+
+    /// The value of a recorded variable.
+    ///
+    /// # Panics
+    /// If `v` does not belong to this tape (a programming error, like an out-of-bounds index).
+    pub fn value(&self, v: Var) -> &Tensor<T> {
+        &self.nodes[v.0].value
+    }
+
+    /// The shape of a recorded variable.
+    pub fn shape(&self, v: Var) -> &[usize] {
+        self.nodes[v.0].value.shape()
+    }
+
+    /// Takes a variable's value out of the tape (leaving an empty array), e.g. to keep a
+    /// network output after an inference pass without copying it.
+    pub fn take_value(&mut self, v: Var) -> Tensor<T> {
+        std::mem::replace(&mut self.nodes[v.0].value, ArrayD::zeros(IxDyn(&[0])))
+    }
+
+    /// Whether a gradient flows to this variable.
+    pub fn requires_grad(&self, v: Var) -> bool {
+        self.nodes[v.0].requires_grad
+    }
+
+    /// The gradient of the last [`Tape::backward`]'s output with respect to `v`, if any flowed.
+    pub fn grad(&self, v: Var) -> Option<&Tensor<T>> {
+        self.grads.get(v.0).and_then(Option::as_ref)
+    }
+
+    /// An array of `shape` over a buffer (which must have the right length).
+    pub(crate) fn array(&self, shape: &[usize], buf: Vec<T>) -> Tensor<T> {
+        ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
+    }
+
+    /// A zero array of `shape` from the pool.
+    pub(crate) fn zeros(&mut self, shape: &[usize]) -> Tensor<T> {
+        let buf = self.pool.zeros(shape.iter().product());
+        self.array(shape, buf)
+    }
+
+    /// Appends an op's result. `inputs` decide whether it needs a gradient; on an inference tape
+    /// (or when no input needs one) the op and its saved data are dropped right here.
+    pub(crate) fn push(&mut self, value: Tensor<T>, inputs: &[Var], op: Op<T>) -> Var {
+        let requires_grad = self.record && inputs.iter().any(|v| self.nodes[v.0].requires_grad);
+        let op = if requires_grad { op } else { Op::Leaf };
+        self.nodes.push(Node { value, op, requires_grad });
+        Var(self.nodes.len() - 1)
+    }
+
+    /// Records an op defined outside the crate: its output `value` (computed by the caller from
+    /// the inputs' values) and a `backward` closure returning one gradient per input.
+    pub fn custom(&mut self, inputs: &[Var], value: Tensor<T>, backward: CustomBackward<T>) -> Var {
+        let op = Op::Custom { inputs: inputs.to_vec(), backward };
+        self.push(value.as_standard_layout().into_owned(), inputs, op)
+    }
+
+    /// Reverse-mode differentiation of a scalar (one-element) output: afterwards
+    /// [`Tape::grad`] holds d output / d v for every `v` that requires a gradient.
+    pub fn backward(&mut self, output: Var) -> Result<()> {
+        if self.nodes[output.0].value.len() != 1 {
+            return Err(AutodiffError::Backward(format!(
+                "the output must hold one element, got shape {:?}; use backward_with for others",
+                self.shape(output)
+            )));
+        }
+        let seed = ArrayD::from_elem(self.nodes[output.0].value.raw_dim(), T::one());
+        self.backward_with(output, seed)
+    }
+
+    /// Reverse-mode differentiation seeded with `d loss / d output = seed` (any output shape).
+    pub fn backward_with(&mut self, output: Var, seed: Tensor<T>) -> Result<()> {
+        if !self.record {
+            return Err(AutodiffError::Backward("this tape is in inference mode".into()));
+        }
+        if seed.shape() != self.shape(output) {
+            return Err(AutodiffError::Shape {
+                op: "backward_with",
+                lhs: self.shape(output).to_vec(),
+                rhs: seed.shape().to_vec(),
+                reason: "the seed gradient must have the output's shape".into(),
+            });
+        }
+        for g in self.grads.drain(..).flatten() {
+            self.pool.recycle(g);
+        }
+        self.grads.resize_with(self.nodes.len(), || None);
+        self.grads[output.0] = Some(seed);
+        let mut grads = std::mem::take(&mut self.grads);
+        for i in (0..=output.0).rev() {
+            let Some(g) = grads[i].take() else { continue };
+            if self.nodes[i].requires_grad {
+                self.backward_node(i, &g, &mut grads);
+            }
+            grads[i] = Some(g);
+        }
+        self.grads = grads;
+        Ok(())
+    }
+
+    /// The one dispatch from an op to its backward function (each next to its forward).
+    fn backward_node(&mut self, i: usize, g: &Tensor<T>, grads: &mut [Option<Tensor<T>>]) {
+        let mut acc = Grads { nodes: &self.nodes, grads, pool: &mut self.pool };
+        let node = &self.nodes[i];
+        let y = &node.value;
+        match &node.op {
+            Op::Leaf => {}
+            Op::Unary { x, kind } => ops::unary::backward(&mut acc, *x, kind, y, g),
+            Op::Binary { a, b, kind } => ops::binary::backward(&mut acc, *a, *b, *kind, g),
+            Op::Sum { x, axes, keepdim, scale } => ops::reduce::backward(&mut acc, *x, axes, *keepdim, *scale, g),
+            Op::Matmul { a, b } => ops::matmul::backward(&mut acc, *a, *b, g),
+            Op::Reshape { x } => ops::shape::reshape_backward(&mut acc, *x, g),
+            Op::Permute { x, axes } => ops::shape::permute_backward(&mut acc, *x, axes, g),
+            Op::Concat { xs, axis } => ops::shape::concat_backward(&mut acc, xs, *axis, g),
+            Op::Slice { x, axis, start } => ops::shape::slice_backward(&mut acc, *x, *axis, *start, g),
+            Op::IndexSelect { x, index } => ops::index::index_select_backward(&mut acc, *x, index, g),
+            Op::ScatterAdd { x, index } => ops::index::scatter_add_backward(&mut acc, *x, index, g),
+            Op::SegmentSoftmax { x, index, num } => {
+                ops::segment::segment_softmax_backward(&mut acc, *x, index, *num, y, g)
+            }
+            Op::Softmax { x, axis, log } => ops::softmax::backward(&mut acc, *x, *axis, *log, y, g),
+            Op::Conv2d { x, w, b, geom, cols } => ops::conv::backward(&mut acc, *x, *w, *b, geom, cols, g),
+            Op::LayerNorm { x, gamma, beta, xhat, rstd } => {
+                ops::norm::layer_norm_backward(&mut acc, *x, *gamma, *beta, xhat, rstd, g)
+            }
+            Op::Custom { inputs, backward } => {
+                let values: Vec<&Tensor<T>> = inputs.iter().map(|v| acc.value(*v)).collect();
+                let gs = backward(g, &values, y);
+                for (v, gv) in inputs.iter().zip(gs) {
+                    acc.add(*v, gv);
+                }
+            }
+        }
+    }
+}
+
+/// What a backward function sees: the recorded values (read-only) and the gradient slots it
+/// accumulates into.
+pub(crate) struct Grads<'a, T: Real> {
+    nodes: &'a [Node<T>],
+    grads: &'a mut [Option<Tensor<T>>],
+    pool: &'a mut BufferPool<T>,
+}
+
+impl<T: Real> Grads<'_, T> {
+    /// The forward value of `v`.
+    pub(crate) fn value(&self, v: Var) -> &Tensor<T> {
+        &self.nodes[v.0].value
+    }
+
+    /// Whether `v` wants a gradient (backward functions skip work for those that don't).
+    pub(crate) fn wants(&self, v: Var) -> bool {
+        self.nodes[v.0].requires_grad
+    }
+
+    /// A zero array of `shape` from the pool.
+    pub(crate) fn zeros(&mut self, shape: &[usize]) -> Tensor<T> {
+        let buf = self.pool.zeros(shape.iter().product());
+        ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
+    }
+
+    /// `grad[v] += g` (takes `g`'s buffer when `v` has no gradient yet).
+    pub(crate) fn add(&mut self, v: Var, g: Tensor<T>) {
+        if !self.nodes[v.0].requires_grad {
+            self.pool.recycle(g);
+            return;
+        }
+        debug_assert_eq!(g.shape(), self.nodes[v.0].value.shape(), "gradient shape of node {}", v.0);
+        match &mut self.grads[v.0] {
+            Some(acc) => {
+                *acc += &g;
+                self.pool.recycle(g);
+            }
+            slot @ None => *slot = Some(g.as_standard_layout().into_owned()),
+        }
+    }
+
+    /// The value of `read` together with the gradient slot of `write` (see [`Grads::slot`]).
+    pub(crate) fn value_and_slot(&mut self, read: Var, write: Var) -> (&Tensor<T>, &mut Tensor<T>) {
+        self.slot(write);
+        let nodes = self.nodes;
+        (&nodes[read.0].value, self.grads[write.0].as_mut().expect("slot was just filled"))
+    }
+
+    /// The gradient slot of `v`, created as zeros if empty: for backward functions that
+    /// accumulate in place (scatter, col2im) without a temporary.
+    pub(crate) fn slot(&mut self, v: Var) -> &mut Tensor<T> {
+        if self.grads[v.0].is_none() {
+            let shape = self.nodes[v.0].value.shape().to_vec();
+            let z = self.zeros(&shape);
+            self.grads[v.0] = Some(z);
+        }
+        self.grads[v.0].as_mut().expect("slot was just filled")
+    }
+}
