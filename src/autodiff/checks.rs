@@ -388,3 +388,70 @@ pub fn suite() -> Vec<OpCheck> {
     reuse_checks(&mut g, &mut out);
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::GradCheck;
+
+    #[test]
+    fn every_check_in_the_suite_passes() {
+        let checker = GradCheck::default();
+        let mut failures = Vec::new();
+        for case in suite() {
+            let report = checker.run(&case.f, &case.inputs).unwrap();
+            assert!(report.checked > 0, "{} checked nothing", case.name);
+            if !report.passed() {
+                failures.push(format!("{}: {report}", case.name));
+            }
+        }
+        assert!(failures.is_empty(), "failed: {failures:#?}");
+    }
+
+    #[test]
+    fn the_suite_covers_every_op() {
+        let cases = suite();
+        let missing: Vec<_> = OPS.iter().filter(|op| !cases.iter().any(|c| c.op == **op)).collect();
+        assert!(missing.is_empty(), "ops without a gradient check: {missing:?}");
+    }
+
+    fn cube_with_backward(factor: f64, power: i32) -> CheckFn {
+        Box::new(move |t, v| {
+            let y = t.value(v[0]).mapv(|x| x * x * x);
+            Ok(t.custom(&[v[0]], y, Box::new(move |g, xs, _| vec![g * &xs[0].mapv(|x| factor * x.powi(power))])))
+        })
+    }
+
+    #[test]
+    fn the_checker_fails_on_a_wrong_backward() {
+        let x = Gen::new(1).signed(&[2, 3], 0.2, 1.0);
+        let checker = GradCheck::default();
+        // The correct derivative of x^3 passes ...
+        assert!(checker.run(cube_with_backward(3.0, 2), std::slice::from_ref(&x)).unwrap().passed());
+        // ... a wrong factor, a wrong power, and a 0.1% error all fail.
+        for (factor, power) in [(2.0, 2), (3.0, 1), (3.003, 2)] {
+            let report = checker.run(cube_with_backward(factor, power), std::slice::from_ref(&x)).unwrap();
+            assert!(!report.passed(), "a wrong backward ({factor} x^{power}) passed: {report}");
+            assert_eq!(report.failures.len(), 6, "every element is wrong: {report}");
+        }
+    }
+
+    #[test]
+    fn the_checker_catches_a_gradient_sent_to_the_wrong_element() {
+        // Backward reverses the gradient's order: a plain sum of outputs could not see this.
+        let f: CheckFn = Box::new(|t, v| {
+            let y = t.value(v[0]).mapv(|x| 2.0 * x);
+            Ok(t.custom(
+                &[v[0]],
+                y,
+                Box::new(|g, _, _| {
+                    let mut r = g.mapv(|x| 2.0 * x);
+                    r.as_slice_mut().unwrap().reverse();
+                    vec![r]
+                }),
+            ))
+        });
+        let x = Gen::new(2).uniform(&[5], -1.0, 1.0);
+        assert!(!GradCheck::default().run(f, &[x]).unwrap().passed());
+    }
+}

@@ -412,3 +412,108 @@ impl<T: Real> Grads<'_, T> {
         self.grads[v.0].as_mut().expect("slot was just filled")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    fn t(v: &[f64]) -> Tensor<f64> {
+        Tensor::from_shape_vec(vec![v.len()], v.to_vec()).unwrap()
+    }
+
+    #[test]
+    fn gradients_accumulate_over_every_use() {
+        // f = sum(x * x + 3 x) => df/dx = 2x + 3
+        let mut tape = Tape::new();
+        let x = tape.param(t(&[1.0, -2.0, 0.5]));
+        let sq = tape.mul(x, x).unwrap();
+        let lin = tape.mul_scalar(x, 3.0);
+        let s = tape.add(sq, lin).unwrap();
+        let f = tape.sum_all(s);
+        tape.backward(f).unwrap();
+        assert_eq!(tape.grad(x).unwrap(), &t(&[5.0, -1.0, 4.0]));
+    }
+
+    #[test]
+    fn constants_get_no_gradient_and_no_op_is_kept_for_them() {
+        let mut tape = Tape::new();
+        let c = tape.constant(t(&[1.0, 2.0]));
+        let p = tape.param(t(&[3.0, 4.0]));
+        let cc = tape.exp(c);
+        assert!(!tape.requires_grad(cc));
+        let y = tape.mul(cc, p).unwrap();
+        let s = tape.sum_all(y);
+        tape.backward(s).unwrap();
+        assert!(tape.grad(c).is_none());
+        assert!(tape.grad(p).is_some());
+    }
+
+    #[test]
+    fn inference_mode_computes_the_same_values_and_refuses_backward() {
+        let run = |tape: &mut Tape<f64>| {
+            let x = tape.param(array![[0.5, -1.0], [2.0, 0.1]].into_dyn());
+            let w = tape.param(array![[1.0, 2.0], [-0.5, 0.3]].into_dyn());
+            let h = tape.matmul(x, w).unwrap();
+            let h = tape.tanh(h);
+            tape.sum_all(h)
+        };
+        let mut rec = Tape::new();
+        let yr = run(&mut rec);
+        let mut inf = Tape::inference();
+        let yi = run(&mut inf);
+        assert_eq!(rec.value(yr), inf.value(yi));
+        assert!(!inf.requires_grad(yi), "inference mode records no backward graph");
+        assert!(matches!(inf.backward(yi), Err(AutodiffError::Backward(_))));
+    }
+
+    #[test]
+    fn reset_keeps_allocations_and_gives_identical_results() {
+        let mut tape = Tape::new();
+        let mut results = Vec::new();
+        for _ in 0..3 {
+            tape.reset();
+            let x = tape.param(Tensor::from_shape_fn(vec![8, 16], |d| (d[0] * 16 + d[1]) as f64 * 0.01));
+            let y = tape.square(x);
+            let z = tape.sum_all(y);
+            tape.backward(z).unwrap();
+            results.push((tape.value(z).clone(), tape.grad(x).unwrap().clone()));
+            assert_eq!(tape.len(), 3);
+        }
+        assert!(results.windows(2).all(|w| w[0] == w[1]));
+        tape.reset();
+        assert!(tape.is_empty());
+        assert!(tape.pool.free.get(&128).is_some_and(|v| !v.is_empty()), "buffers of reset values are pooled");
+    }
+
+    #[test]
+    fn backward_needs_a_scalar_or_a_matching_seed() {
+        let mut tape = Tape::new();
+        let x = tape.param(t(&[1.0, 2.0]));
+        let y = tape.exp(x);
+        assert!(matches!(tape.backward(y), Err(AutodiffError::Backward(_))));
+        let err = tape.backward_with(y, t(&[1.0])).unwrap_err();
+        assert!(err.to_string().contains("[2]") && err.to_string().contains("[1]"), "{err}");
+        tape.backward_with(y, t(&[1.0, 1.0])).unwrap();
+        assert!((tape.grad(x).unwrap()[1] - 2f64.exp()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn f32_and_f64_run_the_same_code() {
+        fn f<T: Real>() -> (T, Vec<T>) {
+            let mut tape = Tape::<T>::new();
+            let x = tape.param(Tensor::from_shape_fn(vec![3], |d| T::c(d[0] as f64 * 0.3 - 0.2)));
+            let y = tape.sigmoid(x);
+            let z = tape.mul(y, x).unwrap();
+            let s = tape.sum_all(z);
+            tape.backward(s).unwrap();
+            (tape.value(s)[[]], tape.grad(x).unwrap().iter().copied().collect())
+        }
+        let (v32, g32) = f::<f32>();
+        let (v64, g64) = f::<f64>();
+        assert!((v32 as f64 - v64).abs() < 1e-6);
+        for (a, b) in g32.iter().zip(&g64) {
+            assert!((*a as f64 - b).abs() < 1e-6);
+        }
+    }
+}

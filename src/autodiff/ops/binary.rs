@@ -200,3 +200,41 @@ impl<T: Real> Tape<T> {
         self.binary(a, b, BinaryKind::Maximum)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+
+    #[test]
+    fn broadcast_shapes_follow_numpy() {
+        assert_eq!(broadcast_shape("t", &[3, 1, 4], &[5, 1]).unwrap(), vec![3, 5, 4]);
+        assert_eq!(broadcast_shape("t", &[], &[2, 2]).unwrap(), vec![2, 2]);
+        let msg = broadcast_shape("add", &[3, 4], &[5]).unwrap_err().to_string();
+        assert!(msg.contains("add") && msg.contains("[3, 4]") && msg.contains("[5]"), "{msg}");
+    }
+
+    #[test]
+    fn forward_matches_ndarray_broadcasting() {
+        let mut g = Gen::new(5);
+        let (a, b) = (g.uniform(&[3, 1, 4], -1.0, 1.0), g.uniform(&[5, 1], 0.5, 1.0));
+        let mut tape = Tape::new();
+        let (ai, bi) = (tape.constant(a.clone()), tape.constant(b.clone()));
+        let y = tape.div(ai, bi).unwrap();
+        assert_eq!(tape.value(y), &(&a / &b));
+        let m = tape.maximum(ai, bi).unwrap();
+        let want = ndarray::Zip::from(&a.broadcast(vec![3, 5, 4]).unwrap())
+            .and(&b.broadcast(vec![3, 5, 4]).unwrap())
+            .map_collect(|&x, &y| x.max(y));
+        assert_eq!(tape.value(m), &want);
+    }
+
+    #[test]
+    fn reduce_to_shape_is_the_adjoint_of_broadcasting() {
+        let g = Tensor::from_shape_fn(vec![2, 3, 4], |d| (d[0] * 12 + d[1] * 4 + d[2]) as f64);
+        let r = reduce_to_shape(g.clone(), &[3, 1]);
+        assert_eq!(r.shape(), &[3, 1]);
+        let want: f64 = (0..2).flat_map(|i| (0..4).map(move |k| (i, k))).map(|(i, k)| g[[i, 1, k]]).sum();
+        assert_eq!(r[[1, 0]], want);
+    }
+}

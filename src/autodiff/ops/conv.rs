@@ -276,3 +276,89 @@ impl<T: Real> Tape<T> {
         Ok(self.push(y, &inputs, Op::Conv2d { x, w, b: bias, geom, cols }))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+
+    /// The definition, written as directly as possible: no im2col, no GEMM.
+    fn naive(x: &Tensor<f64>, w: &Tensor<f64>, b: &Tensor<f64>, s: usize, p: usize) -> Tensor<f64> {
+        let g = ConvGeom::new(x.shape(), w.shape(), s, p).unwrap();
+        Tensor::from_shape_fn(vec![g.batch, g.c_out, g.oh, g.ow], |d| {
+            let (n, o, i, j) = (d[0], d[1], d[2], d[3]);
+            let mut acc = b[[o]];
+            for c in 0..g.c_in {
+                for ki in 0..g.kh {
+                    for kj in 0..g.kw {
+                        let (ih, iw) = ((i * s + ki) as isize - p as isize, (j * s + kj) as isize - p as isize);
+                        if ih >= 0 && iw >= 0 && (ih as usize) < g.h && (iw as usize) < g.w {
+                            acc += w[[o, c, ki, kj]] * x[[n, c, ih as usize, iw as usize]];
+                        }
+                    }
+                }
+            }
+            acc
+        })
+    }
+
+    #[test]
+    fn forward_matches_the_definition() {
+        let mut gen = Gen::new(7);
+        for (b, c, h, w, o, k, s, p) in [(2, 2, 7, 6, 3, 3, 1, 1), (1, 3, 9, 9, 2, 5, 2, 2), (2, 1, 5, 5, 2, 2, 3, 0)] {
+            let (xv, wv, bv) = (
+                gen.uniform(&[b, c, h, w], -1.0, 1.0),
+                gen.uniform(&[o, c, k, k], -1.0, 1.0),
+                gen.uniform(&[o], -1.0, 1.0),
+            );
+            let mut tape = Tape::new();
+            let (xi, wi, bi) = (tape.constant(xv.clone()), tape.constant(wv.clone()), tape.constant(bv.clone()));
+            let y = tape.conv2d(xi, wi, Some(bi), s, p).unwrap();
+            let want = naive(&xv, &wv, &bv, s, p);
+            assert_eq!(tape.shape(y), want.shape());
+            let err = (tape.value(y) - &want).mapv(f64::abs).fold(0.0, |a: f64, &v| a.max(v));
+            assert!(err < 1e-12, "geometry {:?}: max error {err}", (b, c, h, w, o, k, s, p));
+        }
+    }
+
+    #[test]
+    fn the_spec_first_layer_has_the_spec_shape() {
+        let g = ConvGeom::new(&[64, 2, 64, 64], &[16, 2, 5, 5], 2, 2).unwrap();
+        assert_eq!((g.oh, g.ow, g.c_out), (32, 32, 16));
+    }
+
+    #[test]
+    fn bad_geometry_is_a_typed_error_naming_both_shapes() {
+        let mut tape = Tape::<f64>::new();
+        let x = tape.constant(Tensor::zeros(vec![1, 3, 8, 8]));
+        let w = tape.constant(Tensor::zeros(vec![4, 2, 3, 3]));
+        let msg = tape.conv2d(x, w, None, 1, 0).unwrap_err().to_string();
+        assert!(msg.contains("[1, 3, 8, 8]") && msg.contains("[4, 2, 3, 3]"), "{msg}");
+        let w = tape.constant(Tensor::zeros(vec![4, 3, 3, 3]));
+        assert!(tape.conv2d(x, w, None, 0, 0).is_err(), "stride 0");
+        let big = tape.constant(Tensor::zeros(vec![4, 3, 11, 11]));
+        assert!(tape.conv2d(x, big, None, 1, 1).is_err(), "kernel larger than the padded input");
+    }
+
+    /// Same bits for 1 and 2 threads: the batch split must not change any sum's order.
+    #[test]
+    fn gradients_are_bit_identical_across_thread_counts() {
+        let mut gen = Gen::new(3);
+        let x = gen.uniform(&[19, 2, 12, 12], -1.0, 1.0).mapv(|v| v as f32);
+        let w = gen.uniform(&[4, 2, 5, 5], -1.0, 1.0).mapv(|v| v as f32);
+        let b = gen.uniform(&[4], -1.0, 1.0).mapv(|v| v as f32);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut tape = Tape::<f32>::new();
+                let (xi, wi, bi) = (tape.param(x.clone()), tape.param(w.clone()), tape.param(b.clone()));
+                let y = tape.conv2d(xi, wi, Some(bi), 2, 2).unwrap();
+                let y = tape.square(y);
+                let s = tape.sum_all(y);
+                tape.backward(s).unwrap();
+                [xi, wi, bi].map(|v| tape.grad(v).unwrap().clone())
+            })
+        };
+        assert_eq!(run(1), run(2));
+    }
+}

@@ -133,3 +133,54 @@ impl<T: Real> Tape<T> {
         Ok(self.push(y, &[a, b], Op::Matmul { a, b }))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+
+    fn naive(a: &Tensor<f64>, b: &Tensor<f64>) -> Vec<f64> {
+        let (m, k, n) = (a.shape()[0], a.shape()[1], b.shape()[1]);
+        let mut out = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                out[i * n + j] = (0..k).map(|l| a[[i, l]] * b[[l, j]]).sum();
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn products_match_the_definition_for_every_layout() {
+        let mut g = Gen::new(11);
+        let (a, b) = (g.uniform(&[5, 7], -1.0, 1.0), g.uniform(&[7, 3], -1.0, 1.0));
+        let mut tape = Tape::new();
+        let (ai, bi) = (tape.constant(a.clone()), tape.constant(b.clone()));
+        let y = tape.matmul(ai, bi).unwrap();
+        let close = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| (p - q).abs() < 1e-12);
+        assert!(close(tape.value(y).as_slice().unwrap(), &naive(&a, &b)));
+        // Batched and shared-right layouts agree with per-batch 2-D products.
+        let a3 = g.uniform(&[2, 5, 7], -1.0, 1.0);
+        let b3 = g.uniform(&[2, 7, 3], -1.0, 1.0);
+        let (a3i, b3i) = (tape.constant(a3.clone()), tape.constant(b3.clone()));
+        let yb = tape.matmul(a3i, b3i).unwrap();
+        let ys = tape.matmul(a3i, bi).unwrap();
+        for i in 0..2 {
+            let ai2 = a3.index_axis(Axis(0), i).to_owned().into_dyn();
+            let bi2 = b3.index_axis(Axis(0), i).to_owned().into_dyn();
+            assert!(close(tape.value(yb).index_axis(Axis(0), i).to_owned().as_slice().unwrap(), &naive(&ai2, &bi2)));
+            assert!(close(tape.value(ys).index_axis(Axis(0), i).to_owned().as_slice().unwrap(), &naive(&ai2, &b)));
+        }
+    }
+
+    #[test]
+    fn mismatched_shapes_name_both() {
+        let mut tape = Tape::<f32>::new();
+        let a = tape.constant(Tensor::zeros(vec![2, 3]));
+        let b = tape.constant(Tensor::zeros(vec![4, 5]));
+        let msg = tape.matmul(a, b).unwrap_err().to_string();
+        assert!(msg.contains("[2, 3]") && msg.contains("[4, 5]") && msg.contains("inner"), "{msg}");
+        let c = tape.constant(Tensor::zeros(vec![2, 2, 2, 2]));
+        assert!(tape.matmul(c, b).is_err());
+    }
+}

@@ -98,3 +98,26 @@ impl<T: Real> Tape<T> {
         Ok(self.push(y, &[x, gamma, beta], Op::LayerNorm { x, gamma, beta, xhat, rstd }))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+
+    #[test]
+    fn rows_are_normalised_before_the_affine_map() {
+        let mut g = Gen::new(9);
+        let mut tape = Tape::<f64>::new();
+        let x = tape.constant(g.uniform(&[5, 16], -3.0, 7.0));
+        let one = tape.constant(Tensor::ones(vec![16]));
+        let zero = tape.constant(Tensor::zeros(vec![16]));
+        let y = tape.layer_norm(x, one, zero, 1e-12).unwrap();
+        for row in tape.value(y).rows() {
+            let mean = row.mean().unwrap();
+            let var = row.mapv(|v| (v - mean).powi(2)).mean().unwrap();
+            assert!(mean.abs() < 1e-12 && (var - 1.0).abs() < 1e-9, "mean {mean} var {var}");
+        }
+        let bad = tape.constant(Tensor::ones(vec![15]));
+        assert!(tape.layer_norm(x, bad, zero, 1e-5).is_err());
+    }
+}

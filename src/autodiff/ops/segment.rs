@@ -80,3 +80,56 @@ impl<T: Real> Tape<T> {
         Ok(self.push(y, &[x], Op::SegmentSoftmax { x, index: index.clone(), num }))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    #[test]
+    fn each_segment_sums_to_one_and_empty_segments_are_fine() {
+        let mut tape = Tape::<f64>::new();
+        // Huge scores: without max subtraction exp would overflow to inf.
+        let x = tape.constant(
+            Tensor::from_shape_vec(vec![5, 2], vec![1000.0, 1.0, 999.0, 2.0, -5.0, 3.0, 0.0, 4.0, 7.0, -1.0]).unwrap(),
+        );
+        let idx: Indices = Arc::from(vec![2, 2, 0, 2, 0]);
+        let y = tape.segment_softmax(x, &idx, 4).unwrap();
+        let v = tape.value(y);
+        assert!(v.iter().all(|p| p.is_finite() && *p >= 0.0));
+        for seg in [0, 2] {
+            for col in 0..2 {
+                let s: f64 = (0..5).filter(|&e| idx[e] == seg).map(|e| v[[e, col]]).sum();
+                assert!((s - 1.0).abs() < 1e-12, "segment {seg} column {col} sums to {s}");
+            }
+        }
+        // The single-column ratio of the two big scores is e^1 : 1.
+        assert!((v[[0, 0]] / v[[1, 0]] - 1f64.exp()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_indices_are_errors() {
+        let mut tape = Tape::<f64>::new();
+        let x = tape.constant(Tensor::zeros(vec![3, 2]));
+        let msg = tape.segment_softmax(x, &Arc::from(vec![0, 5, 1]), 4).unwrap_err().to_string();
+        assert!(msg.contains("index 5") && msg.contains("bound 4"), "{msg}");
+        assert!(tape.segment_softmax(x, &Arc::from(vec![0, 1]), 4).is_err(), "length mismatch");
+        assert!(tape.scatter_add(x, &Arc::from(vec![0, 1]), 4).is_err(), "length mismatch");
+        assert!(tape.index_select(x, &Arc::from(vec![3])).is_err(), "row 3 of 3");
+    }
+
+    #[test]
+    fn scatter_add_is_the_adjoint_of_index_select() {
+        // <index_select(x), y> == <x, scatter_add(y)> for any x, y.
+        let idx: Indices = Arc::from(vec![1, 0, 1, 1, 3]);
+        let x = Tensor::from_shape_fn(vec![4, 2], |d| (d[0] * 2 + d[1]) as f64 - 3.0);
+        let y = Tensor::from_shape_fn(vec![5, 2], |d| 0.5 * (d[0] as f64) - (d[1] as f64));
+        let mut tape = Tape::new();
+        let (xi, yi) = (tape.constant(x.clone()), tape.constant(y.clone()));
+        let gx = tape.index_select(xi, &idx).unwrap();
+        let sy = tape.scatter_add(yi, &idx, 4).unwrap();
+        let lhs: f64 = (tape.value(gx) * &y).sum();
+        let rhs: f64 = (&x * tape.value(sy)).sum();
+        assert!((lhs - rhs).abs() < 1e-12);
+    }
+}
