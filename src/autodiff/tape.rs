@@ -85,6 +85,15 @@ pub(crate) enum Op<T: Real> {
     Custom { inputs: Vec<Var>, backward: CustomBackward<T> },
 }
 
+/// `a` in row-major layout, copying only when it is not already.
+fn row_major<T: Real>(a: Tensor<T>) -> Tensor<T> {
+    if a.is_standard_layout() {
+        a
+    } else {
+        a.as_standard_layout().into_owned()
+    }
+}
+
 struct Node<T: Real> {
     value: Tensor<T>,
     op: Op<T>,
@@ -214,7 +223,7 @@ impl<T: Real> Tape<T> {
     }
 
     fn push_leaf(&mut self, value: Tensor<T>, requires_grad: bool) -> Var {
-        self.nodes.push(Node { value: value.as_standard_layout().into_owned(), op: Op::Leaf, requires_grad });
+        self.nodes.push(Node { value: row_major(value), op: Op::Leaf, requires_grad });
         Var(self.nodes.len() - 1)
     }
 
@@ -271,7 +280,7 @@ impl<T: Real> Tape<T> {
     /// the inputs' values) and a `backward` closure returning one gradient per input.
     pub fn custom(&mut self, inputs: &[Var], value: Tensor<T>, backward: CustomBackward<T>) -> Var {
         let op = Op::Custom { inputs: inputs.to_vec(), backward };
-        self.push(value.as_standard_layout().into_owned(), inputs, op)
+        self.push(row_major(value), inputs, op)
     }
 
     /// Reverse-mode differentiation of a scalar (one-element) output: afterwards
@@ -390,7 +399,7 @@ impl<T: Real> Grads<'_, T> {
                 *acc += &g;
                 self.pool.recycle(g);
             }
-            slot @ None => *slot = Some(g.as_standard_layout().into_owned()),
+            slot @ None => *slot = Some(row_major(g)),
         }
     }
 
