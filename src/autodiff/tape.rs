@@ -14,7 +14,7 @@
 //!   and `backward` is an error. Rollouts call the network thousands of times this way.
 //!
 //! [`Tape::reset`] empties a tape for the next step while keeping its allocations: the node
-//! `Vec`'s capacity and every value and gradient buffer, which go to a [`BufferPool`] that later
+//! `Vec`'s capacity and every value and gradient buffer, which go to a buffer pool that later
 //! ops draw from, so a training loop stops paying for fresh page-faulting allocations.
 
 use std::collections::HashMap;
@@ -181,16 +181,38 @@ impl<T: Real> Tape<T> {
     /// Forgets every value and gradient but keeps the allocations for the next step.
     /// All [`Var`]s of this tape become invalid.
     pub fn reset(&mut self) {
-        for node in self.nodes.drain(..) {
-            self.pool.recycle(node.value);
-            match node.op {
-                Op::LayerNorm { xhat, .. } => self.pool.recycle(xhat),
-                Op::Conv2d { cols, .. } => self.pool.recycle_vec(cols),
-                _ => {}
-            }
+        self.truncate(0);
+    }
+
+    /// Forgets every value recorded after the first `len` (and every gradient), keeping the
+    /// allocations. A model binds its parameters once as the tape's first nodes, then calls
+    /// `truncate(n_params)` between steps, so parameters are not copied onto the tape per pass.
+    pub fn truncate(&mut self, len: usize) {
+        while self.nodes.len() > len {
+            let node = self.nodes.pop().expect("len > 0");
+            self.recycle_node(node);
         }
         for g in self.grads.drain(..).flatten() {
             self.pool.recycle(g);
+        }
+    }
+
+    fn recycle_node(&mut self, node: Node<T>) {
+        self.pool.recycle(node.value);
+        match node.op {
+            Op::LayerNorm { xhat, .. } => self.pool.recycle(xhat),
+            Op::Conv2d { cols, .. } => self.pool.recycle_vec(cols),
+            _ => {}
+        }
+    }
+
+    /// Mutable access to a leaf's value (a constant or parameter), e.g. to load updated
+    /// weights into a tape that keeps its parameters (see [`Tape::truncate`]). The shape must
+    /// not change; values computed from the leaf earlier are *not* recomputed.
+    pub fn leaf_mut(&mut self, v: Var) -> Result<&mut Tensor<T>> {
+        match self.nodes[v.0].op {
+            Op::Leaf if self.nodes[v.0].value.is_standard_layout() => Ok(&mut self.nodes[v.0].value),
+            _ => Err(AutodiffError::Invalid { op: "leaf_mut", reason: format!("node {} is not a leaf", v.0) }),
         }
     }
 
@@ -493,6 +515,29 @@ mod tests {
         tape.reset();
         assert!(tape.is_empty());
         assert!(tape.pool.free.get(&128).is_some_and(|v| !v.is_empty()), "buffers of reset values are pooled");
+    }
+
+    #[test]
+    fn truncate_keeps_bound_parameters_and_leaf_mut_updates_them() {
+        let mut tape = Tape::new();
+        let w = tape.param(t(&[1.0, 2.0]));
+        let n = tape.len();
+        let mut grads = Vec::new();
+        for step in 0..2 {
+            tape.truncate(n);
+            let x = tape.constant(t(&[3.0, 4.0]));
+            let y = tape.mul(w, x).unwrap();
+            let y = tape.mul(y, w).unwrap();
+            let s = tape.sum_all(y);
+            tape.backward(s).unwrap();
+            assert_eq!(tape.len(), n + 4, "step {step}");
+            grads.push(tape.grad(w).unwrap().clone());
+            *tape.leaf_mut(w).unwrap() = t(&[0.5, -1.0]);
+        }
+        // d/dw sum(w^2 x) = 2 w x: first at w = (1, 2), then at the updated w = (0.5, -1).
+        assert_eq!(grads, vec![t(&[6.0, 16.0]), t(&[3.0, -8.0])]);
+        let x = tape.exp(w);
+        assert!(tape.leaf_mut(x).is_err(), "only leaves can be overwritten");
     }
 
     #[test]
