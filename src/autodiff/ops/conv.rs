@@ -17,11 +17,11 @@
 //! threads; `dW` is summed over fixed-size groups of images in index order, so the result has the
 //! same bits for any thread count.
 
-use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2};
 use rayon::prelude::*;
 
 use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::gemm::gemm;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -194,7 +194,7 @@ pub(crate) fn backward<T: Real>(
                 let mut part = vec![T::zero(); o * kk];
                 let mut pv = mat_mut(&mut part, o, kk);
                 for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
-                    general_mat_mul(T::one(), &mat(gb, o, np), &mat(cb, kk, np).t(), T::one(), &mut pv);
+                    gemm(mat(gb, o, np), mat(cb, kk, np).t(), T::one(), pv.view_mut());
                 }
                 part
             })
@@ -215,7 +215,7 @@ pub(crate) fn backward<T: Real>(
         dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
             || vec![T::zero(); kk * np],
             |dcols, (dxb, gb)| {
-                general_mat_mul(T::one(), &wv.t(), &mat(gb, o, np), T::zero(), &mut mat_mut(dcols, kk, np));
+                gemm(wv.t(), mat(gb, o, np), T::zero(), mat_mut(dcols, kk, np));
                 geom.col2im(dcols, dxb);
             },
         );
@@ -255,7 +255,7 @@ impl<T: Real> Tape<T> {
                         row.fill(bv[oc]);
                     }
                 }
-                general_mat_mul(T::one(), &wv, &mat(cb, kk, np), T::one(), &mut yv);
+                gemm(wv, mat(cb, kk, np), T::one(), yv.view_mut());
             };
             let ys = y.as_slice_mut().expect("row-major");
             if keep {

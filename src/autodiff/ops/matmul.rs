@@ -1,16 +1,16 @@
 //! Matrix products, the engine's main arithmetic. `C = A B` gives `dA += G B^T` and
 //! `dB += A^T G`; transposes are strided views, so no copy is made before the GEMM
-//! (`ndarray::linalg::general_mat_mul`, which runs `matrixmultiply`'s packed kernels).
+//! ([`crate::autodiff::gemm`], thread-parallel over `matrixmultiply`'s packed kernels).
 //!
 //! Supported shapes:
 //! - `[m, k] x [k, n] -> [m, n]`
 //! - `[b, m, k] x [b, k, n] -> [b, m, n]` (one product per batch entry)
 //! - `[b, m, k] x [k, n] -> [b, m, n]` (a shared right matrix: computed as one `[b m, k]` GEMM)
 
-use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2, Axis, Ix2, Ix3};
 
 use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::gemm::gemm as par_gemm;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -51,7 +51,7 @@ fn layout(a: &[usize], b: &[usize]) -> Result<(Layout, Vec<usize>)> {
 /// `c = beta c + a b` on 2-D views.
 #[inline]
 fn gemm<T: Real>(a: ArrayView2<'_, T>, b: ArrayView2<'_, T>, beta: T, c: &mut ArrayViewMut2<'_, T>) {
-    general_mat_mul(T::one(), &a, &b, beta, c);
+    par_gemm(a, b, beta, c.view_mut());
 }
 
 fn view2<T: Real>(t: &Tensor<T>, rows: usize) -> ArrayView2<'_, T> {
