@@ -1,0 +1,518 @@
+//! The scenario configuration: every constant of the simulator, with its unit and its source.
+//!
+//! Defaults follow `design/PARAMETERS.md` (Table I of the paper for what it fixes, the cited
+//! references for the rest). A config is read from JSON; missing fields take their default, unknown
+//! fields are an error, and [`ScenarioConfig::validate`] rejects physically meaningless values with a
+//! [`ConfigError`] naming the offending field.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Why a configuration was rejected. Every variant that concerns one field names it.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// A field holds a value outside its meaningful range.
+    #[error("invalid config field `{field}`: {reason}")]
+    Invalid {
+        /// The field's JSON name (with an index for list entries, e.g. `stations[2]`).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The JSON could not be parsed into a config; `field` is known when one field is to blame.
+    #[error("malformed config{}: {message}", field.as_ref().map(|f| format!(" field `{f}`")).unwrap_or_default())]
+    Parse {
+        /// The field whose value could not be read, when the error concerns a single field.
+        field: Option<String>,
+        /// The parser's message.
+        message: String,
+    },
+    /// The config file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        /// The path that was given.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+}
+
+/// All constants of one scenario. Field names carry their unit; each doc comment names its source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// Side L of the square area, m. Paper, Table I: 1000 m.
+    pub area_side_m: f64,
+    /// Number of UAVs K. Paper, Table I: 4 (3, 4, 5 in Table III).
+    pub num_uavs: usize,
+    /// Number of ground users N. Paper, Table I: 100 (100, 150 in Table IV).
+    pub num_users: usize,
+    /// Charging station positions (x, y), m; M = its length. PARAMETERS.md: the four quarter points.
+    pub stations: Vec<[f64; 2]>,
+    /// UAV flight altitude h (all UAVs), m. PARAMETERS.md: 100 m.
+    pub uav_altitude_m: f64,
+    /// Coverage range R_cov, 3-D UAV-user distance of eq. (7), m. Paper, Table I: 350 m.
+    pub coverage_radius_m: f64,
+    /// Maximum speed V_max of eq. (16), m/s. Paper, Table I: 20 m/s.
+    pub max_speed_mps: f64,
+    /// Charging range R_cg, horizontal UAV-station distance, m. Paper, Table I: 80 m.
+    pub charging_radius_m: f64,
+    /// Minimum battery E_min of eq. (15) as a fraction of E_max. Paper, Table I: 0.2.
+    pub min_energy_fraction: f64,
+    /// Slot duration dt, s. Paper, Table I: 20 s. Must equal movement plus service duration.
+    pub slot_duration_s: f64,
+    /// Movement phase dt_m, s. Paper, Table I: 10 s.
+    pub movement_duration_s: f64,
+    /// Service phase dt_s, s. Paper, Table I: 10 s.
+    pub service_duration_s: f64,
+    /// Episode length T_max, slots. Paper, Table I: 500.
+    pub episode_slots: usize,
+    /// Fairness weight w_F of eq. (14) and of the reward. Paper: 0.5.
+    pub weight_fairness: f64,
+    /// Efficiency weight w_E of eq. (14) and of the reward. Paper: 0.5.
+    pub weight_efficiency: f64,
+    /// Penalty weight w_p per constraint violation (negative). PARAMETERS.md: -0.1.
+    pub penalty_weight: f64,
+    /// Blade profile power P0 of eq. (8), W. Zeng et al. 2019: 79.86 W.
+    pub blade_profile_power_w: f64,
+    /// Induced power in hover P_I of eq. (8), W. Zeng et al. 2019: 88.63 W.
+    pub induced_power_w: f64,
+    /// Rotor blade tip speed U_tip, m/s. Zeng et al. 2019: 120 m/s.
+    pub rotor_tip_speed_mps: f64,
+    /// Mean rotor induced velocity in hover v0, m/s. Zeng et al. 2019: 4.03 m/s.
+    pub hover_induced_velocity_mps: f64,
+    /// Fuselage drag ratio d0 (dimensionless). Zeng et al. 2019: 0.6.
+    pub fuselage_drag_ratio: f64,
+    /// Air density rho, kg/m^3. Zeng et al. 2019: 1.225.
+    pub air_density_kg_m3: f64,
+    /// Rotor solidity s (dimensionless). Zeng et al. 2019: 0.05.
+    pub rotor_solidity: f64,
+    /// Rotor disc area A, m^2. Zeng et al. 2019: 0.503 m^2.
+    pub rotor_disc_area_m2: f64,
+    /// LoS sigmoid constant a of eq. (1). Al-Hourani et al. 2014, urban: 9.61.
+    pub los_a: f64,
+    /// LoS sigmoid constant b of eq. (1), 1/degree. Al-Hourani et al. 2014, urban: 0.16.
+    pub los_b: f64,
+    /// Path-loss exponent alpha_LoS of eq. (2). PARAMETERS.md: 2.0.
+    pub path_loss_exponent_los: f64,
+    /// Path-loss exponent alpha_NLoS of eq. (2). PARAMETERS.md: 3.5.
+    pub path_loss_exponent_nlos: f64,
+    /// Carrier frequency, Hz; gives the reference gain beta0 = (c / f / 4 pi)^2. PARAMETERS.md: 2 GHz.
+    pub carrier_frequency_hz: f64,
+    /// Total UAV transmit power P_tx of eq. (3), W, split evenly over the subchannels. PARAMETERS.md: 1 W.
+    pub transmit_power_w: f64,
+    /// Subchannels per UAV N_s. PARAMETERS.md: 10.
+    pub num_subchannels: usize,
+    /// Transmit antenna gain G_t (linear). PARAMETERS.md: 1.
+    pub tx_antenna_gain: f64,
+    /// Receive antenna gain G_r (linear). PARAMETERS.md: 1.
+    pub rx_antenna_gain: f64,
+    /// Noise power spectral density N0, dBm/Hz. PARAMETERS.md: -174 dBm/Hz.
+    pub noise_psd_dbm_per_hz: f64,
+    /// Subchannel bandwidth B_m, Hz. PARAMETERS.md: 1 MHz.
+    pub subchannel_bandwidth_hz: f64,
+    /// SNR gap gamma of eq. (4), dB. PARAMETERS.md: -8.2 dB (factor 0.151).
+    pub snr_gap_db: f64,
+    /// Battery capacity E_max, J. PARAMETERS.md: 500 kJ.
+    pub battery_capacity_j: f64,
+    /// Calibrated received charging power directly above a station (distance h), W: the product
+    /// P_c G_c G_k^RX eta (lambda / 4 pi)^2 / h^2 of eq. (12). PARAMETERS.md: 5 kW.
+    pub charging_power_at_altitude_w: f64,
+    /// Image observation side, cells (each cell is L / side wide). ARCHITECTURE.md: 64.
+    pub image_cells: usize,
+    /// Standard deviation of a user's Gaussian in the image's user map, m. ARCHITECTURE.md: 30 m.
+    pub image_user_sigma_m: f64,
+    /// Floor of the user-throughput reference Theta_ref in the graph features, bit. ARCHITECTURE.md: 1 Mbit.
+    pub throughput_ref_floor_bits: f64,
+    /// Number of Gaussian user hotspots. PARAMETERS.md: 4.
+    pub hotspot_count: usize,
+    /// Standard deviation of a hotspot, m. PARAMETERS.md: 60 m.
+    pub hotspot_sigma_m: f64,
+    /// Fraction of users drawn from the hotspots (the rest uniform). PARAMETERS.md: 0.7.
+    pub hotspot_fraction: f64,
+    /// Hotspot centres are drawn uniformly at least this far from the area's border, m. This crate's
+    /// choice (PARAMETERS.md does not fix it): 100 m, so hotspots are not cut by the border.
+    pub hotspot_margin_m: f64,
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self {
+            area_side_m: 1000.0,
+            num_uavs: 4,
+            num_users: 100,
+            stations: vec![[250.0, 250.0], [750.0, 250.0], [250.0, 750.0], [750.0, 750.0]],
+            uav_altitude_m: 100.0,
+            coverage_radius_m: 350.0,
+            max_speed_mps: 20.0,
+            charging_radius_m: 80.0,
+            min_energy_fraction: 0.2,
+            slot_duration_s: 20.0,
+            movement_duration_s: 10.0,
+            service_duration_s: 10.0,
+            episode_slots: 500,
+            weight_fairness: 0.5,
+            weight_efficiency: 0.5,
+            penalty_weight: -0.1,
+            blade_profile_power_w: 79.86,
+            induced_power_w: 88.63,
+            rotor_tip_speed_mps: 120.0,
+            hover_induced_velocity_mps: 4.03,
+            fuselage_drag_ratio: 0.6,
+            air_density_kg_m3: 1.225,
+            rotor_solidity: 0.05,
+            rotor_disc_area_m2: 0.503,
+            los_a: 9.61,
+            los_b: 0.16,
+            path_loss_exponent_los: 2.0,
+            path_loss_exponent_nlos: 3.5,
+            carrier_frequency_hz: 2.0e9,
+            transmit_power_w: 1.0,
+            num_subchannels: 10,
+            tx_antenna_gain: 1.0,
+            rx_antenna_gain: 1.0,
+            noise_psd_dbm_per_hz: -174.0,
+            subchannel_bandwidth_hz: 1.0e6,
+            snr_gap_db: -8.2,
+            battery_capacity_j: 500.0e3,
+            charging_power_at_altitude_w: 5.0e3,
+            image_cells: 64,
+            image_user_sigma_m: 30.0,
+            throughput_ref_floor_bits: 1.0e6,
+            hotspot_count: 4,
+            hotspot_sigma_m: 60.0,
+            hotspot_fraction: 0.7,
+            hotspot_margin_m: 100.0,
+        }
+    }
+}
+
+/// The paper's evaluated scenarios (Tables III and IV); all other constants are the defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    /// K = 3 UAVs, N = 100 users (Table III).
+    K3N100,
+    /// K = 4 UAVs, N = 100 users (Tables III and IV; the default).
+    K4N100,
+    /// K = 5 UAVs, N = 100 users (Table III).
+    K5N100,
+    /// K = 4 UAVs, N = 150 users (Table IV).
+    K4N150,
+}
+
+impl Preset {
+    /// Every preset, in table order.
+    pub const ALL: [Preset; 4] = [Preset::K3N100, Preset::K4N100, Preset::K5N100, Preset::K4N150];
+
+    /// A short name such as `k4n100`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::K3N100 => "k3n100",
+            Preset::K4N100 => "k4n100",
+            Preset::K5N100 => "k5n100",
+            Preset::K4N150 => "k4n150",
+        }
+    }
+
+    /// The preset's configuration.
+    pub fn config(self) -> ScenarioConfig {
+        let (k, n) = match self {
+            Preset::K3N100 => (3, 100),
+            Preset::K4N100 => (4, 100),
+            Preset::K5N100 => (5, 100),
+            Preset::K4N150 => (4, 150),
+        };
+        ScenarioConfig { num_uavs: k, num_users: n, ..ScenarioConfig::default() }
+    }
+}
+
+fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid { field: field.into(), reason: reason.into() }
+}
+
+/// Checks that `value` is finite and strictly positive.
+fn positive(field: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite and > 0 (got {value})")))
+    }
+}
+
+/// Checks that `value` is finite and not negative.
+fn non_negative(field: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite and >= 0 (got {value})")))
+    }
+}
+
+/// Checks that `value` is finite.
+fn finite(field: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite (got {value})")))
+    }
+}
+
+/// Checks that a count is at least one.
+fn at_least_one(field: &str, value: usize) -> Result<(), ConfigError> {
+    if value >= 1 {
+        Ok(())
+    } else {
+        Err(invalid(field, "must be at least 1"))
+    }
+}
+
+/// Checks that `value` lies in the closed unit interval.
+fn fraction(field: &str, value: f64) -> Result<(), ConfigError> {
+    if (0.0..=1.0).contains(&value) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must lie in [0, 1] (got {value})")))
+    }
+}
+
+impl ScenarioConfig {
+    /// Parses a JSON object; missing fields take their default. The result is validated.
+    ///
+    /// When one field's value has the wrong type or sign (e.g. `"num_users": -3`), the error names
+    /// it: each given field is tried alone on top of the defaults, because serde's own message for a
+    /// bad value does not say which field it was.
+    pub fn from_json_str(json: &str) -> Result<Self, ConfigError> {
+        let value: serde_json::Value =
+            serde_json::from_str(json).map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
+        let serde_json::Value::Object(given) = value else {
+            return Err(ConfigError::Parse { field: None, message: "expected a JSON object".into() });
+        };
+        let defaults = serde_json::to_value(Self::default())
+            .map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
+        let serde_json::Value::Object(defaults) = defaults else {
+            return Err(ConfigError::Parse { field: None, message: "defaults did not serialise to an object".into() });
+        };
+        for (key, val) in &given {
+            if !defaults.contains_key(key) {
+                return Err(ConfigError::Parse { field: Some(key.clone()), message: "unknown field".into() });
+            }
+            let mut probe = defaults.clone();
+            probe.insert(key.clone(), val.clone());
+            if let Err(e) = serde_json::from_value::<Self>(serde_json::Value::Object(probe)) {
+                return Err(ConfigError::Parse { field: Some(key.clone()), message: e.to_string() });
+            }
+        }
+        let config: Self = serde_json::from_value(serde_json::Value::Object(given))
+            .map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads and validates a JSON config file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        Self::from_json_str(&text)
+    }
+
+    /// Rejects values without physical meaning, naming the first offending field.
+    ///
+    /// Beyond signs and finiteness: the slot must be exactly the movement plus the service phase;
+    /// R_cov must exceed the altitude (otherwise nobody can ever be covered); every station must lie
+    /// in the area, and stations must be at least 2 R_cg apart so that charging zones are disjoint
+    /// (a UAV charges from exactly one station). The last rule bounds how many stations fit.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("area_side_m", self.area_side_m)?;
+        at_least_one("num_uavs", self.num_uavs)?;
+        at_least_one("num_users", self.num_users)?;
+        positive("uav_altitude_m", self.uav_altitude_m)?;
+        positive("coverage_radius_m", self.coverage_radius_m)?;
+        if self.coverage_radius_m <= self.uav_altitude_m {
+            return Err(invalid(
+                "coverage_radius_m",
+                format!("must exceed uav_altitude_m = {} (got {})", self.uav_altitude_m, self.coverage_radius_m),
+            ));
+        }
+        positive("max_speed_mps", self.max_speed_mps)?;
+        positive("charging_radius_m", self.charging_radius_m)?;
+        fraction("min_energy_fraction", self.min_energy_fraction)?;
+        positive("slot_duration_s", self.slot_duration_s)?;
+        positive("movement_duration_s", self.movement_duration_s)?;
+        positive("service_duration_s", self.service_duration_s)?;
+        let phases = self.movement_duration_s + self.service_duration_s;
+        if (phases - self.slot_duration_s).abs() > 1e-9 * self.slot_duration_s {
+            return Err(invalid(
+                "slot_duration_s",
+                format!("must equal movement_duration_s + service_duration_s = {phases}"),
+            ));
+        }
+        at_least_one("episode_slots", self.episode_slots)?;
+        non_negative("weight_fairness", self.weight_fairness)?;
+        non_negative("weight_efficiency", self.weight_efficiency)?;
+        finite("penalty_weight", self.penalty_weight)?;
+        if self.penalty_weight > 0.0 {
+            return Err(invalid("penalty_weight", "must be <= 0 (a penalty)"));
+        }
+        positive("blade_profile_power_w", self.blade_profile_power_w)?;
+        positive("induced_power_w", self.induced_power_w)?;
+        positive("rotor_tip_speed_mps", self.rotor_tip_speed_mps)?;
+        positive("hover_induced_velocity_mps", self.hover_induced_velocity_mps)?;
+        non_negative("fuselage_drag_ratio", self.fuselage_drag_ratio)?;
+        non_negative("air_density_kg_m3", self.air_density_kg_m3)?;
+        non_negative("rotor_solidity", self.rotor_solidity)?;
+        non_negative("rotor_disc_area_m2", self.rotor_disc_area_m2)?;
+        positive("los_a", self.los_a)?;
+        positive("los_b", self.los_b)?;
+        positive("path_loss_exponent_los", self.path_loss_exponent_los)?;
+        positive("path_loss_exponent_nlos", self.path_loss_exponent_nlos)?;
+        positive("carrier_frequency_hz", self.carrier_frequency_hz)?;
+        positive("transmit_power_w", self.transmit_power_w)?;
+        at_least_one("num_subchannels", self.num_subchannels)?;
+        positive("tx_antenna_gain", self.tx_antenna_gain)?;
+        positive("rx_antenna_gain", self.rx_antenna_gain)?;
+        finite("noise_psd_dbm_per_hz", self.noise_psd_dbm_per_hz)?;
+        positive("subchannel_bandwidth_hz", self.subchannel_bandwidth_hz)?;
+        finite("snr_gap_db", self.snr_gap_db)?;
+        positive("battery_capacity_j", self.battery_capacity_j)?;
+        non_negative("charging_power_at_altitude_w", self.charging_power_at_altitude_w)?;
+        at_least_one("image_cells", self.image_cells)?;
+        positive("image_user_sigma_m", self.image_user_sigma_m)?;
+        positive("throughput_ref_floor_bits", self.throughput_ref_floor_bits)?;
+        at_least_one("hotspot_count", self.hotspot_count)?;
+        positive("hotspot_sigma_m", self.hotspot_sigma_m)?;
+        fraction("hotspot_fraction", self.hotspot_fraction)?;
+        non_negative("hotspot_margin_m", self.hotspot_margin_m)?;
+        if 2.0 * self.hotspot_margin_m > self.area_side_m {
+            return Err(invalid(
+                "hotspot_margin_m",
+                format!("must be at most area_side_m / 2 = {}", self.area_side_m / 2.0),
+            ));
+        }
+        self.validate_stations()
+    }
+
+    fn validate_stations(&self) -> Result<(), ConfigError> {
+        if self.stations.is_empty() {
+            return Err(invalid("stations", "at least one station is required"));
+        }
+        for (i, s) in self.stations.iter().enumerate() {
+            let inside = s.iter().all(|c| c.is_finite() && (0.0..=self.area_side_m).contains(c));
+            if !inside {
+                return Err(invalid(
+                    format!("stations[{i}]"),
+                    format!("must lie in [0, area_side_m = {}]^2 (got {:?})", self.area_side_m, s),
+                ));
+            }
+        }
+        let min_gap = 2.0 * self.charging_radius_m;
+        for i in 0..self.stations.len() {
+            for j in i + 1..self.stations.len() {
+                let (a, b) = (self.stations[i], self.stations[j]);
+                let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+                if d < min_gap {
+                    return Err(invalid(
+                        format!("stations[{j}]"),
+                        format!(
+                            "is {d:.1} m from stations[{i}]; stations must be at least \
+                             2 * charging_radius_m = {min_gap} m apart, so no more than fit"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of charging stations M.
+    pub fn num_stations(&self) -> usize {
+        self.stations.len()
+    }
+
+    /// Minimum battery E_min of eq. (15), J.
+    pub fn min_energy_j(&self) -> f64 {
+        self.min_energy_fraction * self.battery_capacity_j
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_of(err: ConfigError) -> Option<String> {
+        match err {
+            ConfigError::Invalid { field, .. } => Some(field),
+            ConfigError::Parse { field, .. } => field,
+            ConfigError::Io { .. } => None,
+        }
+    }
+
+    #[test]
+    fn defaults_and_presets_are_valid() {
+        assert!(ScenarioConfig::default().validate().is_ok());
+        for p in Preset::ALL {
+            assert!(p.config().validate().is_ok(), "{}", p.name());
+        }
+        assert_eq!(Preset::K4N100.config(), ScenarioConfig::default());
+    }
+
+    #[test]
+    fn json_round_trip_and_partial_json() {
+        let c = ScenarioConfig::default();
+        let text = serde_json::to_string(&c).unwrap();
+        assert_eq!(ScenarioConfig::from_json_str(&text).unwrap(), c);
+        let partial = ScenarioConfig::from_json_str(r#"{"num_users": 150}"#).unwrap();
+        assert_eq!(partial, Preset::K4N150.config());
+    }
+
+    #[test]
+    fn each_invalid_json_field_is_named() {
+        let cases = [
+            (r#"{"num_users": -3}"#, "num_users"),
+            (r#"{"num_uavs": 0}"#, "num_uavs"),
+            (r#"{"area_side_m": -1.0}"#, "area_side_m"),
+            (r#"{"coverage_radius_m": 0.0}"#, "coverage_radius_m"),
+            (r#"{"coverage_radius_m": -5.0}"#, "coverage_radius_m"),
+            (r#"{"max_speed_mps": "fast"}"#, "max_speed_mps"),
+            (r#"{"no_such_field": 1}"#, "no_such_field"),
+            (r#"{"stations": [[100.0, 100.0], [120.0, 100.0]]}"#, "stations[1]"),
+            (r#"{"stations": [[1100.0, 100.0]]}"#, "stations[0]"),
+            (r#"{"stations": []}"#, "stations"),
+            (r#"{"movement_duration_s": 15.0}"#, "slot_duration_s"),
+            (r#"{"min_energy_fraction": 1.5}"#, "min_energy_fraction"),
+            (r#"{"penalty_weight": 0.3}"#, "penalty_weight"),
+        ];
+        for (json, field) in cases {
+            let err = ScenarioConfig::from_json_str(json).unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.contains(field), "{json}: message `{msg}` lacks `{field}`");
+            assert_eq!(field_of(err).as_deref(), Some(field), "{json}");
+        }
+    }
+
+    #[test]
+    fn too_many_stations_do_not_fit() {
+        // 2 R_cg = 160 m apart at least: a 7 x 7 grid with 150 m pitch cannot be placed.
+        let stations = (0..49).map(|i| [50.0 + 150.0 * (i % 7) as f64, 50.0 + 150.0 * (i / 7) as f64]).collect();
+        let c = ScenarioConfig { stations, ..ScenarioConfig::default() };
+        assert!(field_of(c.validate().unwrap_err()).unwrap().starts_with("stations["));
+    }
+
+    #[test]
+    fn nan_and_infinity_are_rejected_by_validate() {
+        let c = ScenarioConfig { uav_altitude_m: f64::NAN, ..ScenarioConfig::default() };
+        assert_eq!(field_of(c.validate().unwrap_err()).as_deref(), Some("uav_altitude_m"));
+        let c = ScenarioConfig { snr_gap_db: f64::INFINITY, ..ScenarioConfig::default() };
+        assert_eq!(field_of(c.validate().unwrap_err()).as_deref(), Some("snr_gap_db"));
+        let c = ScenarioConfig { stations: vec![[f64::NAN, 10.0]], ..ScenarioConfig::default() };
+        assert_eq!(field_of(c.validate().unwrap_err()).as_deref(), Some("stations[0]"));
+    }
+
+    #[test]
+    fn malformed_json_and_missing_file_are_errors() {
+        assert!(matches!(ScenarioConfig::from_json_str("{not json"), Err(ConfigError::Parse { field: None, .. })));
+        assert!(matches!(ScenarioConfig::from_json_str("[1, 2]"), Err(ConfigError::Parse { field: None, .. })));
+        assert!(matches!(ScenarioConfig::from_file("/nonexistent/dir/config.json"), Err(ConfigError::Io { .. })));
+    }
+}

@@ -1,0 +1,37 @@
+//! The multi-UAV coverage simulator of Section III of the paper, with the observations of Section
+//! IV-A and the Greedy baseline.
+//!
+//! Data flow of one slot ([`Env::step`]):
+//!
+//! ```text
+//! action (2K) --movement, eqs. 16-17--> positions --charging check--> C_k
+//!   --association, eqs. 5-7 (channel, eqs. 1-4)--> links, rates --> throughput Theta_j
+//!   --energy, eqs. 8-13--> batteries, grounding --> KPIs, eqs. 18-21 --> reward (r_E, r_F, r_p)
+//!   --> observation (image + graph)
+//! ```
+//!
+//! Modules, one per concept: [`config`] (every constant), [`scenario`] (seeded layout),
+//! [`channel`], [`association`], [`energy`] (propulsion and charging), [`kpi`] (efficiency, Jain,
+//! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random)
+//! and [`trace`] (episode records). Physics is f64 throughout; observations are f32. Everything
+//! random is drawn from ChaCha8 streams derived from the episode seed, so the same seed and actions
+//! give the same bits.
+
+pub mod association;
+pub mod channel;
+pub mod config;
+pub mod energy;
+pub mod kpi;
+pub mod observation;
+pub mod policy;
+pub mod scenario;
+pub mod sim;
+pub mod trace;
+
+#[cfg(test)]
+mod tests;
+
+pub use config::{ConfigError, Preset, ScenarioConfig};
+pub use observation::{Graph, Image, Observation};
+pub use policy::{Greedy, Policy, RandomPolicy};
+pub use sim::{Env, EnvError, StepInfo, StepResult};

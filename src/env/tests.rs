@@ -1,0 +1,205 @@
+//! Laws of the whole simulator, checked over random actions and seeds.
+
+use proptest::prelude::*;
+
+use super::config::ScenarioConfig;
+use super::energy::Propulsion;
+use super::policy::{Greedy, Policy, RandomPolicy};
+use super::sim::{Env, EnvError};
+use super::trace::record_episode;
+
+/// Action entries from ordinary to absurd magnitudes.
+fn entry() -> impl Strategy<Value = f64> {
+    prop_oneof![-1.5f64..1.5, -1e12f64..1e12, Just(1.0), Just(-1.0), Just(0.0)]
+}
+
+fn actions(k: usize, slots: usize) -> impl Strategy<Value = Vec<Vec<f64>>> {
+    prop::collection::vec(prop::collection::vec(entry(), 2 * k), slots)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn movement_respects_speed_and_area(seed in any::<u64>(), acts in actions(4, 30)) {
+        let mut env = Env::new(ScenarioConfig::default()).unwrap();
+        env.reset(seed);
+        for a in &acts {
+            let before = env.uav_positions().to_vec();
+            let r = env.step(a).unwrap();
+            for (k, (q, p)) in env.uav_positions().iter().zip(&before).enumerate() {
+                prop_assert!((0.0..=1000.0).contains(&q[0]) && (0.0..=1000.0).contains(&q[1]));
+                let moved = (q[0] - p[0]).hypot(q[1] - p[1]);
+                prop_assert!(moved <= 20.0 * 10.0 + 1e-9, "UAV {} moved {} m", k, moved);
+                prop_assert!(r.info.speeds_mps[k] <= 20.0 + 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn battery_follows_eqs_9_to_13(seed in any::<u64>(), acts in actions(4, 40)) {
+        let config = ScenarioConfig { battery_capacity_j: 20e3, ..ScenarioConfig::default() };
+        let propulsion = Propulsion::new(&config);
+        let mut env = Env::new(config).unwrap();
+        env.reset(seed);
+        for a in &acts {
+            let before = env.energies_j().to_vec();
+            let was_grounded = env.grounded().to_vec();
+            let r = env.step(a).unwrap();
+            let mut spent = 0.0;
+            for k in 0..4 {
+                let e = env.energies_j()[k];
+                prop_assert!((0.0..=20e3).contains(&e));
+                let q = env.uav_positions()[k];
+                let near = env.config().stations.iter().any(|s| (s[0] - q[0]).hypot(s[1] - q[1]) <= 80.0);
+                if env.charging()[k] {
+                    prop_assert!(near, "UAV {} charges out of range", k);
+                }
+                if was_grounded[k] {
+                    prop_assert_eq!(e, 0.0);
+                    prop_assert_eq!(r.info.speeds_mps[k], 0.0);
+                    continue;
+                }
+                let used = propulsion.slot_energy_j(r.info.speeds_mps[k], 10.0, 10.0);
+                spent += used;
+                if !near && before[k] - used > 0.0 {
+                    prop_assert!((before[k] - e - used).abs() < 1e-6, "UAV {}: {} J spent, eq. (11) says {}", k, before[k] - e, used);
+                }
+                if near && before[k] - used > 0.0 {
+                    prop_assert!(e > before[k] - used || e == 20e3);
+                }
+            }
+            prop_assert!((r.info.slot_energy_j - spent).abs() < 1e-6);
+            for l in &r.info.links {
+                prop_assert!(!env.charging()[l.uav] && !was_grounded[l.uav]);
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_and_actions_give_identical_traces(seed in any::<u64>(), acts in actions(3, 10)) {
+        let config = ScenarioConfig { num_uavs: 3, ..ScenarioConfig::default() };
+        let run = |config: ScenarioConfig| {
+            let mut env = Env::new(config).unwrap();
+            let first = env.reset(seed);
+            let steps: Vec<_> = acts.iter().map(|a| env.step(a).unwrap()).collect();
+            (first, steps)
+        };
+        prop_assert_eq!(run(config.clone()), run(config));
+    }
+
+    #[test]
+    fn reward_is_the_weighted_sum_of_its_parts(seed in any::<u64>(), acts in actions(4, 10)) {
+        let mut env = Env::new(ScenarioConfig::default()).unwrap();
+        env.reset(seed);
+        for a in &acts {
+            let r = env.step(a).unwrap();
+            let want = 0.5 * r.parts.efficiency + 0.5 * r.parts.fairness - 0.1 * r.parts.penalty;
+            prop_assert!((r.reward - want).abs() < 1e-12);
+            prop_assert_eq!(r.parts.penalty, r.info.violations.total() as f64);
+            prop_assert!(r.parts.efficiency >= 0.0 && r.parts.efficiency <= 1.0 + 1e-9);
+            prop_assert_eq!(r.parts.fairness, r.info.kpis.fairness);
+        }
+    }
+}
+
+#[test]
+fn greedy_traces_are_reproducible_and_seed_dependent() {
+    let c = ScenarioConfig::default();
+    let a = record_episode(c.clone(), &mut Greedy::new(), 11, 60).unwrap();
+    let b = record_episode(c.clone(), &mut Greedy::new(), 11, 60).unwrap();
+    assert_eq!(a, b);
+    let other = record_episode(c, &mut Greedy::new(), 12, 60).unwrap();
+    assert_ne!(a.header.users, other.header.users);
+    assert_ne!(a.slots, other.slots);
+}
+
+#[test]
+fn bad_actions_are_errors_and_change_nothing() {
+    let mut env = Env::new(ScenarioConfig::default()).unwrap();
+    env.reset(1);
+    let before = (env.uav_positions().to_vec(), env.slot());
+    assert!(matches!(env.step(&[0.0f64; 7]), Err(EnvError::ActionLength { expected: 8, got: 7 })));
+    let mut a = [0.5f32; 8];
+    a[3] = f32::NAN;
+    assert!(matches!(env.step(&a), Err(EnvError::NonFiniteAction { index: 3, .. })));
+    a[3] = f32::INFINITY;
+    assert!(matches!(env.step(&a), Err(EnvError::NonFiniteAction { index: 3, .. })));
+    assert_eq!((env.uav_positions().to_vec(), env.slot()), before);
+    assert!(env.step(&[0.5f32; 8]).is_ok());
+}
+
+#[test]
+fn episode_ends_at_t_max() {
+    let c = ScenarioConfig { episode_slots: 5, ..ScenarioConfig::default() };
+    let mut env = Env::new(c).unwrap();
+    env.reset(2);
+    let mut policy = RandomPolicy::new(2);
+    policy.reset(&env);
+    for t in 0..5 {
+        let obs = env.observation();
+        let r = env.step(&policy.act(&env, &obs)).unwrap();
+        assert_eq!(r.done, t == 4);
+        assert_eq!(r.info.slot, t);
+    }
+    assert!(matches!(env.step(&[0.0; 8]), Err(EnvError::EpisodeDone)));
+    env.reset(2);
+    assert!(env.step(&[0.0; 8]).is_ok());
+}
+
+#[test]
+fn a_uav_with_no_energy_is_grounded_for_good() {
+    // A battery of 4 kJ lasts one slot of hovering plus a little (3.37 kJ per hover slot).
+    let c = ScenarioConfig { battery_capacity_j: 4e3, ..ScenarioConfig::default() };
+    let mut env = Env::new(c).unwrap();
+    env.reset(4);
+    let far: Vec<bool> = env
+        .uav_positions()
+        .iter()
+        .map(|q| env.config().stations.iter().all(|s| (s[0] - q[0]).hypot(s[1] - q[1]) > 80.0))
+        .collect();
+    assert!(far.iter().any(|&f| f), "seed 4 should start some UAV away from the stations");
+    env.step(&[0.0; 8]).unwrap();
+    let r = env.step(&[0.0; 8]).unwrap();
+    for (k, _) in far.iter().enumerate().filter(|(_, &f)| f) {
+        assert!(env.grounded()[k]);
+        assert_eq!(env.energies_j()[k], 0.0);
+    }
+    let grounded = env.grounded().to_vec();
+    let parked = env.uav_positions().to_vec();
+    let later = env.step(&[1.0; 8]).unwrap();
+    for k in 0..4 {
+        if grounded[k] {
+            assert_eq!(env.uav_positions()[k], parked[k]);
+            assert!(later.info.links.iter().all(|l| l.uav != k));
+        }
+    }
+    assert_eq!(later.info.violations.grounded, grounded.iter().filter(|&&g| g).count());
+    assert!(r.parts.penalty >= later.info.violations.grounded as f64);
+}
+
+#[test]
+fn charging_above_a_station_refills_and_serves_nobody() {
+    let mut env = Env::new(ScenarioConfig::default()).unwrap();
+    env.reset(6);
+    // Fly every UAV to station 0 and keep it there.
+    for _ in 0..10 {
+        let a: Vec<f64> = env
+            .uav_positions()
+            .iter()
+            .flat_map(|q| {
+                let (dx, dy) = ((250.0 - q[0]) / 10.0, (250.0 - q[1]) / 10.0);
+                let s = (dx.hypot(dy) / 20.0).max(1.0);
+                [dx / s / 20.0, dy / s / 20.0]
+            })
+            .collect();
+        let r = env.step(&a).unwrap();
+        for k in 0..4 {
+            if env.charging()[k] {
+                assert!(r.info.links.iter().all(|l| l.uav != k));
+            }
+        }
+    }
+    assert!(env.charging().iter().all(|&c| c));
+    assert!(env.energies_j().iter().all(|&e| e == 500e3));
+}
