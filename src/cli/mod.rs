@@ -3,6 +3,9 @@
 
 use clap::{Parser, Subcommand};
 
+mod svg;
+pub mod trace;
+
 /// Errors surfaced to the user of the command-line program.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
@@ -13,6 +16,29 @@ pub enum CliError {
         path: String,
         /// The underlying error.
         source: std::io::Error,
+    },
+    /// A scenario config was unreadable or invalid.
+    #[error(transparent)]
+    Config(#[from] crate::env::ConfigError),
+    /// The simulator rejected a request.
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// `--policy` named no known policy.
+    #[error("unknown policy `{0}` (expected `greedy` or `random`)")]
+    UnknownPolicy(String),
+    /// `trace` was given neither `--out` nor `--svg`.
+    #[error("nothing to write: give --out FILE and/or --svg FILE")]
+    NoOutput,
+    /// A record could not be serialised.
+    #[error("cannot serialise a trace record: {0}")]
+    Json(serde_json::Error),
+    /// An SVG picture could not be drawn.
+    #[error("{path}: cannot draw SVG: {message}")]
+    Svg {
+        /// The SVG file.
+        path: String,
+        /// The drawing backend's message.
+        message: String,
     },
 }
 
@@ -30,6 +56,8 @@ pub struct Cli {
 pub enum Command {
     /// Print the crate version and the paper it reproduces.
     Info,
+    /// Run one episode with a rule-based policy; write it as JSON lines and/or an SVG picture.
+    Trace(trace::TraceArgs),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
@@ -44,5 +72,6 @@ pub fn run() -> Result<(), CliError> {
             );
             Ok(())
         }
+        Command::Trace(args) => trace::run(&args),
     }
 }

@@ -59,11 +59,14 @@ pub const GREEDY_RESUME_FRACTION: f64 = 0.9;
 /// - **Charging mode** is entered when the battery falls below 30 % of E_max and left once it has
 ///   reached 90 %. In it the UAV flies straight to the nearest station (horizontal distance; ties to
 ///   the lowest index) and hovers exactly above it, where eq. (12) delivers the most power.
-/// - Otherwise (**serving mode**), *nearby* users are those within horizontal distance 2 R_cov of
-///   the UAV. The *cluster* of a nearby user u is the set of nearby users within the coverage
+/// - Otherwise (**serving mode**), *nearby* users are those within horizontal distance R_cov of
+///   the UAV (about the users it can reach from where it is). The *cluster* of a nearby user u is the set of nearby users within the coverage
 ///   footprint r = sqrt(R_cov^2 - h^2) of u, i.e. the users a UAV hovering above u could reach. The
 ///   largest cluster (unweighted count; ties to the lowest user index u) is chosen and the UAV flies
-///   toward its centroid. With no nearby user it hovers.
+///   toward its centroid. With no nearby user it hovers. Repeated every slot, this climbs to a
+///   local peak of user density (like mean shift); UAVs that start apart may meet at the same peak,
+///   and a peak within R_cg of a station makes the UAV charge (and so not serve) while it hovers
+///   there: that is the environment's rule, not the policy's choice.
 /// - "Fly toward p" is the velocity (p - q) / dt_m, norm-clipped to V_max, divided by V_max: full
 ///   speed when far, arriving exactly when p is within one move.
 #[derive(Debug, Clone, Default)]
@@ -80,7 +83,7 @@ impl Greedy {
     /// The centroid of the largest nearby user cluster of a UAV at `q`, if any user is nearby.
     pub fn cluster_target(env: &Env, q: [f64; 2]) -> Option<[f64; 2]> {
         let c = env.config();
-        let nearby_sq = (2.0 * c.coverage_radius_m).powi(2);
+        let nearby_sq = c.coverage_radius_m.powi(2);
         let footprint_sq = c.coverage_radius_m.powi(2) - c.uav_altitude_m.powi(2);
         let dist_sq = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
         let nearby: Vec<[f64; 2]> =

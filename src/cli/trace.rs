@@ -1,0 +1,95 @@
+//! `mmdegat trace`: run one episode with a rule-based policy and write it as JSON lines (first
+//! line the scenario, then one line per slot) and/or draw it as an SVG picture.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::env::policy::{Greedy, Policy, RandomPolicy};
+use crate::env::trace::{record_episode, Trace};
+use crate::env::ScenarioConfig;
+
+use super::svg::draw_trace;
+use super::CliError;
+
+/// Arguments of `mmdegat trace`.
+#[derive(Debug, clap::Args)]
+pub struct TraceArgs {
+    /// The policy: `greedy` or `random` (the random policy draws from its own stream of the seed).
+    #[arg(long, default_value = "greedy")]
+    pub policy: String,
+    /// The episode seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// A JSON scenario config (missing fields take the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Number of slots to simulate (default and maximum: the config's episode length).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Where to write the JSON-lines trace.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Where to draw the episode as SVG.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+}
+
+/// Builds the policy named `name` for episode `seed`.
+fn make_policy(name: &str, seed: u64) -> Result<Box<dyn Policy>, CliError> {
+    match name {
+        "greedy" => Ok(Box::new(Greedy::new())),
+        "random" => Ok(Box::new(RandomPolicy::new(seed))),
+        other => Err(CliError::UnknownPolicy(other.to_owned())),
+    }
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
+    move |source| CliError::Io { path: path.display().to_string(), source }
+}
+
+/// Writes `trace` to `path`: the header, then one line per slot.
+fn write_jsonl(trace: &Trace, path: &Path) -> Result<(), CliError> {
+    let file = File::create(path).map_err(io_error(path))?;
+    let mut w = BufWriter::new(file);
+    serde_json::to_writer(&mut w, &trace.header).map_err(CliError::Json)?;
+    writeln!(w).map_err(io_error(path))?;
+    for slot in &trace.slots {
+        serde_json::to_writer(&mut w, slot).map_err(CliError::Json)?;
+        writeln!(w).map_err(io_error(path))?;
+    }
+    w.flush().map_err(io_error(path))
+}
+
+/// Runs `mmdegat trace`.
+pub fn run(args: &TraceArgs) -> Result<(), CliError> {
+    if args.out.is_none() && args.svg.is_none() {
+        return Err(CliError::NoOutput);
+    }
+    let mut policy = make_policy(&args.policy, args.seed)?;
+    let config = match &args.config {
+        Some(path) => ScenarioConfig::from_file(path)?,
+        None => ScenarioConfig::default(),
+    };
+    let steps = args.steps.unwrap_or(config.episode_slots);
+    let trace = record_episode(config, policy.as_mut(), args.seed, steps)?;
+    if let Some(path) = &args.out {
+        write_jsonl(&trace, path)?;
+    }
+    if let Some(path) = &args.svg {
+        draw_trace(&trace, path)?;
+    }
+    if let Some(last) = trace.slots.last() {
+        println!(
+            "{} seed {}: {} slots, fairness {:.4}, efficiency {:.1} bit/J (norm {:.4}), composite {:.4}",
+            trace.header.policy,
+            trace.header.seed,
+            trace.slots.len(),
+            last.kpis.fairness,
+            last.kpis.efficiency_bit_per_j,
+            last.kpis.efficiency_norm,
+            last.kpis.composite
+        );
+    }
+    Ok(())
+}

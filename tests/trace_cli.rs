@@ -1,0 +1,78 @@
+//! The `trace` subcommand end to end: good runs write parseable files, bad input is a one-line
+//! error with a non-zero exit code.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mmdegat-trace-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn greedy_trace_writes_header_and_one_line_per_slot() {
+    let (out, svg) = (scratch("g.jsonl"), scratch("g.svg"));
+    let status = bin()
+        .args(["trace", "--policy", "greedy", "--seed", "5", "--steps", "20", "--out"])
+        .arg(&out)
+        .arg("--svg")
+        .arg(&svg)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 21);
+    assert_eq!(lines[0]["users"].as_array().unwrap().len(), 100);
+    assert_eq!(lines[0]["stations"].as_array().unwrap().len(), 4);
+    for (t, line) in lines[1..].iter().enumerate() {
+        assert_eq!(line["slot"].as_u64(), Some(t as u64));
+        for key in [
+            "uav_positions",
+            "speeds_mps",
+            "energies_j",
+            "charging",
+            "grounded",
+            "links",
+            "throughput_bits",
+            "slot_bits",
+            "slot_energy_j",
+            "reward",
+            "reward_parts",
+            "kpis",
+        ] {
+            assert!(line.get(key).is_some(), "slot {t} lacks {key}");
+        }
+    }
+    assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+}
+
+fn fails_with_one_line(args: &[&str]) {
+    let out = bin().args(args).output().unwrap();
+    assert!(!out.status.success(), "{args:?} succeeded");
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    assert!(err.starts_with("error: "), "{args:?}: {err}");
+}
+
+#[test]
+fn bad_input_is_a_one_line_error() {
+    let out = scratch("bad.jsonl");
+    let out = out.to_str().unwrap();
+    let bad_field = scratch("bad_field.json");
+    std::fs::write(&bad_field, r#"{"coverage_radius_m": -1}"#).unwrap();
+    let malformed = scratch("malformed.json");
+    std::fs::write(&malformed, "{not json").unwrap();
+    fails_with_one_line(&["trace", "--policy", "nope", "--out", out]);
+    fails_with_one_line(&["trace", "--config", "/nonexistent/c.json", "--out", out]);
+    fails_with_one_line(&["trace", "--config", bad_field.to_str().unwrap(), "--out", out]);
+    fails_with_one_line(&["trace", "--config", malformed.to_str().unwrap(), "--out", out]);
+    fails_with_one_line(&["trace", "--out", "/nonexistent/dir/t.jsonl"]);
+    fails_with_one_line(&["trace", "--svg", "/nonexistent/dir/t.svg"]);
+    fails_with_one_line(&["trace"]);
+}
