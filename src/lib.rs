@@ -12,7 +12,7 @@
 //!
 //! - [`autodiff`]: a small reverse-mode automatic differentiation engine over `ndarray`, generic over
 //!   `f32`/`f64`, with every operation's gradient checked against finite differences.
-//! - [`env`]: the multi-UAV coverage simulator (physics, KPIs, reward, image and graph
+//! - [`env`](mod@env): the multi-UAV coverage simulator (physics, KPIs, reward, image and graph
 //!   observations) and the Greedy and random policies.
 //! - [`cli`]: the command-line program's subcommands (the `mmdegat` binary is a thin wrapper).
 
