@@ -44,8 +44,7 @@ fn bench_association(c: &mut Criterion) {
     for preset in [Preset::K4N100, Preset::K4N150] {
         let env = warmed_env(preset);
         let cfg = env.config();
-        let mut associator =
-            Associator::new(cfg.uav_altitude_m, cfg.coverage_radius_m, cfg.num_subchannels);
+        let mut associator = Associator::new(cfg.uav_altitude_m, cfg.coverage_radius_m, cfg.num_subchannels);
         let active = vec![true; cfg.num_uavs];
         let mut links: Vec<Link> = Vec::new();
         c.bench_function(&format!("association_{}", preset.name()), |b| {

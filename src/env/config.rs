@@ -38,6 +38,9 @@ pub enum ConfigError {
     },
 }
 
+/// Largest accepted image side, cells: bounds the observation's memory (2 x 1024^2 floats).
+pub const MAX_IMAGE_CELLS: usize = 1024;
+
 /// All constants of one scenario. Field names carry their unit; each doc comment names its source.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -378,6 +381,12 @@ impl ScenarioConfig {
         positive("battery_capacity_j", self.battery_capacity_j)?;
         non_negative("charging_power_at_altitude_w", self.charging_power_at_altitude_w)?;
         at_least_one("image_cells", self.image_cells)?;
+        if self.image_cells > MAX_IMAGE_CELLS {
+            return Err(invalid(
+                "image_cells",
+                format!("must be at most {MAX_IMAGE_CELLS} (got {})", self.image_cells),
+            ));
+        }
         positive("image_user_sigma_m", self.image_user_sigma_m)?;
         positive("throughput_ref_floor_bits", self.throughput_ref_floor_bits)?;
         at_least_one("hotspot_count", self.hotspot_count)?;
@@ -482,6 +491,7 @@ mod tests {
             (r#"{"movement_duration_s": 15.0}"#, "slot_duration_s"),
             (r#"{"min_energy_fraction": 1.5}"#, "min_energy_fraction"),
             (r#"{"penalty_weight": 0.3}"#, "penalty_weight"),
+            (r#"{"image_cells": 100000}"#, "image_cells"),
         ];
         for (json, field) in cases {
             let err = ScenarioConfig::from_json_str(json).unwrap_err();

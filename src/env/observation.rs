@@ -10,7 +10,7 @@
 //!   priority w_j = 1 - Theta_j / max_i Theta_i (all 1 before anyone is served). Each Gaussian is cut
 //!   off beyond 3 sigma along each axis (a square window); it is separable, so each user's per-axis
 //!   weights are computed once per episode (users are static) and a step only multiplies them in.
-//! - Channel 1, entity map: stations 0.5 and UAVs 1.0, each split bilinearly over the 4 nearest cell
+//! - Channel 1, entity map: stations 0.5 and UAVs 1.0 (grounded ones included), each split bilinearly over the 4 nearest cell
 //!   centres (clamped at the border, so the mass is preserved). No-fly zones (-1) do not exist in the
 //!   paper's scenarios. The station layer is static and precomputed.
 //!
@@ -158,7 +158,8 @@ impl ObservationBuilder {
         let cell_m = side_m / cells as f64;
         let sigma = config.image_user_sigma_m;
         let cutoff = 3.0 * sigma;
-        let window = (2.0 * cutoff / cell_m).ceil() as usize + 2;
+        // A 3-sigma window never spans more than the grid, however wide sigma is.
+        let window = ((2.0 * cutoff / cell_m).ceil() as usize + 2).min(cells);
         let mut stamp_span = Vec::with_capacity(users.len());
         let mut stamp_weights = Vec::with_capacity(users.len() * 2 * window);
         for p in users {
