@@ -72,7 +72,8 @@ pub struct StepInfo {
     pub links: Vec<Link>,
     /// Bits delivered in the slot (sum of R dt_s over links).
     pub slot_bits: f64,
-    /// Propulsion energy spent in the slot by all UAVs (eq. 11 summed), J.
+    /// Propulsion energy spent in the slot, J: eq. (11) summed over the UAVs not grounded at the
+    /// slot's start (in full, also for a UAV whose battery runs out during the slot).
     pub slot_energy_j: f64,
     /// Constraint violations of the slot.
     pub violations: Violations,
@@ -211,7 +212,9 @@ impl Env {
     }
 
     /// Advances one slot with `action`: 2 K numbers (x then y velocity per UAV, in [-1, 1] after
-    /// clipping), f32 or f64. Errors leave the environment untouched.
+    /// clipping), f32 or f64. Implements eqs. (1)-(13) and (16)-(21) in the order of the module
+    /// docs. Errors (wrong length, NaN or infinite entries, episode over) leave the environment
+    /// untouched.
     pub fn step<A: Copy + Into<f64>>(&mut self, action: &[A]) -> Result<StepResult, EnvError> {
         if self.slot >= self.config.episode_slots {
             return Err(EnvError::EpisodeDone);
