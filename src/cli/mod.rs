@@ -2,6 +2,8 @@
 //! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
 
 mod gradcheck;
+mod svg;
+pub mod trace;
 
 use clap::{Parser, Subcommand};
 
@@ -18,6 +20,29 @@ pub enum CliError {
         path: String,
         /// The underlying error.
         source: std::io::Error,
+    },
+    /// A scenario config was unreadable or invalid.
+    #[error(transparent)]
+    Config(#[from] crate::env::ConfigError),
+    /// The simulator rejected a request.
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// `--policy` named no known policy.
+    #[error("unknown policy `{0}` (expected `greedy` or `random`)")]
+    UnknownPolicy(String),
+    /// `trace` was given neither `--out` nor `--svg`.
+    #[error("nothing to write: give --out FILE and/or --svg FILE")]
+    NoOutput,
+    /// A record could not be serialised.
+    #[error("cannot serialise a trace record: {0}")]
+    Json(serde_json::Error),
+    /// An SVG picture could not be drawn.
+    #[error("{path}: cannot draw SVG: {message}")]
+    Svg {
+        /// The SVG file.
+        path: String,
+        /// The drawing backend's message.
+        message: String,
     },
 }
 
@@ -37,6 +62,8 @@ pub enum Command {
     Info,
     /// Check every autodiff op's gradient against central finite differences (f64).
     Gradcheck(gradcheck::Args),
+    /// Run one episode with a rule-based policy; write it as JSON lines and/or an SVG picture.
+    Trace(trace::TraceArgs),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
@@ -52,5 +79,6 @@ pub fn run() -> Result<(), CliError> {
             );
             Ok(())
         }
+        Command::Trace(args) => trace::run(&args),
     }
 }
