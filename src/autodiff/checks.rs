@@ -108,8 +108,15 @@ fn check(name: impl Into<String>, op: &'static str, inputs: Vec<Tensor<f64>>, f:
 
 /// Binary-op checks over broadcasting shape pairs.
 fn binary_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
-    let pairs: &[(&[usize], &[usize])] =
-        &[(&[3, 4], &[3, 4]), (&[3, 1, 4], &[5, 1]), (&[2, 3], &[3]), (&[4, 1], &[1, 5]), (&[], &[2, 2])];
+    let pairs: &[(&[usize], &[usize])] = &[
+        (&[3, 4], &[3, 4]),
+        (&[3, 1, 4], &[5, 1]),
+        (&[2, 3], &[3]),
+        (&[4, 1], &[1, 5]),
+        (&[], &[2, 2]),
+        (&[3, 4, 2], &[3, 4, 1]),
+        (&[3, 1], &[3, 4]),
+    ];
     for &(sa, sb) in pairs {
         let tag = format!("{sa:?}.{sb:?}");
         out.push(check(

@@ -31,6 +31,7 @@ pub mod checks;
 pub mod error;
 pub mod gemm;
 pub mod gradcheck;
+pub mod kernels;
 pub mod ops;
 pub mod scalar;
 pub mod tape;

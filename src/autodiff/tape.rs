@@ -23,6 +23,7 @@ use std::sync::Arc;
 use ndarray::{ArrayD, IxDyn};
 
 use super::error::{AutodiffError, Result};
+use super::kernels;
 use super::ops;
 use super::scalar::Real;
 
@@ -418,7 +419,10 @@ impl<T: Real> Grads<'_, T> {
         debug_assert_eq!(g.shape(), self.nodes[v.0].value.shape(), "gradient shape of node {}", v.0);
         match &mut self.grads[v.0] {
             Some(acc) => {
-                *acc += &g;
+                match (acc.as_slice_mut(), g.as_slice()) {
+                    (Some(a), Some(b)) => kernels::add_assign(a, b),
+                    _ => *acc += &g,
+                }
                 self.pool.recycle(g);
             }
             slot @ None => *slot = Some(row_major(g)),

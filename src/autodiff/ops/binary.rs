@@ -8,6 +8,7 @@
 use ndarray::{Axis, IxDyn, Zip};
 
 use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_stretch, map3};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -39,54 +40,81 @@ impl BinaryKind {
             BinaryKind::Maximum => "maximum",
         }
     }
+}
 
-    #[inline]
-    fn f<T: Real>(self, a: T, b: T) -> T {
-        match self {
-            BinaryKind::Add => a + b,
-            BinaryKind::Sub => a - b,
-            BinaryKind::Mul => a * b,
-            BinaryKind::Div => a / b,
-            BinaryKind::Minimum => {
-                if a <= b {
-                    a
-                } else {
-                    b
-                }
-            }
-            BinaryKind::Maximum => {
-                if a >= b {
-                    a
-                } else {
-                    b
-                }
-            }
+/// How an operand's elements map onto the (row-major) output's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pattern {
+    /// Same shape as the output: element `i` is output `i`.
+    Full,
+    /// Broadcast over leading axes (e.g. a bias `[D]` against `[N, D]`): element `i % len`.
+    Cycle,
+    /// Broadcast over trailing axes (e.g. `[E, H, 1]` against `[E, H, dh]`): element `i / inner`.
+    Stretch(usize),
+    /// Anything else: handled by ndarray's general broadcasting.
+    Other,
+}
+
+fn pattern(shape: &[usize], out: &[usize]) -> Pattern {
+    let (n, total): (usize, usize) = (shape.iter().product(), out.iter().product());
+    if n == total {
+        return Pattern::Full;
+    }
+    let mut padded = vec![1; out.len() - shape.len()];
+    padded.extend_from_slice(shape);
+    // Leading ones, then exactly the output's trailing axes.
+    let lead = padded.iter().take_while(|&&d| d == 1).count();
+    if n > 0 && padded[lead..] == out[lead..] {
+        return Pattern::Cycle;
+    }
+    // Exactly the output's leading axes, then trailing ones.
+    let trail = padded.iter().rev().take_while(|&&d| d == 1).count();
+    let k = padded.len() - trail;
+    if padded[..k] == out[..k] {
+        return Pattern::Stretch(out[k..].iter().product());
+    }
+    Pattern::Other
+}
+
+/// `y = f(a, b)` with broadcasting, on the fastest loop the operands' patterns allow.
+fn forward_kernel<T: Real>(a: &Tensor<T>, b: &Tensor<T>, y: &mut Tensor<T>, f: impl Fn(T, T) -> T + Sync) {
+    let out = y.shape().to_vec();
+    let (pa, pb) = (pattern(a.shape(), &out), pattern(b.shape(), &out));
+    let (sa, sb) = (a.as_slice().expect("row-major"), b.as_slice().expect("row-major"));
+    let ys = y.as_slice_mut().expect("row-major");
+    match (pa, pb) {
+        (Pattern::Full, Pattern::Full) => map2(sa, sb, ys, f),
+        (Pattern::Full, Pattern::Cycle) => map2_cycle(sa, sb, ys, f),
+        (Pattern::Cycle, Pattern::Full) => map2_cycle(sb, sa, ys, |q, p| f(p, q)),
+        (Pattern::Full, Pattern::Stretch(inner)) => map2_stretch(sa, sb, inner, ys, f),
+        (Pattern::Stretch(inner), Pattern::Full) => map2_stretch(sb, sa, inner, ys, |q, p| f(p, q)),
+        _ => {
+            let av = a.broadcast(IxDyn(&out)).expect("broadcast checked in forward");
+            let bv = b.broadcast(IxDyn(&out)).expect("broadcast checked in forward");
+            Zip::from(y).and(&av).and(&bv).for_each(|o, &x, &z| *o = f(x, z));
         }
     }
+}
 
-    /// `(dy/da, dy/db)` at `(a, b)`.
-    #[inline]
-    fn df<T: Real>(self, a: T, b: T) -> (T, T) {
-        let (zero, one) = (T::zero(), T::one());
-        match self {
-            BinaryKind::Add => (one, one),
-            BinaryKind::Sub => (one, -one),
-            BinaryKind::Mul => (b, a),
-            BinaryKind::Div => (one / b, -a / (b * b)),
-            BinaryKind::Minimum => {
-                if a <= b {
-                    (one, zero)
-                } else {
-                    (zero, one)
-                }
-            }
-            BinaryKind::Maximum => {
-                if a >= b {
-                    (one, zero)
-                } else {
-                    (zero, one)
-                }
-            }
+/// An operand's values at every output position, as one flat buffer (a copy unless `Full`).
+fn expanded<'v, T: Real>(v: &'v Tensor<T>, out: &[usize], buf: &'v mut Vec<T>) -> &'v [T] {
+    let vs = v.as_slice().expect("row-major");
+    match pattern(v.shape(), out) {
+        Pattern::Full => vs,
+        Pattern::Cycle => {
+            buf.resize(out.iter().product(), T::zero());
+            buf.chunks_exact_mut(vs.len()).for_each(|c| c.copy_from_slice(vs));
+            buf
+        }
+        Pattern::Stretch(inner) => {
+            buf.resize(out.iter().product(), T::zero());
+            buf.chunks_exact_mut(inner).zip(vs).for_each(|(c, &x)| c.fill(x));
+            buf
+        }
+        Pattern::Other => {
+            buf.clear();
+            buf.extend(v.broadcast(IxDyn(out)).expect("broadcast checked in forward").iter().copied());
+            buf
         }
     }
 }
@@ -121,45 +149,81 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
     if g.shape() == shape {
         return g;
     }
-    let mut r = g;
-    while r.ndim() > shape.len() {
-        r = r.sum_axis(Axis(0));
-    }
-    for (i, &s) in shape.iter().enumerate() {
-        if s == 1 && r.shape()[i] != 1 {
-            r = r.sum_axis(Axis(i)).insert_axis(Axis(i));
+    let n: usize = shape.iter().product();
+    let gs = g.as_slice().expect("row-major");
+    match pattern(shape, g.shape()) {
+        Pattern::Cycle => {
+            // Sum the repetitions in order: row after row.
+            let mut out = vec![T::zero(); n];
+            for row in gs.chunks_exact(n) {
+                out.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
+            }
+            Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
+        }
+        Pattern::Stretch(inner) => {
+            let out: Vec<T> = gs.chunks_exact(inner).map(|c| c.iter().copied().sum()).collect();
+            Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
+        }
+        Pattern::Full | Pattern::Other => {
+            let mut r = g;
+            while r.ndim() > shape.len() {
+                r = r.sum_axis(Axis(0));
+            }
+            for (i, &s) in shape.iter().enumerate() {
+                if s == 1 && r.shape()[i] != 1 {
+                    r = r.sum_axis(Axis(i)).insert_axis(Axis(i));
+                }
+            }
+            r.as_standard_layout().into_owned()
         }
     }
-    r
 }
 
 pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: BinaryKind, g: &Tensor<T>) {
-    let shape = g.shape().to_vec();
-    let mut da = if acc.wants(a) { Some(acc.zeros(&shape)) } else { None };
-    let mut db = if acc.wants(b) { Some(acc.zeros(&shape)) } else { None };
-    let (av, bv) = (acc.value(a), acc.value(b));
-    let (sa, sb) = (av.shape().to_vec(), bv.shape().to_vec());
-    let ab = av.broadcast(IxDyn(&shape)).expect("broadcast checked in forward");
-    let bb = bv.broadcast(IxDyn(&shape)).expect("broadcast checked in forward");
-    match (&mut da, &mut db) {
-        (Some(da), Some(db)) => Zip::from(da).and(&mut *db).and(&ab).and(&bb).and(g).for_each(|da, db, &x, &y, &gv| {
-            let (fa, fb) = kind.df(x, y);
-            *da = gv * fa;
-            *db = gv * fb;
-        }),
-        (Some(da), None) => Zip::from(da).and(&ab).and(&bb).and(g).for_each(|da, &x, &y, &gv| {
-            *da = gv * kind.df(x, y).0;
-        }),
-        (None, Some(db)) => Zip::from(db).and(&ab).and(&bb).and(g).for_each(|db, &x, &y, &gv| {
-            *db = gv * kind.df(x, y).1;
-        }),
-        (None, None) => {}
-    }
-    if let Some(da) = da {
-        acc.add(a, reduce_to_shape(da, &sa));
-    }
-    if let Some(db) = db {
-        acc.add(b, reduce_to_shape(db, &sb));
+    let out = g.shape().to_vec();
+    let gs = g.as_slice().expect("row-major");
+    let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
+    let (zero, one) = (T::zero(), T::one());
+    // d(a op b)/da as a function of (a, b, g), and likewise for b.
+    let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], f: &dyn Fn(&[T], &[T], &mut [T])| {
+        if acc.wants(v) {
+            let mut d = acc.zeros(&out);
+            let (mut ba, mut bb) = (Vec::new(), Vec::new());
+            let ea = expanded(acc.value(a), &out, &mut ba);
+            let eb = expanded(acc.value(b), &out, &mut bb);
+            f(ea, eb, d.as_slice_mut().expect("row-major"));
+            let d = reduce_to_shape(d, shape);
+            acc.add(v, d);
+        }
+    };
+    match kind {
+        BinaryKind::Add | BinaryKind::Sub => {
+            // Constant derivatives: no operand values needed.
+            let sign = if kind == BinaryKind::Add { one } else { -one };
+            for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
+                if acc.wants(v) {
+                    let mut d = acc.zeros(&out);
+                    map1(gs, d.as_slice_mut().expect("row-major"), move |gv| gv * s);
+                    acc.add(v, reduce_to_shape(d, shape));
+                }
+            }
+        }
+        BinaryKind::Mul => {
+            grad(acc, a, &sa, &|_, eb, d| map2(eb, gs, d, |q, gv| gv * q));
+            grad(acc, b, &sb, &|ea, _, d| map2(ea, gs, d, |p, gv| gv * p));
+        }
+        BinaryKind::Div => {
+            grad(acc, a, &sa, &|_, eb, d| map2(eb, gs, d, |q, gv| gv / q));
+            grad(acc, b, &sb, &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
+        }
+        BinaryKind::Minimum => {
+            grad(acc, a, &sa, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p <= q { gv } else { zero }));
+            grad(acc, b, &sb, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p <= q { zero } else { gv }));
+        }
+        BinaryKind::Maximum => {
+            grad(acc, a, &sa, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p >= q { gv } else { zero }));
+            grad(acc, b, &sb, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p >= q { zero } else { gv }));
+        }
     }
 }
 
@@ -167,10 +231,14 @@ impl<T: Real> Tape<T> {
     fn binary(&mut self, a: Var, b: Var, kind: BinaryKind) -> Result<Var> {
         let shape = broadcast_shape(kind.name(), self.shape(a), self.shape(b))?;
         let mut y = self.zeros(&shape);
-        {
-            let av = self.value(a).broadcast(IxDyn(&shape)).expect("checked above");
-            let bv = self.value(b).broadcast(IxDyn(&shape)).expect("checked above");
-            Zip::from(&mut y).and(&av).and(&bv).for_each(|o, &x, &z| *o = kind.f(x, z));
+        let (av, bv) = (self.value(a), self.value(b));
+        match kind {
+            BinaryKind::Add => forward_kernel(av, bv, &mut y, |p, q| p + q),
+            BinaryKind::Sub => forward_kernel(av, bv, &mut y, |p, q| p - q),
+            BinaryKind::Mul => forward_kernel(av, bv, &mut y, |p, q| p * q),
+            BinaryKind::Div => forward_kernel(av, bv, &mut y, |p, q| p / q),
+            BinaryKind::Minimum => forward_kernel(av, bv, &mut y, |p, q| if p <= q { p } else { q }),
+            BinaryKind::Maximum => forward_kernel(av, bv, &mut y, |p, q| if p >= q { p } else { q }),
         }
         Ok(self.push(y, &[a, b], Op::Binary { a, b, kind }))
     }

@@ -40,18 +40,40 @@ impl<T: Real> Tape<T> {
         }
         let count: usize = axes.iter().map(|&a| shape[a]).product();
         let scale = if mean { T::one() / T::c(count.max(1) as f64) } else { T::one() };
-        let mut y = self.value(x).clone();
-        for &ax in axes.iter().rev() {
-            y = y.sum_axis(Axis(ax));
-        }
-        if keepdim {
-            for &ax in &axes {
-                y = y.insert_axis(Axis(ax));
+        let mut kept = shape.clone();
+        axes.iter().for_each(|&a| kept[a] = 1);
+        // The reduced axes are trailing (rows of contiguous runs) or leading (sum of rows) in
+        // the common cases; both are plain loops. Anything else goes through ndarray.
+        let n: usize = kept.iter().product();
+        let first_kept = axes.first().copied().unwrap_or(shape.len());
+        let trailing =
+            axes.iter().enumerate().all(|(i, &a)| a == first_kept + i) && axes.last() == Some(&(shape.len() - 1));
+        let leading = axes.iter().enumerate().all(|(i, &a)| a == i);
+        let mut data = self.pool.zeros(n);
+        let xs = self.value(x).as_slice().expect("row-major");
+        if n == 0 || xs.is_empty() {
+            // Nothing to sum: a sum over an empty axis is zero.
+        } else if trailing {
+            let run = xs.len() / n;
+            data.iter_mut().zip(xs.chunks_exact(run)).for_each(|(o, c)| *o = c.iter().copied().sum::<T>() * scale);
+        } else if leading {
+            for row in xs.chunks_exact(n) {
+                data.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
             }
+            data.iter_mut().for_each(|o| *o *= scale);
+        } else {
+            let mut y = self.value(x).clone();
+            for &ax in axes.iter().rev() {
+                y = y.sum_axis(Axis(ax));
+            }
+            data.iter_mut().zip(y.iter()).for_each(|(o, &v)| *o = v * scale);
         }
-        if mean {
-            y.mapv_inplace(|v| v * scale);
-        }
+        let out_shape: Vec<usize> = if keepdim {
+            kept
+        } else {
+            shape.iter().enumerate().filter(|(i, _)| !axes.contains(i)).map(|(_, &d)| d).collect()
+        };
+        let y = self.array(&out_shape, data);
         Ok(self.push(y, &[x], Op::Sum { x, axes, keepdim, scale }))
     }
 

@@ -3,8 +3,7 @@
 //! Each kind's derivative is written next to it in [`UnaryKind`]'s docs and in `backward`. Where
 //! the derivative is cheaper from the output (exp, sqrt, tanh, sigmoid, elu) it uses `y`.
 
-use ndarray::Zip;
-
+use crate::autodiff::kernels::{map1, map2, map3};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -39,100 +38,61 @@ pub enum UnaryKind<T> {
     Clamp(T, T),
 }
 
-impl<T: Real> UnaryKind<T> {
-    /// The forward function.
-    #[inline]
-    fn f(self, x: T) -> T {
-        let zero = T::zero();
-        match self {
-            UnaryKind::Neg => -x,
-            UnaryKind::AddScalar(c) => x + c,
-            UnaryKind::MulScalar(c) => x * c,
-            UnaryKind::Exp => x.exp(),
-            UnaryKind::Log => x.ln(),
-            UnaryKind::Sqrt => x.sqrt(),
-            UnaryKind::Square => x * x,
-            UnaryKind::Tanh => x.tanh(),
-            UnaryKind::Sigmoid => T::one() / (T::one() + (-x).exp()),
-            UnaryKind::Relu => x.max(zero),
-            UnaryKind::LeakyRelu(s) => {
-                if x > zero {
-                    x
-                } else {
-                    s * x
-                }
-            }
-            UnaryKind::Elu(a) => {
-                if x > zero {
-                    x
-                } else {
-                    a * x.exp_m1()
-                }
-            }
-            UnaryKind::Clamp(lo, hi) => x.max(lo).min(hi),
-        }
+/// `y = f(x)` for one kind: the kind is matched once, then a monomorphised loop runs.
+fn forward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &mut [T]) {
+    let zero = T::zero();
+    match kind {
+        UnaryKind::Neg => map1(x, y, |v| -v),
+        UnaryKind::AddScalar(c) => map1(x, y, move |v| v + c),
+        UnaryKind::MulScalar(c) => map1(x, y, move |v| v * c),
+        UnaryKind::Exp => map1(x, y, |v| v.exp()),
+        UnaryKind::Log => map1(x, y, |v| v.ln()),
+        UnaryKind::Sqrt => map1(x, y, |v| v.sqrt()),
+        UnaryKind::Square => map1(x, y, |v| v * v),
+        UnaryKind::Tanh => map1(x, y, |v| v.tanh()),
+        UnaryKind::Sigmoid => map1(x, y, |v| T::one() / (T::one() + (-v).exp())),
+        UnaryKind::Relu => map1(x, y, move |v| if v > zero { v } else { zero }),
+        UnaryKind::LeakyRelu(s) => map1(x, y, move |v| if v > zero { v } else { s * v }),
+        // exp(v) - 1 rather than exp_m1: several times faster, and its absolute error (~1 ulp of 1)
+        // is far below f32 training noise.
+        UnaryKind::Elu(a) => map1(x, y, move |v| if v > zero { v } else { a * (v.exp() - T::one()) }),
+        UnaryKind::Clamp(lo, hi) => map1(x, y, move |v| v.max(lo).min(hi)),
     }
+}
 
-    /// The derivative `dy/dx`, from the input `x` and the output `y`.
-    #[inline]
-    fn df(self, x: T, y: T) -> T {
-        let (zero, one) = (T::zero(), T::one());
-        match self {
-            UnaryKind::Neg => -one,
-            UnaryKind::AddScalar(_) => one,
-            UnaryKind::MulScalar(c) => c,
-            UnaryKind::Exp => y,
-            UnaryKind::Log => one / x,
-            UnaryKind::Sqrt => one / (y + y),
-            UnaryKind::Square => x + x,
-            UnaryKind::Tanh => one - y * y,
-            UnaryKind::Sigmoid => y * (one - y),
-            UnaryKind::Relu => {
-                if x > zero {
-                    one
-                } else {
-                    zero
-                }
-            }
-            UnaryKind::LeakyRelu(s) => {
-                if x > zero {
-                    one
-                } else {
-                    s
-                }
-            }
-            UnaryKind::Elu(a) => {
-                if x > zero {
-                    one
-                } else {
-                    y + a
-                }
-            }
-            UnaryKind::Clamp(lo, hi) => {
-                if x > lo && x < hi {
-                    one
-                } else {
-                    zero
-                }
-            }
-        }
+/// `dx = g * f'(x)`, with `f'` written from `x` or from the output `y`, whichever is cheaper.
+fn backward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &[T], g: &[T], dx: &mut [T]) {
+    let (zero, one) = (T::zero(), T::one());
+    match kind {
+        UnaryKind::Neg => map1(g, dx, |gv| -gv),
+        UnaryKind::AddScalar(_) => dx.copy_from_slice(g),
+        UnaryKind::MulScalar(c) => map1(g, dx, move |gv| gv * c),
+        UnaryKind::Exp => map2(y, g, dx, |yv, gv| gv * yv),
+        UnaryKind::Log => map2(x, g, dx, |xv, gv| gv / xv),
+        UnaryKind::Sqrt => map2(y, g, dx, |yv, gv| gv / (yv + yv)),
+        UnaryKind::Square => map2(x, g, dx, |xv, gv| gv * (xv + xv)),
+        UnaryKind::Tanh => map2(y, g, dx, move |yv, gv| gv * (one - yv * yv)),
+        UnaryKind::Sigmoid => map2(y, g, dx, move |yv, gv| gv * yv * (one - yv)),
+        UnaryKind::Relu => map2(x, g, dx, move |xv, gv| if xv > zero { gv } else { zero }),
+        UnaryKind::LeakyRelu(s) => map2(x, g, dx, move |xv, gv| if xv > zero { gv } else { gv * s }),
+        UnaryKind::Elu(a) => map3(x, y, g, dx, move |xv, yv, gv| if xv > zero { gv } else { gv * (yv + a) }),
+        UnaryKind::Clamp(lo, hi) => map2(x, g, dx, move |xv, gv| if xv > lo && xv < hi { gv } else { zero }),
     }
 }
 
 /// `dx += g * f'(x, y)`.
 pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, kind: &UnaryKind<T>, y: &Tensor<T>, g: &Tensor<T>) {
-    let kind = *kind;
     let mut dx = acc.zeros(g.shape());
-    Zip::from(&mut dx).and(acc.value(x)).and(y).and(g).for_each(|d, &xv, &yv, &gv| {
-        *d = gv * kind.df(xv, yv);
-    });
+    let xs = acc.value(x).as_slice().expect("row-major");
+    let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+    backward_kernel(*kind, xs, ys, gs, dx.as_slice_mut().expect("row-major"));
     acc.add(x, dx);
 }
 
 impl<T: Real> Tape<T> {
     fn unary(&mut self, x: Var, kind: UnaryKind<T>) -> Var {
         let mut y = self.zeros(self.shape(x).to_vec().as_slice());
-        Zip::from(&mut y).and(self.value(x)).for_each(|o, &v| *o = kind.f(v));
+        forward_kernel(kind, self.value(x).as_slice().expect("row-major"), y.as_slice_mut().expect("row-major"));
         self.push(y, &[x], Op::Unary { x, kind })
     }
 

@@ -1,0 +1,110 @@
+//! Elementwise loops over flat slices, shared by the ops.
+//!
+//! Every op's values are row-major, so elementwise work is a loop over slices. Large arrays are
+//! cut into fixed-size chunks processed by rayon. An elementwise result does not depend on how
+//! the array is cut, so this never changes a bit. The closures are generic parameters, so each
+//! op gets its own monomorphised loop: the op kind is matched once per call, not once per element.
+
+use rayon::prelude::*;
+
+use super::scalar::Real;
+
+/// Elements per parallel chunk: large enough to amortise scheduling, small enough to split the
+/// arrays of a batch-64 forward pass (10^5..10^6 elements) over two or more threads.
+const CHUNK: usize = 1 << 15;
+
+/// `y[i] = f(x[i])`.
+pub fn map1<T: Real>(x: &[T], y: &mut [T], f: impl Fn(T) -> T + Sync) {
+    debug_assert_eq!(x.len(), y.len());
+    if y.len() <= CHUNK {
+        y.iter_mut().zip(x).for_each(|(o, &v)| *o = f(v));
+    } else {
+        y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(yc, xc)| {
+            yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = f(v));
+        });
+    }
+}
+
+/// `y[i] = f(a[i], b[i])`.
+pub fn map2<T: Real>(a: &[T], b: &[T], y: &mut [T], f: impl Fn(T, T) -> T + Sync) {
+    debug_assert!(a.len() == y.len() && b.len() == y.len());
+    if y.len() <= CHUNK {
+        y.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (&p, &q))| *o = f(p, q));
+    } else {
+        y.par_chunks_mut(CHUNK).zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK))).for_each(|(yc, (ac, bc))| {
+            yc.iter_mut().zip(ac.iter().zip(bc)).for_each(|(o, (&p, &q))| *o = f(p, q));
+        });
+    }
+}
+
+/// `y[i] = f(a[i], b[i], c[i])`.
+pub fn map3<T: Real>(a: &[T], b: &[T], c: &[T], y: &mut [T], f: impl Fn(T, T, T) -> T + Sync) {
+    debug_assert!(a.len() == y.len() && b.len() == y.len() && c.len() == y.len());
+    let run = |yc: &mut [T], ac: &[T], bc: &[T], cc: &[T]| {
+        for i in 0..yc.len() {
+            yc[i] = f(ac[i], bc[i], cc[i]);
+        }
+    };
+    if y.len() <= CHUNK {
+        run(y, a, b, c);
+    } else {
+        y.par_chunks_mut(CHUNK)
+            .zip(a.par_chunks(CHUNK))
+            .zip(b.par_chunks(CHUNK).zip(c.par_chunks(CHUNK)))
+            .for_each(|((yc, ac), (bc, cc))| run(yc, ac, bc, cc));
+    }
+}
+
+/// `y[i] = f(a[i], b[i % b.len()])`: `b` repeats along `a` (broadcast over leading axes,
+/// such as a bias row added to every row). `a.len()` must be a multiple of `b.len()`.
+pub fn map2_cycle<T: Real>(a: &[T], b: &[T], y: &mut [T], f: impl Fn(T, T) -> T + Sync) {
+    let n = b.len();
+    debug_assert!(n > 0 && a.len() % n == 0 && a.len() == y.len());
+    // Chunks of whole repetitions, so each chunk starts at b[0].
+    let chunk = (CHUNK / n).max(1) * n;
+    let run = |yc: &mut [T], ac: &[T]| {
+        for (yr, ar) in yc.chunks_exact_mut(n).zip(ac.chunks_exact(n)) {
+            for i in 0..n {
+                yr[i] = f(ar[i], b[i]);
+            }
+        }
+    };
+    if y.len() <= chunk {
+        run(y, a);
+    } else {
+        y.par_chunks_mut(chunk).zip(a.par_chunks(chunk)).for_each(|(yc, ac)| run(yc, ac));
+    }
+}
+
+/// `y[i] = f(a[i], b[i / inner])`: each element of `b` is stretched over `inner` consecutive
+/// elements of `a` (broadcast over trailing axes, such as a per-row scale).
+pub fn map2_stretch<T: Real>(a: &[T], b: &[T], inner: usize, y: &mut [T], f: impl Fn(T, T) -> T + Sync) {
+    debug_assert!(inner > 0 && a.len() == b.len() * inner && a.len() == y.len());
+    let rows = (CHUNK / inner).max(1);
+    let run = |yc: &mut [T], ac: &[T], bc: &[T]| {
+        for ((yr, ar), &bv) in yc.chunks_exact_mut(inner).zip(ac.chunks_exact(inner)).zip(bc) {
+            for i in 0..inner {
+                yr[i] = f(ar[i], bv);
+            }
+        }
+    };
+    if y.len() <= rows * inner {
+        run(y, a, b);
+    } else {
+        y.par_chunks_mut(rows * inner)
+            .zip(a.par_chunks(rows * inner).zip(b.par_chunks(rows)))
+            .for_each(|(yc, (ac, bc))| run(yc, ac, bc));
+    }
+}
+
+/// `a[i] += b[i]` (gradient accumulation).
+pub fn add_assign<T: Real>(a: &mut [T], b: &[T]) {
+    debug_assert_eq!(a.len(), b.len());
+    if a.len() <= CHUNK {
+        a.iter_mut().zip(b).for_each(|(x, &y)| *x += y);
+    } else {
+        a.par_chunks_mut(CHUNK).zip(b.par_chunks(CHUNK)).for_each(|(ac, bc)| {
+            ac.iter_mut().zip(bc).for_each(|(x, &y)| *x += y);
+        });
+    }
+}
