@@ -179,13 +179,16 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
     }
 }
 
+/// Writes one operand's gradient contribution from the expanded operands `(a, b)`.
+type GradKernel<'k, T> = dyn Fn(&[T], &[T], &mut [T]) + 'k;
+
 pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: BinaryKind, g: &Tensor<T>) {
     let out = g.shape().to_vec();
     let gs = g.as_slice().expect("row-major");
     let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
     let (zero, one) = (T::zero(), T::one());
     // d(a op b)/da as a function of (a, b, g), and likewise for b.
-    let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], f: &dyn Fn(&[T], &[T], &mut [T])| {
+    let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], f: &GradKernel<'_, T>| {
         if acc.wants(v) {
             let mut d = acc.zeros(&out);
             let (mut ba, mut bb) = (Vec::new(), Vec::new());
