@@ -14,8 +14,10 @@
 //!   `f32`/`f64`, with every operation's gradient checked against finite differences.
 //! - [`env`](mod@env): the multi-UAV coverage simulator (physics, KPIs, reward, image and graph
 //!   observations) and the Greedy and random policies.
+//! - [`rl`]: PPO (Alg. 1) and the distributed actor-learner (Alg. 2-3).
 //! - [`cli`]: the command-line program's subcommands (the `mmdegat` binary is a thin wrapper).
 
 pub mod autodiff;
 pub mod cli;
 pub mod env;
+pub mod rl;
