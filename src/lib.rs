@@ -12,7 +12,10 @@
 //!
 //! - [`autodiff`]: a small reverse-mode automatic differentiation engine over `ndarray`, generic over
 //!   `f32`/`f64`, with every operation's gradient checked against finite differences.
+//! - [`nn`]: layers (CNN, DEGAT, GCN, pooling, cross-attention, gated fusion, heads), the
+//!   MM-DEGAT and baseline actor-critic models, Adam, gradient clipping and checkpoints.
 //! - [`cli`]: the command-line program's subcommands (the `mmdegat` binary is a thin wrapper).
 
 pub mod autodiff;
 pub mod cli;
+pub mod nn;

@@ -1,0 +1,228 @@
+//! The dynamic edge-aware graph attention layer (DEGAT, eq. 23): GATv2-style attention whose
+//! scores see the edge features.
+//!
+//! For an edge `j -> i` (`j = src`, `i = dst`, the receiving node) with feature `e_ij`:
+//!
+//! ```text
+//! z_ij     = W [h_i || h_j || e_ij] + b                  [heads * dh]
+//! score_ij = sum_d a[head, d] LeakyReLU_0.2(z_ij)[head, d]   per head
+//! alpha_ij = softmax of score over the incoming edges of i  (max-subtracted, per head)
+//! h_i'     = ELU( sum_j alpha_ij z_ij )                   (heads concatenated)
+//! ```
+//!
+//! `W` is one `[2 d_in + d_edge, heads dh]` parameter, exactly the map of the concatenation.
+//! It is applied block by block, `z = (h W_i)[dst] + (h W_j)[src] + e W_e + b`, which is the
+//! same sum but multiplies each node's features once instead of once per edge (a batch has
+//! about three times as many edges as nodes). Edge counts per graph are free: softmax and sum
+//! run over whatever edges point at a node, and a node with only its self-loop attends to itself.
+//!
+//! Initialisation: `W` orthogonal with gain sqrt 2 (the layer is followed by ELU), `b` zeros,
+//! and the attention vectors `a ~ N(0, 0.1^2)` as in the PyTorch reference: they are vectors,
+//! not matrices, so orthogonality means nothing for them, and small values start attention
+//! near uniform.
+
+use crate::autodiff::{Indices, Real, Tape, Var};
+
+use super::error::Result;
+use super::init::{tensor, Init, GAIN_HIDDEN};
+use super::params::{Bound, ParamId, ParamStore};
+
+/// A graph's edge structure as the layers see it.
+#[derive(Debug, Clone, Copy)]
+pub struct Edges<'a> {
+    /// Edge sources.
+    pub src: &'a Indices,
+    /// Edge destinations (receiving nodes).
+    pub dst: &'a Indices,
+    /// Number of nodes.
+    pub num_nodes: usize,
+}
+
+/// The outputs of a DEGAT layer.
+#[derive(Debug, Clone, Copy)]
+pub struct DegatOutput {
+    /// New node embeddings `[n, heads dh]`.
+    pub h: Var,
+    /// Attention weights `[E, heads]` (each node's incoming weights sum to 1 per head).
+    pub alpha: Var,
+}
+
+/// One DEGAT layer.
+#[derive(Debug, Clone)]
+pub struct DegatLayer {
+    /// `W`, `[2 d_in + d_edge, heads dh]`: rows for `h_i`, then `h_j`, then `e_ij`.
+    pub w: ParamId,
+    /// `b`, `[heads dh]`.
+    pub b: ParamId,
+    /// Attention vectors `[heads, dh]`.
+    pub a: ParamId,
+    /// Node input width.
+    pub d_in: usize,
+    /// Edge feature width.
+    pub d_edge: usize,
+    /// Heads.
+    pub heads: usize,
+    /// Width per head.
+    pub dh: usize,
+}
+
+impl DegatLayer {
+    /// Registers `{name}.w`, `{name}.b`, `{name}.a`; output width is `d_out = heads dh`.
+    pub fn new<T: Real>(
+        store: &mut ParamStore<T>,
+        init: &mut Init,
+        name: &str,
+        d_in: usize,
+        d_edge: usize,
+        d_out: usize,
+        heads: usize,
+    ) -> Result<Self> {
+        let rows = 2 * d_in + d_edge;
+        let w = store.add(format!("{name}.w"), tensor(&[rows, d_out], &init.orthogonal(rows, d_out, GAIN_HIDDEN)))?;
+        let b = store.add(format!("{name}.b"), tensor(&[d_out], &vec![0.0; d_out]))?;
+        let dh = d_out / heads;
+        let a = store.add(format!("{name}.a"), tensor(&[heads, dh], &init.normal(heads * dh, 0.1)))?;
+        Ok(DegatLayer { w, b, a, d_in, d_edge, heads, dh })
+    }
+
+    /// Output width.
+    pub fn d_out(&self) -> usize {
+        self.heads * self.dh
+    }
+
+    /// Runs the layer on node embeddings `h [n, d_in]` and edge features `e [E, d_edge]`.
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<DegatOutput> {
+        let (d_in, d_out, ne) = (self.d_in, self.d_out(), g.src.len());
+        let w = p.var(self.w);
+        let w_i = tape.slice(w, 0, 0, d_in)?;
+        let w_j = tape.slice(w, 0, d_in, 2 * d_in)?;
+        let w_e = tape.slice(w, 0, 2 * d_in, 2 * d_in + self.d_edge)?;
+        let hi = tape.matmul(h, w_i)?;
+        let hj = tape.matmul(h, w_j)?;
+        let zi = tape.index_select(hi, g.dst)?;
+        let zj = tape.index_select(hj, g.src)?;
+        let ze = tape.matmul(e, w_e)?;
+        let z = tape.add(zi, zj)?;
+        let z = tape.add(z, ze)?;
+        let z = tape.add(z, p.var(self.b))?;
+        let z3 = tape.reshape(z, &[ne, self.heads, self.dh])?;
+        let act = tape.leaky_relu(z3, T::c(0.2));
+        let weighted = tape.mul(act, p.var(self.a))?;
+        let score = tape.sum_axes(weighted, &[2], false)?;
+        let alpha = tape.segment_softmax(score, g.dst, g.num_nodes)?;
+        let alpha3 = tape.reshape(alpha, &[ne, self.heads, 1])?;
+        let msg = tape.mul(z3, alpha3)?;
+        let msg = tape.reshape(msg, &[ne, d_out])?;
+        let agg = tape.scatter_add(msg, g.dst, g.num_nodes)?;
+        Ok(DegatOutput { h: tape.elu(agg, T::one()), alpha })
+    }
+}
+
+/// The two-layer DEGAT node encoder: `h = DEGAT2(DEGAT1(x))`.
+#[derive(Debug, Clone)]
+pub struct DegatEncoder {
+    /// The layers.
+    pub layers: [DegatLayer; 2],
+}
+
+impl DegatEncoder {
+    /// Registers `{name}.l1` (`d_node -> hidden`) and `{name}.l2` (`hidden -> hidden`).
+    pub fn new<T: Real>(
+        store: &mut ParamStore<T>,
+        init: &mut Init,
+        name: &str,
+        d_node: usize,
+        d_edge: usize,
+        hidden: usize,
+        heads: usize,
+    ) -> Result<Self> {
+        let l1 = DegatLayer::new(store, init, &format!("{name}.l1"), d_node, d_edge, hidden, heads)?;
+        let l2 = DegatLayer::new(store, init, &format!("{name}.l2"), hidden, d_edge, hidden, heads)?;
+        Ok(DegatEncoder { layers: [l1, l2] })
+    }
+
+    /// Node embeddings `[n, hidden]`.
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, x: Var, e: Var, g: Edges<'_>) -> Result<Var> {
+        let h = self.layers[0].forward(tape, p, x, e, g)?.h;
+        Ok(self.layers[1].forward(tape, p, h, e, g)?.h)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+    use crate::autodiff::Tensor;
+    use crate::nn::testing::{gradcheck, permuted, small_graphs};
+
+    fn layer(store: &mut ParamStore<f64>, d_in: usize) -> DegatLayer {
+        DegatLayer::new(store, &mut Init::new(7), "g", d_in, 3, 4, 2).unwrap()
+    }
+
+    #[test]
+    fn degat_gradient_wrt_nodes_edges_and_parameters() {
+        let gb = small_graphs(1, 2, 6, 3);
+        let mut store = ParamStore::<f64>::new();
+        let l = layer(&mut store, 3);
+        let mut inputs = store.values().to_vec();
+        inputs[1] = Gen::new(3).uniform(&[4], -0.3, 0.3);
+        inputs[2] = Gen::new(4).uniform(&[2, 2], -1.0, 1.0);
+        inputs.push(gb.node_features.clone());
+        inputs.push(gb.edge_features.clone());
+        let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
+        let report = gradcheck(&inputs, |t, v| Ok(l.forward(t, &Bound::from_vars(v[..3].to_vec()), v[3], v[4], g)?.h));
+        assert!(report.passed(), "{report}");
+    }
+
+    #[test]
+    fn attention_of_every_node_sums_to_one_and_isolated_nodes_attend_to_themselves() {
+        let gb = small_graphs(2, 3, 7, 3);
+        let mut store = ParamStore::<f64>::new();
+        let l = layer(&mut store, 3);
+        let mut tape = Tape::inference();
+        let p = store.bind(&mut tape);
+        let (x, e) = (tape.constant(gb.node_features.clone()), tape.constant(gb.edge_features.clone()));
+        let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
+        let out = l.forward(&mut tape, &p, x, e, g).unwrap();
+        let alpha = tape.value(out.alpha);
+        let mut sums = Tensor::<f64>::zeros(vec![gb.num_nodes(), 2]);
+        let mut incoming = vec![0; gb.num_nodes()];
+        for (k, &d) in gb.dst.iter().enumerate() {
+            incoming[d] += 1;
+            for h in 0..2 {
+                sums[[d, h]] += alpha[[k, h]];
+            }
+        }
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-12), "{sums}");
+        // The isolated last node of each graph: one incoming edge (its self-loop), weight 1.
+        for gidx in 0..3 {
+            assert_eq!(incoming[gidx * 7 + 6], 1);
+        }
+        // Attention is not uniform: the scores depend on the features.
+        assert!(alpha.iter().any(|&a| a > 0.0 && a < 1.0 && (a - 0.5).abs() > 1e-3));
+    }
+
+    #[test]
+    fn degat_is_equivariant_to_node_and_edge_permutations() {
+        let gb = small_graphs(3, 2, 6, 8);
+        let mut store = ParamStore::<f64>::new();
+        let enc = DegatEncoder::new(&mut store, &mut Init::new(1), "d", 8, 3, 8, 2).unwrap();
+        let run = |gb: &crate::nn::batch::GraphBatch<f64>| {
+            let mut tape = Tape::inference();
+            let p = store.bind(&mut tape);
+            let (x, e) = (tape.constant(gb.node_features.clone()), tape.constant(gb.edge_features.clone()));
+            let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
+            let h = enc.forward(&mut tape, &p, x, e, g).unwrap();
+            tape.value(h).clone()
+        };
+        let (perm_gb, node_perm) = permuted(&gb, 11);
+        let (h, hp) = (run(&gb), run(&perm_gb));
+        // Row k of the permuted output is row node_perm[k] of the original.
+        for (k, &old) in node_perm.iter().enumerate() {
+            for c in 0..8 {
+                assert!((hp[[k, c]] - h[[old, c]]).abs() < 1e-12);
+            }
+        }
+        assert!(h.iter().any(|v| v.abs() > 1e-3), "a non-trivial output");
+    }
+}

@@ -1,0 +1,65 @@
+//! Typed errors of the network layer: engine errors passed through, malformed batches, and
+//! checkpoint problems that name the file or the parameter concerned.
+
+use crate::autodiff::AutodiffError;
+
+/// An error raised while building, running, optimising or (de)serialising a network.
+#[derive(Debug, thiserror::Error)]
+pub enum NnError {
+    /// An autodiff op rejected its inputs.
+    #[error(transparent)]
+    Autodiff(#[from] AutodiffError),
+    /// An observation batch whose parts do not fit together.
+    #[error("invalid batch: {0}")]
+    Batch(String),
+    /// Two parameters were registered under one name.
+    #[error("parameter {0:?} is registered twice")]
+    DuplicateParam(String),
+    /// Gradients or optimizer state that do not match the parameter store.
+    #[error("parameter {name:?}: {reason}")]
+    Param {
+        /// The parameter concerned.
+        name: String,
+        /// What does not match.
+        reason: String,
+    },
+    /// A checkpoint written for another kind of model or other hyper-parameters.
+    #[error("checkpoint is for {found}, the model is {expected}: first differing parameter {param:?}")]
+    WrongModel {
+        /// The model being loaded into.
+        expected: String,
+        /// The model the checkpoint was saved from.
+        found: String,
+        /// The first parameter whose name or shape differs.
+        param: String,
+    },
+    /// A checkpoint parameter whose shape or length differs from the model's.
+    #[error("checkpoint parameter {name:?} has shape {found:?}, the model expects {expected:?}")]
+    Shape {
+        /// The parameter concerned.
+        name: String,
+        /// The model's shape.
+        expected: Vec<usize>,
+        /// The checkpoint's shape.
+        found: Vec<usize>,
+    },
+    /// A checkpoint file that could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file concerned.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A checkpoint that is not valid JSON of the expected form.
+    #[error("{path}: malformed checkpoint: {source}")]
+    Json {
+        /// The file concerned (or `<memory>`).
+        path: String,
+        /// The parser's error.
+        source: serde_json::Error,
+    },
+}
+
+/// Shorthand for results of the network layer.
+pub type Result<T> = std::result::Result<T, NnError>;

@@ -1,0 +1,142 @@
+//! The graph convolution layer of the GCN-PPO baseline (Kipf & Welling), with the self-loops
+//! already in the edge list:
+//!
+//! ```text
+//! deg_i  = number of incoming edges of i (its self-loop included)
+//! norm_e = 1 / sqrt(deg_src deg_dst)
+//! h_i'   = ReLU( sum over edges e = (j -> i) of norm_e (W h_j + b) )
+//! ```
+//!
+//! as in the PyTorch reference (the bias is inside the normalised sum). Edge features are not
+//! used. The normalisation depends on the graph only, so it is computed once per forward
+//! ([`gcn_norm`]) and shared by both layers.
+
+use crate::autodiff::{Real, Tape, Tensor, Var};
+
+use super::degat::Edges;
+use super::error::Result;
+use super::init::{Init, GAIN_HIDDEN};
+use super::linear::Linear;
+use super::params::{Bound, ParamStore};
+
+/// `norm_e = 1 / sqrt(deg_src deg_dst)` for every edge, as an `[E, 1]` tensor. Every node that
+/// is an endpoint has at least one incoming edge (its self-loop), so no degree is zero.
+pub fn gcn_norm<T: Real>(g: Edges<'_>) -> Tensor<T> {
+    let mut deg = vec![0usize; g.num_nodes];
+    for &d in g.dst.iter() {
+        deg[d] += 1;
+    }
+    let norm: Vec<T> =
+        g.src.iter().zip(g.dst.iter()).map(|(&s, &d)| T::c(1.0 / ((deg[s].max(1) * deg[d]) as f64).sqrt())).collect();
+    Tensor::from_shape_vec(vec![norm.len(), 1], norm).expect("one norm per edge")
+}
+
+/// One GCN layer.
+#[derive(Debug, Clone)]
+pub struct GcnLayer {
+    /// `W h + b`.
+    pub lin: Linear,
+}
+
+impl GcnLayer {
+    /// Registers `{name}.w`, `{name}.b` (orthogonal, gain sqrt 2; zeros).
+    pub fn new<T: Real>(
+        store: &mut ParamStore<T>,
+        init: &mut Init,
+        name: &str,
+        d_in: usize,
+        d_out: usize,
+    ) -> Result<Self> {
+        Ok(GcnLayer { lin: Linear::new(store, init, name, d_in, d_out, GAIN_HIDDEN, true)? })
+    }
+
+    /// Runs the layer on `h [n, d_in]`; `norm` is [`gcn_norm`] of the same edges (a constant).
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, norm: Var, g: Edges<'_>) -> Result<Var> {
+        let hw = self.lin.forward(tape, p, h)?;
+        let msg = tape.index_select(hw, g.src)?;
+        let msg = tape.mul(msg, norm)?;
+        let agg = tape.scatter_add(msg, g.dst, g.num_nodes)?;
+        Ok(tape.relu(agg))
+    }
+}
+
+/// Two GCN layers.
+#[derive(Debug, Clone)]
+pub struct GcnEncoder {
+    /// The layers.
+    pub layers: [GcnLayer; 2],
+}
+
+impl GcnEncoder {
+    /// Registers `{name}.l1` (`d_node -> hidden`) and `{name}.l2` (`hidden -> hidden`).
+    pub fn new<T: Real>(
+        store: &mut ParamStore<T>,
+        init: &mut Init,
+        name: &str,
+        d_node: usize,
+        hidden: usize,
+    ) -> Result<Self> {
+        let l1 = GcnLayer::new(store, init, &format!("{name}.l1"), d_node, hidden)?;
+        let l2 = GcnLayer::new(store, init, &format!("{name}.l2"), hidden, hidden)?;
+        Ok(GcnEncoder { layers: [l1, l2] })
+    }
+
+    /// Node embeddings `[n, hidden]`.
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, x: Var, g: Edges<'_>) -> Result<Var> {
+        let norm = tape.constant(gcn_norm(g));
+        let h = self.layers[0].forward(tape, p, x, norm, g)?;
+        self.layers[1].forward(tape, p, h, norm, g)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+    use crate::nn::testing::{gradcheck, permuted, small_graphs};
+
+    #[test]
+    fn gcn_gradient_wrt_nodes_and_parameters() {
+        let gb = small_graphs(4, 2, 6, 3);
+        let mut store = ParamStore::<f64>::new();
+        let enc = GcnEncoder::new(&mut store, &mut Init::new(2), "gcn", 3, 4).unwrap();
+        let mut inputs = store.values().to_vec();
+        inputs[1] = Gen::new(1).uniform(&[4], -0.3, 0.3);
+        inputs[3] = Gen::new(2).uniform(&[4], -0.3, 0.3);
+        inputs.push(gb.node_features.clone());
+        let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
+        let report = gradcheck(&inputs, |t, v| enc.forward(t, &Bound::from_vars(v[..4].to_vec()), v[4], g));
+        assert!(report.passed(), "{report}");
+    }
+
+    #[test]
+    fn norm_matches_degrees_by_hand() {
+        // 0 -> 1, 1 -> 0 plus self-loops on 0, 1, 2: deg = [2, 2, 1].
+        let src: crate::autodiff::Indices = vec![0, 1, 0, 1, 2].into();
+        let dst: crate::autodiff::Indices = vec![1, 0, 0, 1, 2].into();
+        let n = gcn_norm::<f64>(Edges { src: &src, dst: &dst, num_nodes: 3 });
+        assert_eq!(n.as_slice().unwrap(), &[0.5, 0.5, 0.5, 0.5, 1.0]);
+    }
+
+    #[test]
+    fn gcn_is_equivariant_to_node_and_edge_permutations() {
+        let gb = small_graphs(5, 2, 6, 8);
+        let mut store = ParamStore::<f64>::new();
+        let enc = GcnEncoder::new(&mut store, &mut Init::new(3), "gcn", 8, 6).unwrap();
+        let run = |gb: &crate::nn::batch::GraphBatch<f64>| {
+            let mut tape = Tape::inference();
+            let p = store.bind(&mut tape);
+            let x = tape.constant(gb.node_features.clone());
+            let h = enc.forward(&mut tape, &p, x, Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() });
+            tape.value(h.unwrap()).clone()
+        };
+        let (pg, old) = permuted(&gb, 8);
+        let (h, hp) = (run(&gb), run(&pg));
+        for (k, &o) in old.iter().enumerate() {
+            for c in 0..6 {
+                assert!((hp[[k, c]] - h[[o, c]]).abs() < 1e-12);
+            }
+        }
+        assert!(h.iter().any(|v| v.abs() > 1e-3));
+    }
+}

@@ -1,0 +1,503 @@
+//! The actor-critic networks: MM-DEGAT and the three learned baselines, sharing the heads.
+//!
+//! ```text
+//! mm-degat:  image -> CNN -> f_img, image tokens      graph -> DEGAT x2 -> node tokens
+//!                                                                -> AttnPool -> Linear, ReLU -> f_graph
+//!            enh_g = CrossAttn(f_graph -> image tokens), enh_i = CrossAttn(f_img -> node tokens)
+//!            fused, gate = GatedFusion(f_graph, enh_g, f_img, enh_i)
+//! cnn-ppo:   fused = f_img
+//! degat-ppo: fused = f_graph
+//! gcn-ppo:   fused = ReLU(Linear(mean_pool(GCN x2 (graph))))
+//! all:       mean = actor(fused), value = critic(fused), log_std
+//! ```
+//!
+//! A model is a [`ParamStore`] plus the layers' parameter ids; [`ActorCritic::forward`] runs it
+//! on any tape, given the store bound onto that tape.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::autodiff::{Real, Tape, Var};
+
+use super::attention::CrossAttention;
+use super::batch::{GraphBatch, ObsBatch};
+use super::conv::{CnnConfig, CnnEncoder};
+use super::degat::{DegatEncoder, Edges};
+use super::error::{NnError, Result};
+use super::fusion::GatedFusion;
+use super::gcn::GcnEncoder;
+use super::heads::{ActorHead, CriticHead};
+use super::init::{Init, GAIN_HIDDEN};
+use super::linear::Linear;
+use super::params::{Bound, ParamStore};
+use super::pool::{mean_pool, AttnPool};
+
+/// Which network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// Image and graph, cross-attention and gated fusion (the paper's method).
+    MmDegat,
+    /// The CNN image encoder only.
+    CnnPpo,
+    /// DEGAT and attention pooling only.
+    DegatPpo,
+    /// Two GCN layers and mean pooling.
+    GcnPpo,
+}
+
+impl ModelKind {
+    /// Every kind, in the order of the paper's tables.
+    pub const ALL: [ModelKind; 4] = [ModelKind::MmDegat, ModelKind::CnnPpo, ModelKind::DegatPpo, ModelKind::GcnPpo];
+
+    /// The command-line name (`mm-degat`, `cnn-ppo`, `degat-ppo`, `gcn-ppo`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::MmDegat => "mm-degat",
+            ModelKind::CnnPpo => "cnn-ppo",
+            ModelKind::DegatPpo => "degat-ppo",
+            ModelKind::GcnPpo => "gcn-ppo",
+        }
+    }
+
+    /// Whether the model reads the image.
+    pub fn uses_image(self) -> bool {
+        matches!(self, ModelKind::MmDegat | ModelKind::CnnPpo)
+    }
+
+    /// Whether the model reads the graph.
+    pub fn uses_graph(self) -> bool {
+        !matches!(self, ModelKind::CnnPpo)
+    }
+}
+
+impl fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An unknown model name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown model {0:?}; expected one of mm-degat, cnn-ppo, degat-ppo, gcn-ppo")]
+pub struct UnknownModel(pub String);
+
+impl FromStr for ModelKind {
+    type Err = UnknownModel;
+
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        ModelKind::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| UnknownModel(s.to_string()))
+    }
+}
+
+/// A model's kind and sizes (saved in checkpoints).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Which network.
+    pub kind: ModelKind,
+    /// K, the number of UAVs: the action has 2K numbers.
+    pub num_uavs: usize,
+    /// Node feature width (8).
+    pub node_dim: usize,
+    /// Edge feature width (3).
+    pub edge_dim: usize,
+    /// Graph encoder width (64).
+    pub graph_hidden: usize,
+    /// DEGAT heads (4).
+    pub graph_heads: usize,
+    /// Width of f_graph, f_img and f_fused (256).
+    pub d_model: usize,
+    /// Cross-attention heads (4).
+    pub attn_heads: usize,
+    /// Hidden width of the actor and critic heads (256).
+    pub head_hidden: usize,
+    /// The image encoder.
+    pub cnn: CnnConfig,
+}
+
+impl ModelConfig {
+    /// The spec's sizes for `kind` with K = 4 UAVs.
+    pub fn spec(kind: ModelKind) -> Self {
+        ModelConfig {
+            kind,
+            num_uavs: 4,
+            node_dim: 8,
+            edge_dim: 3,
+            graph_hidden: 64,
+            graph_heads: 4,
+            d_model: 256,
+            attn_heads: 4,
+            head_hidden: 256,
+            cnn: CnnConfig::SPEC,
+        }
+    }
+
+    /// The action width 2K.
+    pub fn action_dim(&self) -> usize {
+        2 * self.num_uavs
+    }
+}
+
+/// A network's outputs on a batch of B states.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelOutput {
+    /// Gaussian means `[B, 2K]`.
+    pub mean: Var,
+    /// State values `[B]`.
+    pub value: Var,
+    /// The log-std parameter `[2K]`.
+    pub log_std: Var,
+    /// MM-DEGAT's fusion gate `[B, 2]` (graph, image weight); `None` for the baselines.
+    pub gate: Option<Var>,
+}
+
+/// A batch's inputs on a tape: the feature tensors as variables (so gradient checks can
+/// differentiate with respect to them) and the graph structure.
+#[derive(Debug, Clone, Copy)]
+pub struct ObsVars<'a, T: Real> {
+    /// Images `[B, C, H, W]` (needed by mm-degat and cnn-ppo).
+    pub images: Option<Var>,
+    /// Node features `[n, node_dim]` (needed by the graph models).
+    pub node_features: Option<Var>,
+    /// Edge features `[E, edge_dim]` (needed by the DEGAT models).
+    pub edge_features: Option<Var>,
+    /// Edge lists, node-to-graph map and batch size.
+    pub graphs: &'a GraphBatch<T>,
+}
+
+impl<'a, T: Real> ObsVars<'a, T> {
+    /// Records what `kind` reads of `obs` as constants.
+    pub fn constants(tape: &mut Tape<T>, obs: &'a ObsBatch<T>, kind: ModelKind) -> Self {
+        let g = &obs.graphs;
+        ObsVars {
+            images: kind.uses_image().then(|| tape.constant(obs.images.data.clone())),
+            node_features: kind.uses_graph().then(|| tape.constant(g.node_features.clone())),
+            edge_features: kind.uses_graph().then(|| tape.constant(g.edge_features.clone())),
+            graphs: g,
+        }
+    }
+}
+
+/// The image + graph branches of MM-DEGAT (kept together: all present or none).
+#[derive(Debug, Clone)]
+struct Fusion {
+    graph_from_img: CrossAttention,
+    img_from_graph: CrossAttention,
+    gate: GatedFusion,
+}
+
+/// An actor-critic network of any [`ModelKind`].
+#[derive(Debug, Clone)]
+pub struct ActorCritic<T: Real> {
+    config: ModelConfig,
+    params: ParamStore<T>,
+    cnn: Option<CnnEncoder>,
+    degat: Option<(DegatEncoder, AttnPool)>,
+    gcn: Option<GcnEncoder>,
+    graph_proj: Option<Linear>,
+    fusion: Option<Fusion>,
+    actor: ActorHead,
+    critic: CriticHead,
+}
+
+fn missing(what: &str) -> NnError {
+    NnError::Batch(format!("the model needs {what}, which the inputs lack"))
+}
+
+impl<T: Real> ActorCritic<T> {
+    /// A freshly initialised network (orthogonal weights from `seed`).
+    pub fn new(config: ModelConfig, seed: u64) -> Result<Self> {
+        let c = config;
+        let mut store = ParamStore::new();
+        let init = &mut Init::new(seed);
+        let s = &mut store;
+        let cnn = if c.kind.uses_image() { Some(CnnEncoder::new(s, init, "cnn", c.cnn)?) } else { None };
+        let degat = match c.kind {
+            ModelKind::MmDegat | ModelKind::DegatPpo => Some((
+                DegatEncoder::new(s, init, "degat", c.node_dim, c.edge_dim, c.graph_hidden, c.graph_heads)?,
+                AttnPool::new(s, init, "pool", c.graph_hidden)?,
+            )),
+            _ => None,
+        };
+        let gcn = if c.kind == ModelKind::GcnPpo {
+            Some(GcnEncoder::new(s, init, "gcn", c.node_dim, c.graph_hidden)?)
+        } else {
+            None
+        };
+        let graph_proj = if c.kind.uses_graph() {
+            Some(Linear::new(s, init, "graph_proj", c.graph_hidden, c.d_model, GAIN_HIDDEN, true)?)
+        } else {
+            None
+        };
+        let fusion = if c.kind == ModelKind::MmDegat {
+            let tok = c.cnn.channels[2];
+            let (d, h, gh) = (c.d_model, c.attn_heads, c.graph_hidden);
+            Some(Fusion {
+                graph_from_img: CrossAttention::new(s, init, "xattn_g", d, tok, tok, d, h)?,
+                img_from_graph: CrossAttention::new(s, init, "xattn_i", d, gh, gh, d, h)?,
+                gate: GatedFusion::new(s, init, "fusion", d)?,
+            })
+        } else {
+            None
+        };
+        let actor = ActorHead::new(s, init, "actor", c.d_model, c.head_hidden, c.action_dim())?;
+        let critic = CriticHead::new(s, init, "critic", c.d_model, c.head_hidden)?;
+        Ok(ActorCritic { config, params: store, cnn, degat, gcn, graph_proj, fusion, actor, critic })
+    }
+
+    /// The kind and sizes.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ParamStore<T> {
+        &self.params
+    }
+
+    /// The parameters, mutably (for the optimizer and checkpoint loading).
+    pub fn params_mut(&mut self) -> &mut ParamStore<T> {
+        &mut self.params
+    }
+
+    /// Total number of scalar parameters.
+    pub fn num_params(&self) -> usize {
+        self.params.num_elements()
+    }
+
+    /// Binds the parameters onto `tape` (see [`ParamStore::bind`]).
+    pub fn bind(&self, tape: &mut Tape<T>) -> Bound {
+        self.params.bind(tape)
+    }
+
+    /// Runs the network on a batch of observations.
+    pub fn forward(&self, tape: &mut Tape<T>, p: &Bound, obs: &ObsBatch<T>) -> Result<ModelOutput> {
+        let vars = ObsVars::constants(tape, obs, self.config.kind);
+        self.forward_vars(tape, p, &vars)
+    }
+
+    /// Runs the network on inputs already on the tape.
+    pub fn forward_vars(&self, tape: &mut Tape<T>, p: &Bound, obs: &ObsVars<'_, T>) -> Result<ModelOutput> {
+        let g = obs.graphs;
+        let b = g.num_graphs;
+        let edges = Edges { src: &g.src, dst: &g.dst, num_nodes: g.num_nodes() };
+        let img = match &self.cnn {
+            Some(cnn) => Some(cnn.forward(tape, p, obs.images.ok_or_else(|| missing("images"))?)?),
+            None => None,
+        };
+        let nodes = || obs.node_features.ok_or_else(|| missing("node features"));
+        let node_h = match (&self.degat, &self.gcn) {
+            (Some((enc, _)), _) => {
+                let e = obs.edge_features.ok_or_else(|| missing("edge features"))?;
+                Some(enc.forward(tape, p, nodes()?, e, edges)?)
+            }
+            (None, Some(enc)) => Some(enc.forward(tape, p, nodes()?, edges)?),
+            (None, None) => None,
+        };
+        let f_graph = match (node_h, &self.graph_proj) {
+            (Some(h), Some(proj)) => {
+                let pooled = match &self.degat {
+                    Some((_, pool)) => pool.forward(tape, p, h, &g.node_graph, b)?.pooled,
+                    None => mean_pool(tape, h, &g.node_graph, b)?,
+                };
+                let f = proj.forward(tape, p, pooled)?;
+                Some(tape.relu(f))
+            }
+            _ => None,
+        };
+        let (fused, gate) = match (&self.fusion, img, f_graph, node_h) {
+            (Some(fu), Some(img), Some(fg), Some(h)) => {
+                if tape.shape(img.feature)[0] != b {
+                    return Err(NnError::Batch(format!("{} images but {b} graphs", tape.shape(img.feature)[0])));
+                }
+                let node_tokens = tape.reshape(h, &[b, g.nodes_per_graph, self.config.graph_hidden])?;
+                let enh_g = fu.graph_from_img.forward(tape, p, fg, img.tokens)?.out;
+                let enh_i = fu.img_from_graph.forward(tape, p, img.feature, node_tokens)?.out;
+                let out = fu.gate.forward(tape, p, fg, enh_g, img.feature, enh_i)?;
+                (out.fused, Some(out.gate))
+            }
+            (None, Some(img), None, _) => (img.feature, None),
+            (None, None, Some(fg), _) => (fg, None),
+            _ => return Err(NnError::Batch("internal: the model's branches do not fit its kind".into())),
+        };
+        let mean = self.actor.mlp.forward(tape, p, fused)?;
+        let value = self.critic.forward(tape, p, fused)?;
+        Ok(ModelOutput { mean, value, log_std: p.var(self.actor.log_std), gate })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+    use crate::autodiff::Tensor;
+    use crate::nn::batch::ImageBatch;
+    use crate::nn::heads::gaussian_log_prob;
+    use crate::nn::synthetic::{workload, Scene};
+    use crate::nn::testing::{gradcheck, small_graphs};
+
+    fn small(kind: ModelKind) -> ModelConfig {
+        ModelConfig {
+            kind,
+            num_uavs: 2,
+            node_dim: 8,
+            edge_dim: 3,
+            graph_hidden: 4,
+            graph_heads: 2,
+            d_model: 6,
+            attn_heads: 2,
+            head_hidden: 5,
+            cnn: CnnConfig { in_channels: 2, image_size: 12, channels: [2, 2, 3], out_dim: 6 },
+        }
+    }
+
+    fn small_obs(seed: u64, b: usize) -> ObsBatch<f64> {
+        let graphs = small_graphs(seed, b, 6, 8);
+        let images = ImageBatch::new(Gen::new(seed).uniform(&[b, 2, 12, 12], 0.0, 1.0)).unwrap();
+        ObsBatch::new(images, graphs).unwrap()
+    }
+
+    /// mean, value and gate side by side, `[B, 2K + 1 (+ 2)]`.
+    fn outputs<T: Real>(tape: &mut Tape<T>, out: &ModelOutput) -> Result<Var> {
+        let b = tape.shape(out.value)[0];
+        let v = tape.reshape(out.value, &[b, 1])?;
+        let mut parts = vec![out.mean, v];
+        parts.extend(out.gate);
+        Ok(tape.concat(&parts, 1)?)
+    }
+
+    #[test]
+    fn every_model_passes_the_gradient_check_wrt_inputs_and_parameters() {
+        let obs = small_obs(1, 2);
+        for kind in ModelKind::ALL {
+            let model = ActorCritic::<f64>::new(small(kind), 3).unwrap();
+            let mut g = Gen::new(4);
+            // Zero-initialised tensors (biases, LN shift, log-std) get random values, so the
+            // check is not at a special point.
+            let mut inputs: Vec<Tensor<f64>> = model
+                .params()
+                .values()
+                .iter()
+                .map(|v| if v.iter().all(|&x| x == 0.0) { g.uniform(v.shape(), -0.3, 0.3) } else { v.clone() })
+                .collect();
+            let n = inputs.len();
+            let mut slots = [None; 3];
+            for (i, (used, t)) in [
+                (kind.uses_image(), &obs.images.data),
+                (kind.uses_graph(), &obs.graphs.node_features),
+                (kind.uses_graph(), &obs.graphs.edge_features),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                if used {
+                    slots[i] = Some(inputs.len());
+                    inputs.push(t.clone());
+                }
+            }
+            let total: usize = inputs.iter().map(Tensor::len).sum();
+            assert!(total < 2600, "{kind}: {total} elements is too slow to check");
+            let report = gradcheck(&inputs, |t, v| {
+                let vars = ObsVars {
+                    images: slots[0].map(|i| v[i]),
+                    node_features: slots[1].map(|i| v[i]),
+                    edge_features: slots[2].map(|i| v[i]),
+                    graphs: &obs.graphs,
+                };
+                let out = model.forward_vars(t, &Bound::from_vars(v[..n].to_vec()), &vars)?;
+                let o = outputs(t, &out)?;
+                // log_std enters through the Gaussian log-prob, as in the PPO loss.
+                let act = t.constant(Gen::new(5).uniform(&[2, 4], -1.0, 1.0));
+                let lp = gaussian_log_prob(t, out.mean, out.log_std, act)?;
+                let lp = t.reshape(lp, &[2, 1])?;
+                Ok(t.concat(&[o, lp], 1)?)
+            });
+            assert!(report.passed(), "{kind}: {report}");
+            assert!(report.checked == total);
+        }
+    }
+
+    fn run<T: Real>(model: &ActorCritic<T>, obs: &ObsBatch<T>) -> Tensor<T> {
+        let mut tape = Tape::inference();
+        let p = model.bind(&mut tape);
+        let out = model.forward(&mut tape, &p, obs).unwrap();
+        let o = outputs(&mut tape, &out).unwrap();
+        tape.value(o).clone()
+    }
+
+    #[test]
+    fn a_batch_gives_the_same_outputs_as_its_states_one_by_one() {
+        let obs = small_obs(2, 3);
+        for kind in ModelKind::ALL {
+            let model = ActorCritic::<f64>::new(small(kind), 1).unwrap();
+            let all = run(&model, &obs);
+            for b in 0..3 {
+                let one = run(&model, &obs.single(b).unwrap());
+                let diff = (&all.index_axis(ndarray::Axis(0), b) - &one.index_axis(ndarray::Axis(0), 0)).mapv(f64::abs);
+                assert!(diff.iter().all(|&d| d < 1e-12), "{kind} state {b}: {diff}");
+            }
+        }
+        // f32 at the spec's sizes.
+        let w = workload::<f32>(&Scene::SPEC, 64, 3, 5).unwrap();
+        let model = ActorCritic::<f32>::new(ModelConfig::spec(ModelKind::MmDegat), 1).unwrap();
+        let all = run(&model, &w.obs);
+        for b in 0..3 {
+            let one = run(&model, &w.obs.single(b).unwrap());
+            let diff = (&all.index_axis(ndarray::Axis(0), b) - &one.index_axis(ndarray::Axis(0), 0)).mapv(f32::abs);
+            assert!(diff.iter().all(|&d| d < 1e-5), "state {b}: {diff}");
+        }
+    }
+
+    #[test]
+    fn spec_models_have_the_reference_shapes_and_parameter_counts() {
+        let w = workload::<f32>(&Scene::SPEC, 64, 2, 1).unwrap();
+        // Parameter counts of the PyTorch reference, layer by layer.
+        let cnn = (2 * 16 * 25 + 16) + (16 * 32 * 9 + 32) + (32 * 32 * 9 + 32) + (2048 * 256 + 256);
+        let degat = (19 * 64 + 64 + 64) + (131 * 64 + 64 + 64) + (64 * 64 + 64 + 64) + (64 * 256 + 256);
+        let gcn = (8 * 64 + 64) + (64 * 64 + 64) + (64 * 256 + 256);
+        let mha = |kdim: usize| 256 * 256 + 2 * kdim * 256 + 3 * 256 + 256 * 256 + 256;
+        let fusion = mha(32) + mha(64) + 4 * 256 + (512 * 2 + 2);
+        let heads = (256 * 256 + 256 + 256 * 8 + 8 + 8) + (256 * 256 + 256 + 256 + 1);
+        let want = [cnn + degat + fusion + heads, cnn + heads, degat + heads, gcn + heads];
+        for (kind, want) in ModelKind::ALL.into_iter().zip(want) {
+            let model = ActorCritic::<f32>::new(ModelConfig::spec(kind), 0).unwrap();
+            assert_eq!(model.num_params(), want, "{kind}");
+            let mut tape = Tape::inference();
+            let p = model.bind(&mut tape);
+            let out = model.forward(&mut tape, &p, &w.obs).unwrap();
+            assert_eq!(
+                (tape.shape(out.mean), tape.shape(out.value), tape.shape(out.log_std)),
+                (&[2, 8][..], &[2][..], &[8][..])
+            );
+            assert_eq!(out.gate.is_some(), kind == ModelKind::MmDegat);
+            if let Some(g) = out.gate {
+                assert!(tape.value(g).rows().into_iter().all(|r| (r.sum() - 1.0).abs() < 1e-6));
+            }
+        }
+    }
+
+    #[test]
+    fn kinds_parse_and_print_and_seeds_are_reproducible() {
+        for kind in ModelKind::ALL {
+            assert_eq!(kind.to_string().parse::<ModelKind>(), Ok(kind));
+        }
+        assert!("mm_degat".parse::<ModelKind>().unwrap_err().to_string().contains("mm-degat"));
+        let a = ActorCritic::<f32>::new(ModelConfig::spec(ModelKind::GcnPpo), 4).unwrap();
+        let b = ActorCritic::<f32>::new(ModelConfig::spec(ModelKind::GcnPpo), 4).unwrap();
+        let c = ActorCritic::<f32>::new(ModelConfig::spec(ModelKind::GcnPpo), 5).unwrap();
+        assert_eq!(a.params(), b.params());
+        assert_ne!(a.params(), c.params());
+    }
+
+    #[test]
+    fn missing_inputs_are_errors() {
+        let obs = small_obs(3, 2);
+        let model = ActorCritic::<f64>::new(small(ModelKind::MmDegat), 1).unwrap();
+        let mut tape = Tape::inference();
+        let p = model.bind(&mut tape);
+        let vars = ObsVars::constants(&mut tape, &obs, ModelKind::GcnPpo);
+        assert!(matches!(model.forward_vars(&mut tape, &p, &vars), Err(NnError::Batch(_))));
+    }
+}
