@@ -11,10 +11,22 @@
 //! - [`gae`]: generalised advantage estimation with terminals and truncation.
 //! - [`gaussian`]: seeded sampling and log-density of the diagonal Gaussian policy.
 //! - [`normalize`]: optional running observation/reward normalisation.
+//! - [`obs`]: env observations to network batches.
+//! - [`policy`]: a trained network as an env policy (mean action) for evaluation.
+//! - [`ppo`]: the clipped-surrogate loss of eq. (28).
+//! - [`rollout`]: actors, their seeded streams, stored transitions.
+//! - [`trainer`]: the actor-learner loop in sync and paper modes, checkpoints and resume.
 
 pub mod config;
 pub mod gae;
 pub mod gaussian;
 pub mod normalize;
+pub mod obs;
+pub mod policy;
+pub mod ppo;
+pub mod rollout;
+pub mod trainer;
 
 pub use config::{DistMode, PpoConfig, PpoConfigError};
+pub use policy::LearnedPolicy;
+pub use trainer::{TrainConfig, TrainError, TrainState, Trainer, UpdateReport};

@@ -1,0 +1,195 @@
+//! The PPO loss of eq. (28) on one minibatch, recorded on a tape.
+//!
+//! ```text
+//! r       = exp(log pi(a|s) - log pi_old(a|s))                  probability ratio
+//! L_clip  = mean( min(r A, clip(r, 1 - eps, 1 + eps) A) )      clipped surrogate (A normalised)
+//! L_vf    = 0.5 mean( (V(s) - R)^2 )                           (optionally clipped around V_old)
+//! S       = sum_k log sigma_k + 0.5 ln(2 pi e)                 Gaussian entropy
+//! loss    = -L_clip + c1 L_vf - c2 S                           (minimised: eq. (28) negated)
+//! ```
+//!
+//! Diagnostics that CleanRL logs come back with it: approximate KL `mean((r - 1) - ln r)`
+//! (Schulman's low-variance estimator), the fraction of samples whose ratio left the clip range,
+//! and the mean fusion gate.
+
+use crate::autodiff::{Real, Tape, Tensor, Var};
+use crate::nn::{gaussian_entropy, gaussian_log_prob, ActorCritic, Bound, NnError, ObsBatch};
+
+use super::config::PpoConfig;
+
+/// One minibatch of stored experience.
+#[derive(Debug, Clone)]
+pub struct Minibatch {
+    /// The states.
+    pub obs: ObsBatch<f32>,
+    /// The unclipped sampled actions `[B, 2K]`.
+    pub actions: Tensor<f32>,
+    /// `log pi_old(a|s)` at sampling time, `[B]`.
+    pub old_log_probs: Vec<f32>,
+    /// Advantages, already normalised over this minibatch, `[B]`.
+    pub advantages: Vec<f32>,
+    /// Value targets (GAE returns), `[B]`.
+    pub returns: Vec<f32>,
+    /// `V_old(s)` at sampling time, `[B]` (for the optional value clipping).
+    pub old_values: Vec<f32>,
+}
+
+/// The loss's parts and diagnostics, as plain numbers.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LossStats {
+    /// `-L_clip`.
+    pub policy_loss: f64,
+    /// `L_vf`.
+    pub value_loss: f64,
+    /// `S`.
+    pub entropy: f64,
+    /// Approximate KL between the old and the current policy.
+    pub approx_kl: f64,
+    /// Fraction of samples with `|r - 1| > eps`.
+    pub clip_fraction: f64,
+    /// Mean fusion gate (graph weight, image weight), MM-DEGAT only.
+    pub gate: Option<[f64; 2]>,
+}
+
+/// `-mean(min(r A, clip(r, 1 - eps, 1 + eps) A))` with `r = exp(log_prob - old_log_prob)`.
+/// Returns the objective and the ratio.
+pub fn clipped_surrogate<T: Real>(
+    tape: &mut Tape<T>,
+    log_prob: Var,
+    old_log_prob: Var,
+    advantage: Var,
+    eps: f64,
+) -> crate::autodiff::Result<(Var, Var)> {
+    let log_ratio = tape.sub(log_prob, old_log_prob)?;
+    let ratio = tape.exp(log_ratio);
+    let unclipped = tape.mul(ratio, advantage)?;
+    let clipped = tape.clamp(ratio, T::c(1.0 - eps), T::c(1.0 + eps));
+    let clipped = tape.mul(clipped, advantage)?;
+    let surrogate = tape.minimum(unclipped, clipped)?;
+    let mean = tape.mean_all(surrogate);
+    Ok((tape.neg(mean), ratio))
+}
+
+/// Records the PPO loss of `mb` under the current parameters; returns the scalar loss and stats.
+pub fn ppo_loss(
+    tape: &mut Tape<f32>,
+    model: &ActorCritic<f32>,
+    bound: &Bound,
+    mb: &Minibatch,
+    cfg: &PpoConfig,
+) -> Result<(Var, LossStats), NnError> {
+    let b = mb.obs.len();
+    let out = model.forward(tape, bound, &mb.obs)?;
+    let vec_b = |tape: &mut Tape<f32>, v: &[f32]| tape.constant_from(&[b], v);
+    let actions = tape.constant(mb.actions.clone());
+    let log_prob = gaussian_log_prob(tape, out.mean, out.log_std, actions)?;
+    let old_log_prob = vec_b(tape, &mb.old_log_probs)?;
+    let advantage = vec_b(tape, &mb.advantages)?;
+    let (policy_loss, ratio) = clipped_surrogate(tape, log_prob, old_log_prob, advantage, cfg.clip_epsilon)?;
+
+    let returns = vec_b(tape, &mb.returns)?;
+    let err = tape.sub(out.value, returns)?;
+    let mut sq = tape.square(err);
+    if cfg.clip_value {
+        // V_clip = V_old + clip(V - V_old, -eps, eps); the loss takes the worse of the two.
+        let old = vec_b(tape, &mb.old_values)?;
+        let dv = tape.sub(out.value, old)?;
+        let dv = tape.clamp(dv, -cfg.clip_epsilon as f32, cfg.clip_epsilon as f32);
+        let v_clip = tape.add(old, dv)?;
+        let err_clip = tape.sub(v_clip, returns)?;
+        let sq_clip = tape.square(err_clip);
+        sq = tape.maximum(sq, sq_clip)?;
+    }
+    let value_loss = tape.mean_all(sq);
+    let value_loss = tape.mul_scalar(value_loss, 0.5);
+    let entropy = gaussian_entropy(tape, out.log_std);
+
+    let vf = tape.mul_scalar(value_loss, cfg.value_coef as f32);
+    let ent = tape.mul_scalar(entropy, -cfg.entropy_coef as f32);
+    let loss = tape.add(policy_loss, vf)?;
+    let loss = tape.add(loss, ent)?;
+
+    let scalar = |tape: &Tape<f32>, v: Var| tape.value(v).iter().next().copied().unwrap_or(0.0) as f64;
+    let ratios = tape.value(ratio);
+    let eps = cfg.clip_epsilon;
+    let approx_kl = ratios.iter().map(|&r| (r as f64 - 1.0) - (r as f64).ln()).sum::<f64>() / b as f64;
+    let clip_fraction = ratios.iter().filter(|&&r| (r as f64 - 1.0).abs() > eps).count() as f64 / b as f64;
+    let gate = out.gate.map(|g| {
+        let gv = tape.value(g);
+        let mean = |c: usize| (0..b).map(|i| gv[[i, c]] as f64).sum::<f64>() / b as f64;
+        [mean(0), mean(1)]
+    });
+    let stats = LossStats {
+        policy_loss: scalar(tape, policy_loss),
+        value_loss: scalar(tape, value_loss),
+        entropy: scalar(tape, entropy),
+        approx_kl,
+        clip_fraction,
+        gate,
+    };
+    Ok((loss, stats))
+}
+
+/// Normalises advantages to zero mean and unit standard deviation (per minibatch, as CleanRL).
+pub fn normalize_advantages(adv: &[f64]) -> Vec<f32> {
+    let n = adv.len().max(1) as f64;
+    let mean = adv.iter().sum::<f64>() / n;
+    let var = adv.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n;
+    let sd = var.sqrt() + 1e-8;
+    adv.iter().map(|a| ((a - mean) / sd) as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::GradCheck;
+
+    fn surrogate_grad(log_prob: f64, old: f64, adv: f64) -> f64 {
+        let mut tape = Tape::<f64>::new();
+        let lp = tape.param(Tensor::from_elem(vec![1], log_prob));
+        let old = tape.constant(Tensor::from_elem(vec![1], old));
+        let adv = tape.constant(Tensor::from_elem(vec![1], adv));
+        let (obj, _) = clipped_surrogate(&mut tape, lp, old, adv, 0.2).unwrap();
+        tape.backward(obj).unwrap();
+        tape.grad(lp).unwrap()[0]
+    }
+
+    #[test]
+    fn the_clipped_objective_has_no_gradient_where_the_clip_is_active() {
+        let (up, down) = (1.5f64.ln(), 0.5f64.ln()); // ratios 1.5 and 0.5, outside [0.8, 1.2]
+                                                     // Positive advantage and a ratio already above 1 + eps: no incentive to push further.
+        assert_eq!(surrogate_grad(up, 0.0, 2.0), 0.0);
+        // Negative advantage and a ratio below 1 - eps: likewise.
+        assert_eq!(surrogate_grad(down, 0.0, -2.0), 0.0);
+        // The pessimistic (unclipped) side keeps its gradient: d(-r A)/d log pi = -r A.
+        assert!((surrogate_grad(up, 0.0, -2.0) - 1.5 * 2.0).abs() < 1e-12);
+        assert!((surrogate_grad(down, 0.0, 2.0) + 0.5 * 2.0).abs() < 1e-12);
+        // Inside the range the gradient is the plain policy gradient -r A.
+        assert!((surrogate_grad(0.1f64.ln_1p(), 0.0, 3.0) + 1.1 * 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_surrogate_passes_the_gradient_check_away_from_the_clip_edges() {
+        // Ratios 0.7, 0.95, 1.1, 1.4 and advantages of both signs.
+        let lp = Tensor::from_shape_vec(vec![4], vec![0.7f64.ln(), 0.95f64.ln(), 1.1f64.ln(), 1.4f64.ln()]).unwrap();
+        let adv = Tensor::from_shape_vec(vec![4], vec![1.0, -2.0, 0.5, -1.0]).unwrap();
+        let report = GradCheck::default()
+            .run(
+                |t, v| {
+                    let old = t.constant(Tensor::zeros(vec![4]));
+                    Ok(clipped_surrogate(t, v[0], old, v[1], 0.2)?.0)
+                },
+                &[lp, adv],
+            )
+            .unwrap();
+        assert!(report.passed(), "{report}");
+    }
+
+    #[test]
+    fn normalised_advantages_have_zero_mean_unit_sd() {
+        let a = normalize_advantages(&[1.0, 2.0, 3.0, 10.0]);
+        let mean: f32 = a.iter().sum::<f32>() / 4.0;
+        let var: f32 = a.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / 4.0;
+        assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5);
+    }
+}
