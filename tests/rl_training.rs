@@ -195,3 +195,49 @@ fn ppo_learns_to_fly_one_uav_to_its_users() {
         "after {updates} updates PPO reaches {learned:.2}, below 60% of the oracle's {oracle:.2} (random {random:.2})"
     );
 }
+
+#[test]
+fn asynchronous_paper_mode_trains() {
+    // U = 2 of 3 actors: the learner steps after every second gradient (and once more for the
+    // remainder at the end of the round). Timing-dependent, so only sanity is checked.
+    let mut cfg = tiny(ModelKind::DegatPpo, DistMode::Paper);
+    cfg.ppo.update_threshold = Some(2);
+    let before = serde_json::to_value(Trainer::new(cfg.clone()).unwrap().state().unwrap().network).unwrap();
+    let mut t = Trainer::new(cfg).unwrap();
+    for _ in 0..2 {
+        let r = t.update().unwrap();
+        assert!(r.policy_loss.is_finite() && r.grad_norm.is_finite() && r.grad_norm > 0.0);
+        assert_eq!(r.episodes.len(), 3);
+    }
+    let after = serde_json::to_value(t.state().unwrap().network).unwrap();
+    assert_ne!(before, after, "the learner applied the actors' gradients");
+}
+
+#[test]
+fn optional_features_stay_reproducible_and_resume_exactly() {
+    let mut cfg = tiny(ModelKind::MmDegat, DistMode::Sync);
+    cfg.ppo.normalize_obs = true;
+    cfg.ppo.normalize_reward = true;
+    cfg.ppo.clip_value = true;
+    cfg.ppo.anneal_lr = true;
+    cfg.ppo.learning_rate = 1e-2;
+    cfg.ppo.epochs = 4;
+    cfg.ppo.target_kl = Some(1e-4);
+    let (full1, log1) = run(&cfg, 1, 3);
+    let (full2, log2) = run(&cfg, 2, 3);
+    assert_eq!(log1, log2);
+    assert!(full1 == full2);
+    assert!(log1[1].learning_rate < log1[0].learning_rate, "annealed");
+    assert!(log1.iter().any(|r| r.epochs_run < cfg.ppo.epochs), "a tiny target KL stops an update early");
+    let state: mmdegat::rl::TrainState = serde_json::from_str(&full1).unwrap();
+    assert!(state.obs_norm.as_ref().is_some_and(|s| s.count > 0.0), "node-feature statistics are kept");
+    assert!(state.reward_scalers.as_ref().is_some_and(|s| s.len() == 3));
+    let mut t = Trainer::new(cfg.clone()).unwrap();
+    let mut log = vec![t.update().unwrap()];
+    let saved = serde_json::to_string(&t.state().unwrap()).unwrap();
+    let mut t = Trainer::resume(serde_json::from_str(&saved).unwrap()).unwrap();
+    log.push(t.update().unwrap());
+    log.push(t.update().unwrap());
+    assert_eq!(log, log1);
+    assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full1);
+}

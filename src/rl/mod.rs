@@ -10,6 +10,7 @@
 //! - [`config`]: hyper-parameters (Table II defaults) and the distributed mode.
 //! - [`gae`]: generalised advantage estimation with terminals and truncation.
 //! - [`gaussian`]: seeded sampling and log-density of the diagonal Gaussian policy.
+//! - [`learner`]: GAE per actor, minibatch gradients, local epochs, update statistics.
 //! - [`normalize`]: optional running observation/reward normalisation.
 //! - [`obs`]: env observations to network batches.
 //! - [`policy`]: a trained network as an env policy (mean action) for evaluation.
@@ -20,6 +21,7 @@
 pub mod config;
 pub mod gae;
 pub mod gaussian;
+pub mod learner;
 pub mod normalize;
 pub mod obs;
 pub mod policy;

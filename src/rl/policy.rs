@@ -8,6 +8,7 @@ use crate::autodiff::Tape;
 use crate::env::{Env, Observation, Policy};
 use crate::nn::{ActorCritic, Bound, NnError};
 
+use super::normalize::RunningMeanStd;
 use super::obs::batch;
 
 /// The mean action of a trained actor-critic.
@@ -17,6 +18,7 @@ pub struct LearnedPolicy {
     bound: Bound,
     last_gate: Option<[f64; 2]>,
     error: Option<NnError>,
+    obs_norm: Option<RunningMeanStd>,
 }
 
 impl LearnedPolicy {
@@ -24,13 +26,26 @@ impl LearnedPolicy {
     pub fn new(model: ActorCritic<f32>) -> Self {
         let mut tape = Tape::inference();
         let bound = model.bind(&mut tape);
-        LearnedPolicy { model, tape, bound, last_gate: None, error: None }
+        LearnedPolicy { model, tape, bound, last_gate: None, error: None, obs_norm: None }
+    }
+
+    /// Applies the training run's node-feature normalisation (frozen) to every observation.
+    pub fn with_obs_norm(mut self, stats: Option<RunningMeanStd>) -> Self {
+        self.obs_norm = stats;
+        self
     }
 
     /// The mean action for one observation, and the fusion gate (MM-DEGAT only).
     pub fn mean_action(&mut self, obs: &Observation) -> Result<Vec<f32>, NnError> {
         self.tape.truncate(self.bound.len());
-        let ob = batch(&[obs])?;
+        let ob = match &self.obs_norm {
+            Some(stats) => {
+                let mut o = obs.clone();
+                stats.normalize(o.graph.node_features.as_flattened_mut(), 10.0);
+                batch(&[&o])?
+            }
+            None => batch(&[obs])?,
+        };
         let out = self.model.forward(&mut self.tape, &self.bound, &ob)?;
         self.last_gate = out.gate.map(|g| {
             let v = self.tape.value(g);

@@ -5,12 +5,21 @@
 //! per (actor, purpose) — episode seeds, action sampling, minibatch shuffling — so no actor's
 //! draws depend on another's, on the thread that ran it, or on timing.
 
+use std::time::Instant;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::autodiff::Tape;
 use crate::env::kpi::Kpis;
-use crate::env::{Env, Observation};
+use crate::env::{Env, EnvError, Observation};
+use crate::nn::{gaussian_log_prob, ActorCritic, NnError};
+
+use super::gaussian;
+use super::normalize::{RewardScaler, RunningMeanStd};
+use super::obs::batch;
 
 /// What a random stream is for.
 #[derive(Debug, Clone, Copy)]
@@ -113,11 +122,14 @@ pub struct Actor {
     pub episodes: usize,
     /// The running episode's seed and accumulated reward parts.
     pub current: EpisodeReport,
+    /// Scales this actor's rewards (optional reward normalisation).
+    pub reward_scaler: Option<RewardScaler>,
 }
 
 impl Actor {
-    /// An actor about to start its first episode. `fixed_seed` replays one layout every episode.
-    pub fn new(id: usize, env: Env, run_seed: u64, fixed_seed: Option<u64>) -> Self {
+    /// An actor about to start its first episode. `fixed_seed` replays one layout every episode;
+    /// `reward_gamma` turns on reward scaling with that discount.
+    pub fn new(id: usize, env: Env, run_seed: u64, fixed_seed: Option<u64>, reward_gamma: Option<f64>) -> Self {
         let mut actor = Actor {
             id,
             obs: Observation { image: crate::env::Image::zeros(1), graph: Default::default() },
@@ -136,6 +148,7 @@ impl Actor {
                 penalty: 0.0,
                 kpis: Kpis::default(),
             },
+            reward_scaler: reward_gamma.map(|g| RewardScaler::new(1, g)),
         };
         actor.start_episode(fixed_seed);
         actor
@@ -162,4 +175,144 @@ impl Actor {
             kpis: Kpis::default(),
         };
     }
+}
+
+/// What a rollout produced.
+pub struct Rollout {
+    /// One trajectory per actor.
+    pub trajectories: Vec<Vec<Transition>>,
+    /// `V(s_T)` of every actor's last state reached (the bootstrap at the truncation).
+    pub bootstrap: Vec<f32>,
+    /// Episodes that finished.
+    pub finished: Vec<EpisodeReport>,
+    /// Raw (unnormalised) node features seen, actor by actor, for the running statistics.
+    pub raw_nodes: Vec<f64>,
+}
+
+/// One actor's step: the stored transition, the episode it finished (if any), and the raw node
+/// features of the new observation (for the running statistics).
+type StepOutcome = (Transition, Option<EpisodeReport>, Vec<f64>);
+
+/// Seconds spent in the two halves of a rollout.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RolloutTime {
+    /// Policy inference, s.
+    pub inference_s: f64,
+    /// Environment steps, s.
+    pub env_s: f64,
+}
+
+/// Normalises an observation's node features in place with frozen statistics, and returns the
+/// raw values it replaced.
+fn normalize_nodes(obs: &mut Observation, stats: Option<&RunningMeanStd>) -> Vec<f64> {
+    let Some(stats) = stats else { return Vec::new() };
+    let flat = obs.graph.node_features.as_flattened_mut();
+    let raw = flat.iter().map(|&v| v as f64).collect();
+    stats.normalize(flat, 10.0);
+    raw
+}
+
+/// Every actor in `actors` steps its env `steps` times with `model`. The policy runs once per
+/// step on the batch of all their observations (an inference tape); each actor samples from its
+/// own stream; the envs step in parallel. `obs_norm` (frozen for the whole rollout) normalises
+/// node features as they arrive, so the stored observations are exactly what the policy saw.
+pub fn collect(
+    model: &ActorCritic<f32>,
+    actors: &mut [Actor],
+    steps: usize,
+    obs_norm: Option<&RunningMeanStd>,
+    fixed_seed: Option<u64>,
+    time: &mut RolloutTime,
+) -> Result<Rollout, RolloutError> {
+    let n = actors.len();
+    let mut trajectories: Vec<Vec<Transition>> = (0..n).map(|_| Vec::with_capacity(steps)).collect();
+    let mut raw_per_actor: Vec<Vec<f64>> = vec![Vec::new(); n];
+    let mut finished = Vec::new();
+    let mut tape = Tape::<f32>::inference();
+    let bound = model.bind(&mut tape);
+    for (a, raw) in actors.iter_mut().zip(&mut raw_per_actor) {
+        if a.env.slot() == 0 {
+            raw.extend(normalize_nodes(&mut a.obs, obs_norm));
+        }
+    }
+    for _ in 0..steps {
+        let t_inf = Instant::now();
+        tape.truncate(bound.len());
+        let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
+        let out = model.forward(&mut tape, &bound, &batch(&obs)?)?;
+        let a_dim = tape.shape(out.log_std)[0];
+        let log_std: Vec<f32> = tape.value(out.log_std).iter().copied().collect();
+        let value: Vec<f32> = tape.value(out.value).iter().copied().collect();
+        let means = tape.value(out.mean).as_slice().map(<[f32]>::to_vec).unwrap_or_default();
+        let actions: Vec<Vec<f32>> = actors
+            .iter_mut()
+            .zip(means.chunks_exact(a_dim))
+            .map(|(a, mu)| gaussian::sample(mu, &log_std, &mut a.action_rng))
+            .collect();
+        // log pi_old with the same tape code as the update's, so the first ratio is exactly 1.
+        let flat: Vec<f32> = actions.iter().flatten().copied().collect();
+        let av = tape.constant_from(&[n, a_dim], &flat).map_err(NnError::from)?;
+        let lp = gaussian_log_prob(&mut tape, out.mean, out.log_std, av)?;
+        let log_probs: Vec<f32> = tape.value(lp).iter().copied().collect();
+        time.inference_s += t_inf.elapsed().as_secs_f64();
+
+        let t_env = Instant::now();
+        let results: Vec<Result<StepOutcome, EnvError>> = actors
+            .par_iter_mut()
+            .zip(actions.into_par_iter())
+            .zip(log_probs.into_par_iter().zip(value.into_par_iter()))
+            .map(|((actor, action), (log_prob, value))| {
+                let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+                let mut step = actor.env.step(&clipped)?;
+                let raw = normalize_nodes(&mut step.obs, obs_norm);
+                let c = &mut actor.current;
+                c.reward += step.reward;
+                c.reward_efficiency += step.parts.efficiency;
+                c.reward_fairness += step.parts.fairness;
+                c.penalty += step.parts.penalty;
+                let reward = match &mut actor.reward_scaler {
+                    Some(s) => s.scale(0, step.reward, step.done),
+                    None => step.reward,
+                };
+                let obs = std::mem::replace(&mut actor.obs, step.obs);
+                let report = step.done.then(|| {
+                    actor.current.kpis = actor.env.kpis();
+                    actor.episodes += 1;
+                    actor.current
+                });
+                Ok((Transition { obs, action, log_prob, value, reward, end: step.done }, report, raw))
+            })
+            .collect();
+        time.env_s += t_env.elapsed().as_secs_f64();
+        for (i, r) in results.into_iter().enumerate() {
+            let (t, report, raw) = r?;
+            trajectories[i].push(t);
+            raw_per_actor[i].extend(raw);
+            finished.extend(report);
+        }
+    }
+    // Bootstrap values of the states reached, before any reset (a truncation, not a termination).
+    let t_inf = Instant::now();
+    tape.truncate(bound.len());
+    let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
+    let out = model.forward(&mut tape, &bound, &batch(&obs)?)?;
+    let bootstrap: Vec<f32> = tape.value(out.value).iter().copied().collect();
+    time.inference_s += t_inf.elapsed().as_secs_f64();
+    for a in actors.iter_mut() {
+        if a.env.slot() >= a.env.config().episode_slots {
+            a.start_episode(fixed_seed);
+        }
+    }
+    Ok(Rollout { trajectories, bootstrap, finished, raw_nodes: raw_per_actor.concat() })
+}
+
+/// A rollout failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    /// The network failed.
+    #[error(transparent)]
+    Nn(#[from] NnError),
+    /// The simulator failed.
+    #[error(transparent)]
+    Env(#[from] EnvError),
 }

@@ -16,26 +16,34 @@
 //!                    in actor order, clips and steps once (U = N, a barrier)
 //! ```
 //!
-//! Reproducibility: every random draw comes from a per-actor stream, all parallel work is per
-//! actor or per element, and every sum over actors runs in actor-index order, so the same
-//! config and seed give the same bits for any thread count.
+//! With `mode = paper` and `update_threshold` U < N the round is asynchronous, as Alg. 2-3:
+//! each actor syncs the learner's current weights when it starts, rolls out its episode alone,
+//! runs its local epochs and sends its gradient; the learner steps as soon as it holds U
+//! gradients (in arrival order). Actors that start later see newer weights, so results depend on
+//! thread timing and are *not* reproducible. A remainder of fewer than U gradients left at the end
+//! of a round is applied then, so every round ends with every gradient applied (and a checkpoint
+//! loses nothing).
+//!
+//! Reproducibility (sync, and paper with U = N): every random draw comes from a per-actor
+//! stream, all parallel work is per actor or per element, and every sum over actors runs in
+//! actor-index order, so the same config and seed give the same bits for any thread count.
 
+use std::sync::Mutex;
 use std::time::Instant;
 
-use rand::seq::SliceRandom;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::autodiff::{Tape, Tensor};
-use crate::env::{ConfigError, Env, EnvError, Observation, ScenarioConfig};
-use crate::nn::{gaussian_log_prob, ActorCritic, Adam, ModelConfig, NnError};
+use crate::env::{ConfigError, Env, EnvError, ScenarioConfig};
+use crate::nn::{clip_grad_norm, ActorCritic, Adam, ModelConfig, NnError};
 
 use super::config::{DistMode, PpoConfig, PpoConfigError};
-use super::gae::{gae, Step};
-use super::normalize::RewardScaler;
-use super::obs::batch;
-use super::ppo::{normalize_advantages, ppo_loss, LossStats, Minibatch};
-use super::rollout::{Actor, EpisodeReport, RngState, Transition};
+use super::learner::{
+    actor_data, explained_variance, local_epochs, minibatch_gradient, shuffled, ActorData, GradSum, StatsAcc,
+};
+use super::normalize::RunningMeanStd;
+use super::policy::LearnedPolicy;
+use super::rollout::{collect, Actor, EpisodeReport, RngState, RolloutError, RolloutTime};
 
 /// Everything that defines a training run (saved with every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,6 +85,21 @@ pub enum TrainError {
     /// A checkpoint could not be parsed.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+}
+
+impl From<RolloutError> for TrainError {
+    fn from(e: RolloutError) -> Self {
+        match e {
+            RolloutError::Nn(e) => TrainError::Nn(e),
+            RolloutError::Env(e) => TrainError::Env(e),
+        }
+    }
+}
+
+impl From<crate::autodiff::AutodiffError> for TrainError {
+    fn from(e: crate::autodiff::AutodiffError) -> Self {
+        TrainError::Nn(e.into())
+    }
 }
 
 /// What one update did, for logs and the learning curve.
@@ -140,8 +163,10 @@ pub struct TrainState {
     /// Per actor: episodes done, the seed of the episode about to run, and the three stream
     /// positions (episodes, actions, shuffle).
     pub actors: Vec<(usize, u64, [RngState; 3])>,
-    /// The reward scaler, if reward normalisation is on.
-    pub reward_scaler: Option<RewardScaler>,
+    /// Per-actor reward scalers, if reward normalisation is on.
+    pub reward_scalers: Option<Vec<super::normalize::RewardScaler>>,
+    /// Node-feature statistics, if observation normalisation is on.
+    pub obs_norm: Option<RunningMeanStd>,
     /// The network and optimizer (the `nn::checkpoint` JSON format).
     pub network: serde_json::Value,
 }
@@ -155,7 +180,7 @@ pub struct Trainer {
     update: u64,
     env_steps: u64,
     rollout_steps: usize,
-    reward_scaler: Option<RewardScaler>,
+    obs_norm: Option<RunningMeanStd>,
     last_timing: Timing,
 }
 
@@ -188,21 +213,19 @@ impl Trainer {
                 "rollout_steps {rollout_steps} must divide the episode length {slots}, so updates fall on episode boundaries"
             )));
         }
-        if config.ppo.mode == DistMode::Paper && config.ppo.update_threshold.is_some_and(|u| u < config.ppo.actors) {
-            return Err(TrainError::Invalid(
-                "paper mode with update_threshold < actors (asynchronous Alg. 3) is not supported; use U = actors"
-                    .into(),
-            ));
-        }
         let mut model = ActorCritic::new(config.model, config.seed)?;
         let log_std =
             model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
         model.params_mut().values_mut()[log_std.index()].fill(config.ppo.init_log_std as f32);
         let adam = Adam::new(model.params(), config.ppo.learning_rate);
+        let reward_gamma = config.ppo.normalize_reward.then_some(config.ppo.gamma);
         let actors = (0..config.ppo.actors)
-            .map(|i| Ok(Actor::new(i, Env::new(config.scenario.clone())?, config.seed, config.fixed_scenario_seed)))
+            .map(|i| {
+                let env = Env::new(config.scenario.clone())?;
+                Ok(Actor::new(i, env, config.seed, config.fixed_scenario_seed, reward_gamma))
+            })
             .collect::<Result<Vec<_>, TrainError>>()?;
-        let reward_scaler = config.ppo.normalize_reward.then(|| RewardScaler::new(config.ppo.actors, config.ppo.gamma));
+        let obs_norm = config.ppo.normalize_obs.then(|| RunningMeanStd::new(crate::env::observation::NODE_FEATURES));
         Ok(Trainer {
             config,
             model,
@@ -211,7 +234,7 @@ impl Trainer {
             update: 0,
             env_steps: 0,
             rollout_steps,
-            reward_scaler,
+            obs_norm,
             last_timing: Timing::default(),
         })
     }
@@ -247,6 +270,11 @@ impl Trainer {
         self.last_timing
     }
 
+    /// The trained network as an evaluation policy (with the observation normalisation, if any).
+    pub fn policy(&self) -> LearnedPolicy {
+        LearnedPolicy::new(self.model.clone()).with_obs_norm(self.obs_norm.clone())
+    }
+
     /// One round: rollout, GAE, PPO update.
     pub fn update(&mut self) -> Result<UpdateReport, TrainError> {
         let lr = if self.config.ppo.anneal_lr {
@@ -256,18 +284,13 @@ impl Trainer {
             self.config.ppo.learning_rate
         };
         self.adam.lr = lr;
-        let mut timing = Timing::default();
-        let Rollout { trajectories, bootstrap, finished: episodes } = self.rollout(&mut timing)?;
-        let t_update = Instant::now();
-        let data = self.advantages(trajectories, &bootstrap);
-        let (stats, grad_norm, epochs_run) = match self.config.ppo.mode {
-            DistMode::Sync => self.update_sync(&data)?,
-            DistMode::Paper => self.update_paper(&data)?,
-        };
-        timing.update_s = t_update.elapsed().as_secs_f64();
+        let cfg = &self.config.ppo;
+        let asynchronous = cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors);
+        let round = if asynchronous { self.round_async()? } else { self.round_sync_or_barrier()? };
         self.update += 1;
         self.env_steps += (self.rollout_steps * self.actors.len()) as u64;
-        self.last_timing = timing;
+        self.last_timing = round.timing;
+        let stats = round.stats.mean();
         Ok(UpdateReport {
             update: self.update,
             env_steps: self.env_steps,
@@ -277,236 +300,161 @@ impl Trainer {
             entropy: stats.entropy,
             approx_kl: stats.approx_kl,
             clip_fraction: stats.clip_fraction,
-            grad_norm,
-            explained_variance: explained_variance(&data),
+            grad_norm: round.stats.mean_grad_norm(),
+            explained_variance: explained_variance(&round.data),
             gate: stats.gate,
-            epochs_run,
-            episodes,
+            epochs_run: round.epochs_run,
+            episodes: round.episodes,
         })
     }
 
-    /// Step 1: every actor collects `rollout_steps` transitions.
-    fn rollout(&mut self, timing: &mut Timing) -> Result<Rollout, TrainError> {
-        let n = self.actors.len();
-        let mut trajectories: Vec<Vec<Transition>> = (0..n).map(|_| Vec::with_capacity(self.rollout_steps)).collect();
-        let mut finished = Vec::new();
-        let mut tape = Tape::<f32>::inference();
-        let bound = self.model.bind(&mut tape);
-        for _ in 0..self.rollout_steps {
-            let t_inf = Instant::now();
-            tape.truncate(bound.len());
-            let obs: Vec<&Observation> = self.actors.iter().map(|a| &a.obs).collect();
-            let ob = batch(&obs)?;
-            let out = self.model.forward(&mut tape, &bound, &ob)?;
-            let (mean, log_std, value) =
-                (tape.value(out.mean).clone(), tape.value(out.log_std).clone(), tape.value(out.value).clone());
-            let a_dim = log_std.len();
-            let ls: Vec<f32> = log_std.iter().copied().collect();
-            let actions: Vec<Vec<f32>> = self
-                .actors
-                .iter_mut()
-                .enumerate()
-                .map(|(i, a)| {
-                    let mu: Vec<f32> = (0..a_dim).map(|k| mean[[i, k]]).collect();
-                    super::gaussian::sample(&mu, &ls, &mut a.action_rng)
-                })
-                .collect();
-            // log pi_old on the same tape code as the update's, so the first ratio is exactly 1.
-            let flat: Vec<f32> = actions.iter().flatten().copied().collect();
-            let av = tape.constant_from(&[n, a_dim], &flat).map_err(NnError::from)?;
-            let lp = gaussian_log_prob(&mut tape, out.mean, out.log_std, av)?;
-            let log_probs: Vec<f32> = tape.value(lp).iter().copied().collect();
-            timing.inference_s += t_inf.elapsed().as_secs_f64();
-
-            let t_env = Instant::now();
-            let results: Vec<Result<(Transition, Option<EpisodeReport>), EnvError>> = self
-                .actors
-                .par_iter_mut()
-                .zip(actions.into_par_iter())
-                .enumerate()
-                .map(|(i, (actor, action))| {
-                    let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
-                    let step = actor.env.step(&clipped)?;
-                    let c = &mut actor.current;
-                    c.reward += step.reward;
-                    c.reward_efficiency += step.parts.efficiency;
-                    c.reward_fairness += step.parts.fairness;
-                    c.penalty += step.parts.penalty;
-                    let obs = std::mem::replace(&mut actor.obs, step.obs);
-                    let t = Transition {
-                        obs,
-                        action,
-                        log_prob: log_probs[i],
-                        value: value[i],
-                        reward: step.reward,
-                        end: step.done,
-                    };
-                    let report = step.done.then(|| {
-                        actor.current.kpis = actor.env.kpis();
-                        let r = actor.current;
-                        actor.episodes += 1;
-                        r
-                    });
-                    Ok((t, report))
-                })
-                .collect();
-            timing.env_s += t_env.elapsed().as_secs_f64();
-            for (i, r) in results.into_iter().enumerate() {
-                let (mut t, report) = r?;
-                if let Some(scaler) = &mut self.reward_scaler {
-                    t.reward = scaler.scale(i, t.reward, t.end);
-                }
-                trajectories[i].push(t);
-                finished.extend(report);
-            }
-        }
-        // Bootstrap values of the states reached, before any reset (truncation, not termination).
-        let t_inf = Instant::now();
-        tape.truncate(bound.len());
-        let obs: Vec<&Observation> = self.actors.iter().map(|a| &a.obs).collect();
-        let ob = batch(&obs)?;
-        let out = self.model.forward(&mut tape, &bound, &ob)?;
-        let bootstrap: Vec<f32> = tape.value(out.value).iter().copied().collect();
-        timing.inference_s += t_inf.elapsed().as_secs_f64();
+    /// A round in which all actors roll out with the same weights (sync mode, paper with U = N).
+    fn round_sync_or_barrier(&mut self) -> Result<Round, TrainError> {
+        let mut rt = RolloutTime::default();
         let fixed = self.config.fixed_scenario_seed;
-        for a in &mut self.actors {
-            if a.env.slot() >= self.config.scenario.episode_slots {
-                a.start_episode(fixed);
-            }
+        let ro = collect(&self.model, &mut self.actors, self.rollout_steps, self.obs_norm.as_ref(), fixed, &mut rt)?;
+        if let Some(stats) = &mut self.obs_norm {
+            stats.update(&ro.raw_nodes);
         }
-        Ok(Rollout { trajectories, bootstrap, finished })
-    }
-
-    /// Step 2: GAE per actor.
-    fn advantages(&self, trajectories: Vec<Vec<Transition>>, bootstrap: &[f32]) -> Vec<ActorData> {
+        let t_update = Instant::now();
         let (gamma, lambda) = (self.config.ppo.gamma, self.config.ppo.gae_lambda);
-        trajectories
-            .into_iter()
-            .zip(bootstrap)
-            .map(|(traj, &v_last)| {
-                let steps: Vec<Step> = (0..traj.len())
-                    .map(|t| Step {
-                        reward: traj[t].reward,
-                        value: traj[t].value as f64,
-                        next_value: traj.get(t + 1).map_or(v_last as f64, |n| n.value as f64),
-                        terminal: false,
-                        end: traj[t].end || t + 1 == traj.len(),
-                    })
-                    .collect();
-                let (adv, ret) = gae(&steps, gamma, lambda);
-                ActorData { traj, adv, ret }
-            })
-            .collect()
+        let data: Vec<ActorData> =
+            ro.trajectories.into_iter().zip(&ro.bootstrap).map(|(t, &v)| actor_data(t, v, gamma, lambda)).collect();
+        let (stats, epochs_run) = match self.config.ppo.mode {
+            DistMode::Sync => self.learn_sync(&data)?,
+            DistMode::Paper => self.learn_barrier(&data)?,
+        };
+        let timing =
+            Timing { inference_s: rt.inference_s, env_s: rt.env_s, update_s: t_update.elapsed().as_secs_f64() };
+        Ok(Round { data, episodes: ro.finished, stats, epochs_run, timing })
     }
 
-    /// Step 3, sync mode.
-    fn update_sync(&mut self, data: &[ActorData]) -> Result<(LossStats, f64, usize), TrainError> {
+    /// Sync mode: every minibatch step averages one minibatch gradient per actor, in actor order.
+    fn learn_sync(&mut self, data: &[ActorData]) -> Result<(StatsAcc, usize), TrainError> {
         let cfg = self.config.ppo.clone();
         let mut acc = StatsAcc::default();
         let mut epochs_run = 0;
         for _ in 0..cfg.epochs {
-            let orders: Vec<Vec<usize>> = self.actors.iter_mut().zip(data).map(|(a, d)| shuffled(d, a)).collect();
+            let orders: Vec<Vec<usize>> =
+                self.actors.iter_mut().zip(data).map(|(a, d)| shuffled(d.traj.len(), &mut a.shuffle_rng)).collect();
             let steps = orders.iter().map(|o| o.len().div_ceil(cfg.minibatch_size)).max().unwrap_or(0);
-            let (mut epoch_kl, mut epoch_n) = (0.0, 0usize);
+            let mut epoch = StatsAcc::default();
             for j in 0..steps {
                 let model = &self.model;
-                let results: Vec<Result<Option<(Grads, LossStats)>, TrainError>> = data
+                let results: Vec<Result<Option<_>, NnError>> = data
                     .par_iter()
                     .zip(orders.par_iter())
                     .map(|(d, order)| {
                         let lo = j * cfg.minibatch_size;
-                        if lo >= order.len() {
-                            return Ok(None);
-                        }
-                        let idx = &order[lo..(lo + cfg.minibatch_size).min(order.len())];
-                        actor_gradient(model, d, idx, &cfg).map(Some)
+                        let idx = order.get(lo..(lo + cfg.minibatch_size).min(order.len()));
+                        idx.filter(|i| !i.is_empty()).map(|idx| minibatch_gradient(model, d, idx, &cfg)).transpose()
                     })
                     .collect();
-                let mut grads: Option<Grads> = None;
-                let mut count = 0usize;
+                let mut sum = GradSum::default();
                 for r in results {
                     if let Some((g, s)) = r? {
-                        acc.add(&s);
-                        epoch_kl += s.approx_kl;
-                        epoch_n += 1;
-                        count += 1;
-                        match &mut grads {
-                            None => grads = Some(g),
-                            Some(total) => total.iter_mut().zip(&g).for_each(|(t, x)| *t += x),
-                        }
+                        epoch.add(&s);
+                        sum.add(&g);
                     }
                 }
-                if let Some(mut g) = grads {
-                    let inv = 1.0 / count as f32;
-                    g.iter_mut().for_each(|t| t.mapv_inplace(|x| x * inv));
-                    acc.grad_norm += crate::nn::clip_grad_norm(&mut g, cfg.max_grad_norm);
+                if let Some(mut g) = sum.mean() {
+                    acc.grad_norm += clip_grad_norm(&mut g, cfg.max_grad_norm);
                     acc.steps += 1;
                     self.adam.step(self.model.params_mut(), &g)?;
                 }
             }
+            acc.merge(&epoch);
             epochs_run += 1;
-            // Target-KL early stop (off by default): skip the remaining epochs once the policy
-            // has moved too far from the one that collected the data.
-            if cfg.target_kl.is_some_and(|k| epoch_kl / epoch_n.max(1) as f64 > k) {
+            // Target-KL early stop (off by default): skip the remaining epochs once the policy has
+            // moved too far from the one that collected the data.
+            if cfg.target_kl.is_some_and(|k| epoch.mean().approx_kl > k) {
                 break;
             }
         }
-        Ok((acc.mean(), acc.grad_norm / acc.steps.max(1) as f64, epochs_run))
+        Ok((acc, epochs_run))
     }
 
-    /// Step 3, paper mode (Alg. 2 lines 11-13 on every actor, Alg. 3 with U = N).
-    fn update_paper(&mut self, data: &[ActorData]) -> Result<(LossStats, f64, usize), TrainError> {
+    /// Paper mode with U = N: every actor's local epochs, then one averaged learner step.
+    fn learn_barrier(&mut self, data: &[ActorData]) -> Result<(StatsAcc, usize), TrainError> {
         let cfg = self.config.ppo.clone();
-        let orders_per_epoch: Vec<Vec<Vec<usize>>> =
-            self.actors.iter_mut().zip(data).map(|(a, d)| (0..cfg.epochs).map(|_| shuffled(d, a)).collect()).collect();
-        let (model, adam) = (&self.model, &self.adam);
-        let results: Vec<Result<(Grads, StatsAcc), TrainError>> = data
-            .par_iter()
-            .zip(orders_per_epoch.par_iter())
-            .map(|(d, orders)| {
-                let mut local = model.clone();
-                let mut local_adam = adam.clone();
-                let mut sum: Option<Grads> = None;
-                let mut acc = StatsAcc::default();
-                let mut count = 0usize;
-                for order in orders {
-                    for idx in order.chunks(cfg.minibatch_size) {
-                        let (mut g, s) = actor_gradient(&local, d, idx, &cfg)?;
-                        acc.add(&s);
-                        count += 1;
-                        match &mut sum {
-                            None => sum = Some(g.clone()),
-                            Some(total) => total.iter_mut().zip(&g).for_each(|(t, x)| *t += x),
-                        }
-                        crate::nn::clip_grad_norm(&mut g, cfg.max_grad_norm);
-                        local_adam.step(local.params_mut(), &g)?;
-                    }
-                }
-                let mut sum = sum.unwrap_or_default();
-                let inv = 1.0 / count.max(1) as f32;
-                sum.iter_mut().for_each(|t| t.mapv_inplace(|x| x * inv));
-                Ok((sum, acc))
-            })
+        let orders: Vec<Vec<Vec<usize>>> = self
+            .actors
+            .iter_mut()
+            .zip(data)
+            .map(|(a, d)| (0..cfg.epochs).map(|_| shuffled(d.traj.len(), &mut a.shuffle_rng)).collect())
             .collect();
-        let mut total: Option<Grads> = None;
-        let mut acc = StatsAcc::default();
-        let n = results.len();
+        let (model, adam) = (&self.model, &self.adam);
+        let results: Vec<Result<_, NnError>> =
+            data.par_iter().zip(orders.par_iter()).map(|(d, o)| local_epochs(model, adam, d, o, &cfg)).collect();
+        let (mut sum, mut acc) = (GradSum::default(), StatsAcc::default());
         for r in results {
             let (g, a) = r?;
             acc.merge(&a);
-            match &mut total {
-                None => total = Some(g),
-                Some(t) => t.iter_mut().zip(&g).for_each(|(t, x)| *t += x),
-            }
+            sum.add(&g);
         }
-        let mut grad_norm = 0.0;
-        if let Some(mut g) = total {
-            let inv = 1.0 / n as f32;
-            g.iter_mut().for_each(|t| t.mapv_inplace(|x| x * inv));
-            grad_norm = crate::nn::clip_grad_norm(&mut g, cfg.max_grad_norm);
+        if let Some(mut g) = sum.mean() {
+            acc.grad_norm += clip_grad_norm(&mut g, cfg.max_grad_norm);
+            acc.steps += 1;
             self.adam.step(self.model.params_mut(), &g)?;
         }
-        Ok((acc.mean(), grad_norm, cfg.epochs))
+        Ok((acc, cfg.epochs))
+    }
+
+    /// Paper mode with U < N: actors run on their own, the learner steps every U gradients.
+    fn round_async(&mut self) -> Result<Round, TrainError> {
+        let cfg = self.config.ppo.clone();
+        let threshold = cfg.update_threshold.unwrap_or(cfg.actors);
+        let (steps, fixed, obs_norm) = (self.rollout_steps, self.config.fixed_scenario_seed, self.obs_norm.clone());
+        let learner = Mutex::new(AsyncLearner {
+            model: &mut self.model,
+            adam: &mut self.adam,
+            pending: GradSum::default(),
+            stats: StatsAcc::default(),
+        });
+        let t0 = Instant::now();
+        let outcomes: Vec<Result<_, TrainError>> = self
+            .actors
+            .par_chunks_mut(1)
+            .map(|actor| {
+                // SyncWeights (Alg. 2 line 3): whatever the learner holds right now.
+                let (model, adam) = {
+                    let l = learner.lock().map_err(|_| TrainError::Invalid("learner lock poisoned".into()))?;
+                    (l.model.clone(), l.adam.clone())
+                };
+                let mut rt = RolloutTime::default();
+                let mut ro = collect(&model, actor, steps, obs_norm.as_ref(), fixed, &mut rt)?;
+                let traj = ro.trajectories.pop().unwrap_or_default();
+                let d = actor_data(traj, ro.bootstrap[0], cfg.gamma, cfg.gae_lambda);
+                let orders: Vec<Vec<usize>> =
+                    (0..cfg.epochs).map(|_| shuffled(d.traj.len(), &mut actor[0].shuffle_rng)).collect();
+                let (g, acc) = local_epochs(&model, &adam, &d, &orders, &cfg)?;
+                // SendGradients; the learner steps once it holds U of them (Alg. 3 lines 3-10).
+                let mut l = learner.lock().map_err(|_| TrainError::Invalid("learner lock poisoned".into()))?;
+                l.stats.merge(&acc);
+                l.pending.add(&g);
+                if l.pending.count() >= threshold {
+                    l.step(cfg.max_grad_norm)?;
+                }
+                Ok((d, ro.finished, ro.raw_nodes, rt))
+            })
+            .collect();
+        let mut l = learner.into_inner().map_err(|_| TrainError::Invalid("learner lock poisoned".into()))?;
+        l.step(cfg.max_grad_norm)?;
+        let stats = l.stats;
+        let (mut data, mut episodes, mut timing) = (Vec::new(), Vec::new(), Timing::default());
+        for o in outcomes {
+            let (d, finished, raw, rt) = o?;
+            if let Some(s) = &mut self.obs_norm {
+                s.update(&raw);
+            }
+            data.push(d);
+            episodes.extend(finished);
+            timing.inference_s += rt.inference_s;
+            timing.env_s += rt.env_s;
+        }
+        // Rollouts and learning overlap here; the rest of the wall time is learning.
+        timing.update_s = (t0.elapsed().as_secs_f64() - timing.inference_s - timing.env_s).max(0.0);
+        Ok(Round { data, episodes, stats, epochs_run: cfg.epochs, timing })
     }
 
     /// The run's state, for a checkpoint. Only defined between updates that end on an episode
@@ -530,7 +478,12 @@ impl Trainer {
                     (a.episodes, a.current.seed, streams)
                 })
                 .collect(),
-            reward_scaler: self.reward_scaler.clone(),
+            reward_scalers: self
+                .config
+                .ppo
+                .normalize_reward
+                .then(|| self.actors.iter().filter_map(|a| a.reward_scaler.clone()).collect()),
+            obs_norm: self.obs_norm.clone(),
             network,
         })
     }
@@ -555,131 +508,48 @@ impl Trainer {
             // The pending episode's seed was drawn before the checkpoint: replay it, don't redraw.
             a.begin(seed);
         }
+        if let Some(scalers) = state.reward_scalers {
+            if scalers.len() != t.actors.len() {
+                return Err(TrainError::Checkpoint(format!(
+                    "{} reward scalers for {} actors",
+                    scalers.len(),
+                    t.actors.len()
+                )));
+            }
+            t.actors.iter_mut().zip(scalers).for_each(|(a, s)| a.reward_scaler = Some(s));
+        }
         t.update = state.update;
         t.env_steps = state.env_steps;
-        t.reward_scaler = state.reward_scaler;
+        t.obs_norm = state.obs_norm;
         Ok(t)
     }
 }
 
-/// Gradients of every parameter, in store order.
-type Grads = Vec<Tensor<f32>>;
-
-/// What a rollout produced.
-struct Rollout {
-    /// One trajectory per actor.
-    trajectories: Vec<Vec<Transition>>,
-    /// V(s_T) of every actor's last state reached.
-    bootstrap: Vec<f32>,
-    /// Episodes that finished.
-    finished: Vec<EpisodeReport>,
+/// What one round of rollouts and learning produced.
+struct Round {
+    data: Vec<ActorData>,
+    episodes: Vec<EpisodeReport>,
+    stats: StatsAcc,
+    epochs_run: usize,
+    timing: Timing,
 }
 
-/// One actor's trajectory with its advantages and value targets.
-struct ActorData {
-    traj: Vec<Transition>,
-    adv: Vec<f64>,
-    ret: Vec<f64>,
+/// The learner of an asynchronous round: the global weights and the gradients waiting for a step.
+struct AsyncLearner<'a> {
+    model: &'a mut ActorCritic<f32>,
+    adam: &'a mut Adam<f32>,
+    pending: GradSum,
+    stats: StatsAcc,
 }
 
-/// A fresh shuffle of an actor's step indices from its own stream.
-fn shuffled(d: &ActorData, actor: &mut Actor) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..d.traj.len()).collect();
-    order.shuffle(&mut actor.shuffle_rng);
-    order
-}
-
-/// The PPO gradient of one actor's minibatch `idx` under `model`'s current weights.
-fn actor_gradient(
-    model: &ActorCritic<f32>,
-    d: &ActorData,
-    idx: &[usize],
-    cfg: &PpoConfig,
-) -> Result<(Grads, LossStats), TrainError> {
-    let obs: Vec<&Observation> = idx.iter().map(|&i| &d.traj[i].obs).collect();
-    let a_dim = d.traj[0].action.len();
-    let actions: Vec<f32> = idx.iter().flat_map(|&i| d.traj[i].action.iter().copied()).collect();
-    let mb = Minibatch {
-        obs: batch(&obs)?,
-        actions: Tensor::from_shape_vec(vec![idx.len(), a_dim], actions)
-            .map_err(|e| TrainError::Invalid(e.to_string()))?,
-        old_log_probs: idx.iter().map(|&i| d.traj[i].log_prob).collect(),
-        advantages: normalize_advantages(&idx.iter().map(|&i| d.adv[i]).collect::<Vec<_>>()),
-        returns: idx.iter().map(|&i| d.ret[i] as f32).collect(),
-        old_values: idx.iter().map(|&i| d.traj[i].value).collect(),
-    };
-    let mut tape = Tape::<f32>::new();
-    let bound = model.bind(&mut tape);
-    let (loss, stats) = ppo_loss(&mut tape, model, &bound, &mb, cfg)?;
-    tape.backward(loss).map_err(NnError::from)?;
-    Ok((bound.grads(&tape), stats))
-}
-
-fn explained_variance(data: &[ActorData]) -> f64 {
-    let pairs: Vec<(f64, f64)> =
-        data.iter().flat_map(|d| d.ret.iter().zip(&d.traj).map(|(&r, t)| (r, t.value as f64))).collect();
-    let n = pairs.len().max(1) as f64;
-    let var = |xs: &mut dyn Iterator<Item = f64>| {
-        let v: Vec<f64> = xs.collect();
-        let m = v.iter().sum::<f64>() / n;
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
-    };
-    let var_r = var(&mut pairs.iter().map(|p| p.0));
-    let var_res = var(&mut pairs.iter().map(|p| p.0 - p.1));
-    if var_r == 0.0 {
-        0.0
-    } else {
-        1.0 - var_res / var_r
-    }
-}
-
-/// Running sums of loss statistics.
-#[derive(Debug, Clone, Default)]
-struct StatsAcc {
-    n: usize,
-    sum: LossStats,
-    gate_n: usize,
-    gate: [f64; 2],
-    grad_norm: f64,
-    steps: usize,
-}
-
-impl StatsAcc {
-    fn add(&mut self, s: &LossStats) {
-        self.n += 1;
-        self.sum.policy_loss += s.policy_loss;
-        self.sum.value_loss += s.value_loss;
-        self.sum.entropy += s.entropy;
-        self.sum.approx_kl += s.approx_kl;
-        self.sum.clip_fraction += s.clip_fraction;
-        if let Some(g) = s.gate {
-            self.gate_n += 1;
-            self.gate[0] += g[0];
-            self.gate[1] += g[1];
+impl AsyncLearner<'_> {
+    /// Averages the pending gradients (in arrival order), clips and steps; nothing if none wait.
+    fn step(&mut self, max_norm: f64) -> Result<(), NnError> {
+        if let Some(mut g) = self.pending.mean() {
+            self.stats.grad_norm += clip_grad_norm(&mut g, max_norm);
+            self.stats.steps += 1;
+            self.adam.step(self.model.params_mut(), &g)?;
         }
-    }
-
-    fn merge(&mut self, o: &StatsAcc) {
-        self.n += o.n;
-        self.sum.policy_loss += o.sum.policy_loss;
-        self.sum.value_loss += o.sum.value_loss;
-        self.sum.entropy += o.sum.entropy;
-        self.sum.approx_kl += o.sum.approx_kl;
-        self.sum.clip_fraction += o.sum.clip_fraction;
-        self.gate_n += o.gate_n;
-        self.gate[0] += o.gate[0];
-        self.gate[1] += o.gate[1];
-    }
-
-    fn mean(&self) -> LossStats {
-        let n = self.n.max(1) as f64;
-        LossStats {
-            policy_loss: self.sum.policy_loss / n,
-            value_loss: self.sum.value_loss / n,
-            entropy: self.sum.entropy / n,
-            approx_kl: self.sum.approx_kl / n,
-            clip_fraction: self.sum.clip_fraction / n,
-            gate: (self.gate_n > 0).then(|| [self.gate[0] / self.gate_n as f64, self.gate[1] / self.gate_n as f64]),
-        }
+        Ok(())
     }
 }
