@@ -1,6 +1,7 @@
 //! The command-line interface: one clap subcommand per job. Each subcommand lives in its own file
 //! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
 
+mod bench;
 mod gradcheck;
 
 use clap::{Parser, Subcommand};
@@ -11,6 +12,12 @@ pub enum CliError {
     /// A gradient check failed (the message names the checks).
     #[error("{0}")]
     Check(String),
+    /// An argument outside its allowed range.
+    #[error("{0}")]
+    Invalid(String),
+    /// A network error (building, running or loading a model).
+    #[error(transparent)]
+    Nn(#[from] crate::nn::NnError),
     /// An I/O error with the path it concerns.
     #[error("{path}: {source}")]
     Io {
@@ -37,6 +44,8 @@ pub enum Command {
     Info,
     /// Check every autodiff op's gradient against central finite differences (f64).
     Gradcheck(gradcheck::Args),
+    /// Time a network's forward pass and train step on the reference workload (one JSON line).
+    Bench(bench::Args),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
@@ -44,6 +53,7 @@ pub fn run() -> Result<(), CliError> {
     let cli = Cli::parse();
     match cli.command {
         Command::Gradcheck(args) => gradcheck::run(&args),
+        Command::Bench(args) => bench::run(&args),
         Command::Info => {
             println!(
                 "mmdegat {}: reproduces \"A Multi-Modal DRL Framework for Fair and Efficient \

@@ -13,9 +13,21 @@
 //! softmax identically 1 (the paper's vector-vector reading): attending over tokens is what
 //! makes the attention do anything.
 //!
-//! With one query, scores and context are plain broadcast products summed over an axis, so no
-//! head transposes or per-head matrix products are needed. Projections are orthogonal with
-//! gain 1 (no nonlinearity follows), biases zero.
+//! Computed reassociated, which is exact but avoids projecting every token to width `d`
+//! (`B T kdim d` multiply-adds each for keys and values, the bulk of the work otherwise):
+//!
+//! ```text
+//! u[b, head]   = Wk_head q_head                          [B, heads, kdim]
+//! score[b, t, head] = tok[b, t] . u[b, head] / sqrt(dh)  (+ q_head . bk_head, the same for every
+//!                                                          t: softmax cancels it)
+//! p[b, head]   = sum_t a[b, t, head] tok[b, t]            [B, heads, vdim]
+//! ctx[b, head] = p[b, head] Wv_head + bv_head             (the weights sum to 1)
+//! ```
+//!
+//! The key bias therefore has no effect (in PyTorch either; its gradient is exactly zero); it
+//! is kept so the parameters are those of `nn.MultiheadAttention`. Per-head blocks are picked
+//! with a constant 0/1 mask `[heads, d]`. Projections are orthogonal with gain 1 (no
+//! nonlinearity follows), biases zero.
 
 use crate::autodiff::{Real, Tape, Var};
 
@@ -74,28 +86,35 @@ impl CrossAttention {
         Ok(CrossAttention { q, k, v, o, heads })
     }
 
-    /// Attends from `query [B, d_query]` over `tokens [B, T, kdim]` (keys and values).
+    /// Attends from `query [B, d_query]` over `tokens [B, T, kdim]` (keys and values:
+    /// `kdim` must equal `vdim`).
     pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, query: Var, tokens: Var) -> Result<AttentionOutput> {
         let s = tape.shape(tokens).to_vec();
-        if s.len() != 3 {
-            return Err(NnError::Batch(format!("tokens {s:?} must be [B, T, d]")));
+        if s.len() != 3 || s[2] != self.k.d_in || s[2] != self.v.d_in {
+            return Err(NnError::Batch(format!("tokens {s:?} must be [B, T, {}]", self.k.d_in)));
         }
-        let (b, t, d, h) = (s[0], s[1], self.o.d_in, self.heads);
+        let (b, d, h) = (s[0], self.o.d_in, self.heads);
         let dh = d / h;
+        let mask: Vec<T> = (0..h * d).map(|i| if (i % d) / dh == i / d { T::one() } else { T::zero() }).collect();
+        let mask = tape.constant_from(&[h, d], &mask)?;
         let q = self.q.forward(tape, p, query)?;
-        let q = tape.reshape(q, &[b, 1, h, dh])?;
-        let k = self.k.forward(tape, p, tokens)?;
-        let k = tape.reshape(k, &[b, t, h, dh])?;
-        let qk = tape.mul(k, q)?;
-        let scores = tape.sum_axes(qk, &[3], false)?;
+        let q = tape.reshape(q, &[b, 1, d])?;
+        let q_heads = tape.mul(q, mask)?;
+        let wk_t = tape.transpose(p.var(self.k.w), 0, 1)?;
+        let u = tape.matmul(q_heads, wk_t)?;
+        let u_t = tape.transpose(u, 1, 2)?;
+        let scores = tape.matmul(tokens, u_t)?;
         let scores = tape.mul_scalar(scores, T::c(1.0 / (dh as f64).sqrt()));
         let weights = tape.softmax(scores, 1)?;
-        let v = self.v.forward(tape, p, tokens)?;
-        let v = tape.reshape(v, &[b, t, h, dh])?;
-        let w4 = tape.reshape(weights, &[b, t, h, 1])?;
-        let wv = tape.mul(v, w4)?;
-        let ctx = tape.sum_axes(wv, &[1], false)?;
-        let ctx = tape.reshape(ctx, &[b, d])?;
+        let w_t = tape.transpose(weights, 1, 2)?;
+        let pooled = tape.matmul(w_t, tokens)?;
+        let ctx = tape.matmul(pooled, p.var(self.v.w))?;
+        let ctx = tape.mul(ctx, mask)?;
+        let ctx = tape.sum_axes(ctx, &[1], false)?;
+        let ctx = match self.v.b {
+            Some(bv) => tape.add(ctx, p.var(bv))?,
+            None => ctx,
+        };
         Ok(AttentionOutput { out: self.o.forward(tape, p, ctx)?, weights })
     }
 }
@@ -104,6 +123,7 @@ impl CrossAttention {
 mod tests {
     use super::*;
     use crate::autodiff::checks::Gen;
+    use crate::autodiff::Tensor;
     use crate::nn::testing::gradcheck;
 
     fn small(store: &mut ParamStore<f64>) -> CrossAttention {
@@ -122,6 +142,47 @@ mod tests {
         let report =
             gradcheck(&inputs, |t, v| Ok(att.forward(t, &Bound::from_vars(v[..n].to_vec()), v[n], v[n + 1])?.out));
         assert!(report.passed(), "{report}");
+    }
+
+    #[test]
+    fn output_matches_multi_head_attention_computed_directly() {
+        let mut store = ParamStore::<f64>::new();
+        let att = small(&mut store);
+        let mut g = Gen::new(8);
+        for v in store.values_mut() {
+            *v = g.uniform(v.shape(), -1.0, 1.0);
+        }
+        let (qx, tx) = (g.uniform(&[2, 5], -1.0, 1.0), g.uniform(&[2, 4, 3], -1.0, 1.0));
+        let mut tape = Tape::inference();
+        let p = store.bind(&mut tape);
+        let (q, tok) = (tape.constant(qx.clone()), tape.constant(tx.clone()));
+        let out = att.forward(&mut tape, &p, q, tok).unwrap().out;
+        let got = tape.value(out).clone();
+        // Project q, every key and value to width 4 (biases included), attend per head.
+        let lin = |w: &Tensor<f64>, b: &Tensor<f64>, x: &[f64]| -> Vec<f64> {
+            (0..4).map(|c| b[c] + x.iter().enumerate().map(|(r, v)| v * w[[r, c]]).sum::<f64>()).collect()
+        };
+        let val = |l: &Linear| (store.get(l.w).clone(), store.get(l.b.unwrap()).clone());
+        let ((wq, bq), (wk, bk), (wv, bv), (wo, bo)) = (val(&att.q), val(&att.k), val(&att.v), val(&att.o));
+        for b in 0..2 {
+            let qp = lin(&wq, &bq, &qx.index_axis(ndarray::Axis(0), b).iter().copied().collect::<Vec<_>>());
+            let tok_t = |t: usize| (0..3).map(|c| tx[[b, t, c]]).collect::<Vec<f64>>();
+            let (kp, vp): (Vec<_>, Vec<_>) =
+                (0..4).map(|t| (lin(&wk, &bk, &tok_t(t)), lin(&wv, &bv, &tok_t(t)))).unzip();
+            let mut ctx = vec![0.0; 4];
+            for h in 0..2 {
+                let s: Vec<f64> =
+                    (0..4).map(|t| (2 * h..2 * h + 2).map(|c| qp[c] * kp[t][c]).sum::<f64>() / 2f64.sqrt()).collect();
+                let z: f64 = s.iter().map(|x| x.exp()).sum();
+                for c in 2 * h..2 * h + 2 {
+                    ctx[c] = (0..4).map(|t| s[t].exp() / z * vp[t][c]).sum();
+                }
+            }
+            let want = lin(&wo, &bo, &ctx);
+            for c in 0..4 {
+                assert!((got[[b, c]] - want[c]).abs() < 1e-12, "{b} {c}: {} vs {}", got[[b, c]], want[c]);
+            }
+        }
     }
 
     #[test]

@@ -11,7 +11,7 @@
 //! ```
 //!
 //! `W` is one `[2 d_in + d_edge, heads dh]` parameter, exactly the map of the concatenation.
-//! It is applied block by block, `z = (h W_i)[dst] + (h W_j)[src] + e W_e + b`, which is the
+//! It is applied block by block, `z = (h W_i + b)[dst] + (h W_j)[src] + e W_e`, which is the
 //! same sum but multiplies each node's features once instead of once per edge (a batch has
 //! about three times as many edges as nodes). Edge counts per graph are free: softmax and sum
 //! run over whatever edges point at a node, and a node with only its self-loop attends to itself.
@@ -92,27 +92,35 @@ impl DegatLayer {
 
     /// Runs the layer on node embeddings `h [n, d_in]` and edge features `e [E, d_edge]`.
     pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<DegatOutput> {
-        let (d_in, d_out, ne) = (self.d_in, self.d_out(), g.src.len());
+        let (d_in, d_out, heads) = (self.d_in, self.d_out(), self.heads);
         let w = p.var(self.w);
         let w_i = tape.slice(w, 0, 0, d_in)?;
         let w_j = tape.slice(w, 0, d_in, 2 * d_in)?;
         let w_e = tape.slice(w, 0, 2 * d_in, 2 * d_in + self.d_edge)?;
+        // The bias joins the receiving node's term, once per node rather than once per edge.
         let hi = tape.matmul(h, w_i)?;
+        let hi = tape.add(hi, p.var(self.b))?;
         let hj = tape.matmul(h, w_j)?;
         let zi = tape.index_select(hi, g.dst)?;
         let zj = tape.index_select(hj, g.src)?;
         let ze = tape.matmul(e, w_e)?;
         let z = tape.add(zi, zj)?;
         let z = tape.add(z, ze)?;
-        let z = tape.add(z, p.var(self.b))?;
-        let z3 = tape.reshape(z, &[ne, self.heads, self.dh])?;
-        let act = tape.leaky_relu(z3, T::c(0.2));
-        let weighted = tape.mul(act, p.var(self.a))?;
-        let score = tape.sum_axes(weighted, &[2], false)?;
+        // Per-head sums as products with 0/1 block matrices: `[E, d] x [d, heads]` for the
+        // scores (with `a` in the blocks) and `[E, heads] x [heads, d]` to spread each head's
+        // weight over its columns, instead of reshaped broadcasts.
+        let head_of = |c: usize, h: usize| if c / self.dh == h { T::one() } else { T::zero() };
+        let mask: Vec<T> = (0..d_out * heads).map(|i| head_of(i / heads, i % heads)).collect();
+        let mask = tape.constant_from(&[d_out, heads], &mask)?;
+        let spread: Vec<T> = (0..heads * d_out).map(|i| head_of(i % d_out, i / d_out)).collect();
+        let spread = tape.constant_from(&[heads, d_out], &spread)?;
+        let a_col = tape.reshape(p.var(self.a), &[d_out, 1])?;
+        let a_blocks = tape.mul(a_col, mask)?;
+        let act = tape.leaky_relu(z, T::c(0.2));
+        let score = tape.matmul(act, a_blocks)?;
         let alpha = tape.segment_softmax(score, g.dst, g.num_nodes)?;
-        let alpha3 = tape.reshape(alpha, &[ne, self.heads, 1])?;
-        let msg = tape.mul(z3, alpha3)?;
-        let msg = tape.reshape(msg, &[ne, d_out])?;
+        let alpha_cols = tape.matmul(alpha, spread)?;
+        let msg = tape.mul(z, alpha_cols)?;
         let agg = tape.scatter_add(msg, g.dst, g.num_nodes)?;
         Ok(DegatOutput { h: tape.elu(agg, T::one()), alpha })
     }
@@ -172,6 +180,57 @@ mod tests {
         let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
         let report = gradcheck(&inputs, |t, v| Ok(l.forward(t, &Bound::from_vars(v[..3].to_vec()), v[3], v[4], g)?.h));
         assert!(report.passed(), "{report}");
+    }
+
+    /// Eq. 23 by direct loops over nodes and their incoming edges, with `W` applied to the
+    /// concatenation `[h_i || h_j || e_ij]` (no block decomposition).
+    fn reference(l: &DegatLayer, store: &ParamStore<f64>, gb: &crate::nn::batch::GraphBatch<f64>) -> Tensor<f64> {
+        let (w, b, a) = (store.get(l.w), store.get(l.b), store.get(l.a));
+        let (n, d_out) = (gb.num_nodes(), l.d_out());
+        let mut out = Tensor::zeros(vec![n, d_out]);
+        for i in 0..n {
+            let incoming: Vec<usize> = (0..gb.num_edges()).filter(|&k| gb.dst[k] == i).collect();
+            let z: Vec<Vec<f64>> = incoming
+                .iter()
+                .map(|&k| {
+                    let j = gb.src[k];
+                    let mut cat: Vec<f64> = gb.node_features.index_axis(ndarray::Axis(0), i).iter().copied().collect();
+                    cat.extend(gb.node_features.index_axis(ndarray::Axis(0), j).iter());
+                    cat.extend(gb.edge_features.index_axis(ndarray::Axis(0), k).iter());
+                    (0..d_out).map(|c| b[c] + cat.iter().enumerate().map(|(r, x)| x * w[[r, c]]).sum::<f64>()).collect()
+                })
+                .collect();
+            for h in 0..l.heads {
+                let lrelu = |x: f64| if x > 0.0 { x } else { 0.2 * x };
+                let score: Vec<f64> =
+                    z.iter().map(|zk| (0..l.dh).map(|d| a[[h, d]] * lrelu(zk[h * l.dh + d])).sum()).collect();
+                let m = score.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let den: f64 = score.iter().map(|s| (s - m).exp()).sum();
+                for d in 0..l.dh {
+                    let c = h * l.dh + d;
+                    let agg: f64 = z.iter().zip(&score).map(|(zk, s)| (s - m).exp() / den * zk[c]).sum();
+                    out[[i, c]] = if agg > 0.0 { agg } else { agg.exp_m1() };
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn degat_matches_equation_23_computed_directly() {
+        let gb = small_graphs(6, 2, 6, 3);
+        let mut store = ParamStore::<f64>::new();
+        let l = layer(&mut store, 3);
+        store.values_mut()[1] = Gen::new(3).uniform(&[4], -0.3, 0.3);
+        store.values_mut()[2] = Gen::new(4).uniform(&[2, 2], -1.0, 1.0);
+        let mut tape = Tape::inference();
+        let p = store.bind(&mut tape);
+        let (x, e) = (tape.constant(gb.node_features.clone()), tape.constant(gb.edge_features.clone()));
+        let out = l.forward(&mut tape, &p, x, e, Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() });
+        let got = tape.value(out.unwrap().h).clone();
+        let want = reference(&l, &store, &gb);
+        let diff = (&got - &want).mapv(f64::abs);
+        assert!(diff.iter().all(|&d| d < 1e-12), "{diff}");
     }
 
     #[test]

@@ -119,6 +119,36 @@ mod tests {
     }
 
     #[test]
+    fn gcn_layer_matches_the_normalised_sum_computed_directly() {
+        let gb = small_graphs(7, 2, 5, 3);
+        let mut store = ParamStore::<f64>::new();
+        let layer = GcnLayer::new(&mut store, &mut Init::new(4), "l", 3, 4).unwrap();
+        store.values_mut()[1] = Gen::new(5).uniform(&[4], -0.3, 0.3);
+        let (w, b) = (store.values()[0].clone(), store.values()[1].clone());
+        let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
+        let mut tape = Tape::inference();
+        let p = store.bind(&mut tape);
+        let x = tape.constant(gb.node_features.clone());
+        let norm = tape.constant(gcn_norm(g));
+        let h = layer.forward(&mut tape, &p, x, norm, g).unwrap();
+        let got = tape.value(h);
+        let deg = |v: usize| gb.dst.iter().filter(|&&d| d == v).count() as f64;
+        for i in 0..gb.num_nodes() {
+            for c in 0..4 {
+                let sum: f64 = (0..gb.num_edges())
+                    .filter(|&k| gb.dst[k] == i)
+                    .map(|k| {
+                        let j = gb.src[k];
+                        let wh = b[c] + (0..3).map(|r| gb.node_features[[j, r]] * w[[r, c]]).sum::<f64>();
+                        wh / (deg(j) * deg(i)).sqrt()
+                    })
+                    .sum();
+                assert!((got[[i, c]] - sum.max(0.0)).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
     fn gcn_is_equivariant_to_node_and_edge_permutations() {
         let gb = small_graphs(5, 2, 6, 8);
         let mut store = ParamStore::<f64>::new();

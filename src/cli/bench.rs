@@ -1,0 +1,138 @@
+//! `mmdegat bench`: times one network on the synthetic workload of the PyTorch reference
+//! (`shared/bench/torch_reference.py`) and prints one JSON line.
+//!
+//! Workload: `batch` random states ([`crate::nn::synthetic`]), an f32 model of the spec's
+//! sizes. Per rep: a forward pass on an inference tape (`forward_ms`), then a train step
+//! (`train_step_ms`): forward on a recording tape, loss
+//! `-(logp(action) * advantage).mean() + 0.5 (value^2).mean()` with random actions and
+//! advantages, backward, global gradient clipping at 250, one Adam step (lr 1e-4). Three
+//! warm-up reps are dropped; the medians of the rest are reported. Everything runs inside a
+//! rayon pool of `--threads` threads.
+
+use std::time::Instant;
+
+use crate::autodiff::{Real, Tape};
+use crate::nn::synthetic::{workload, Scene, Workload};
+use crate::nn::{clip_grad_norm, gaussian_log_prob, ActorCritic, Adam, ModelConfig, ModelKind, Result};
+
+use super::CliError;
+
+/// Options of `mmdegat bench`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The network: mm-degat, cnn-ppo, degat-ppo or gcn-ppo.
+    #[arg(long)]
+    pub model: ModelKind,
+    /// States per batch.
+    #[arg(long)]
+    pub batch: usize,
+    /// Threads of the rayon pool the benchmark runs in.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Timed repetitions (after 3 warm-up ones).
+    #[arg(long, default_value_t = 30)]
+    pub reps: usize,
+    /// Seed of the weights and the workload.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+const WARMUP: usize = 3;
+
+/// The median of `xs` (which is not empty).
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    }
+}
+
+/// One train step's loss on a recording tape whose first nodes are the bound parameters.
+fn loss<T: Real>(
+    model: &ActorCritic<T>,
+    tape: &mut Tape<T>,
+    p: &crate::nn::Bound,
+    w: &Workload<T>,
+) -> Result<crate::autodiff::Var> {
+    let out = model.forward(tape, p, &w.obs)?;
+    let act = tape.constant(w.action.clone());
+    let adv = tape.constant(w.advantage.clone());
+    let logp = gaussian_log_prob(tape, out.mean, out.log_std, act)?;
+    let pg = tape.mul(logp, adv)?;
+    let pg = tape.mean_all(pg);
+    let pg = tape.neg(pg);
+    let v2 = tape.square(out.value);
+    let vl = tape.mean_all(v2);
+    let vl = tape.mul_scalar(vl, T::c(0.5));
+    Ok(tape.add(pg, vl)?)
+}
+
+/// Medians of (forward, train step) in milliseconds, and the parameter count.
+fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
+    let mut model = ActorCritic::<f32>::new(ModelConfig::spec(args.model), args.seed)?;
+    let w = workload::<f32>(&Scene::SPEC, 64, args.batch, args.seed)?;
+    let mut adam = Adam::new(model.params(), 1e-4);
+    let mut inf = Tape::inference();
+    let pi = model.bind(&mut inf);
+    let mut tape = Tape::new();
+    let pt = model.bind(&mut tape);
+    let (mut fw, mut step) = (Vec::new(), Vec::new());
+    for rep in 0..args.reps + WARMUP {
+        let t0 = Instant::now();
+        inf.truncate(pi.len());
+        model.forward(&mut inf, &pi, &w.obs)?;
+        let t1 = Instant::now();
+        tape.truncate(pt.len());
+        let l = loss(&model, &mut tape, &pt, &w)?;
+        tape.backward(l)?;
+        let mut grads = pt.grads(&tape);
+        clip_grad_norm(&mut grads, 250.0);
+        adam.step(model.params_mut(), &grads)?;
+        pt.load(&mut tape, model.params())?;
+        let t2 = Instant::now();
+        // The rollout copy sees the new weights too (outside the timed regions, as a rollout
+        // worker would receive them once per update, not once per forward).
+        pi.load(&mut inf, model.params())?;
+        if rep >= WARMUP {
+            fw.push((t1 - t0).as_secs_f64() * 1e3);
+            step.push((t2 - t1).as_secs_f64() * 1e3);
+        }
+    }
+    Ok((median(fw), median(step), model.num_params(), w.obs.graphs.num_edges()))
+}
+
+/// Runs the benchmark and prints its JSON line.
+pub fn run(args: &Args) -> std::result::Result<(), CliError> {
+    for (name, v) in [("--batch", args.batch), ("--threads", args.threads), ("--reps", args.reps)] {
+        if v == 0 {
+            return Err(CliError::Invalid(format!("{name} must be at least 1")));
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| CliError::Invalid(format!("cannot start {} threads: {e}", args.threads)))?;
+    let (forward_ms, train_step_ms, params, edges) = pool.install(|| time(args))?;
+    // Written by hand to keep the documented key order.
+    let line = format!(
+        "{{\"model\":\"{}\",\"batch\":{},\"threads\":{},\"params\":{params},\"edges\":{edges},\
+         \"forward_ms\":{forward_ms:.3},\"train_step_ms\":{train_step_ms:.3}}}",
+        args.model, args.batch, args.threads
+    );
+    println!("{line}");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_of_odd_and_even_lengths() {
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 3.0, 2.0]), 2.5);
+    }
+}
