@@ -11,9 +11,9 @@
 
 use std::time::Instant;
 
-use crate::autodiff::{Real, Tape};
-use crate::nn::synthetic::{workload, Scene, Workload};
-use crate::nn::{clip_grad_norm, gaussian_log_prob, ActorCritic, Adam, ModelConfig, ModelKind, Result};
+use crate::autodiff::Tape;
+use crate::nn::synthetic::{bench_loss, workload, Scene};
+use crate::nn::{clip_grad_norm, ActorCritic, Adam, ModelConfig, ModelKind, Result};
 
 use super::CliError;
 
@@ -50,26 +50,6 @@ fn median(mut xs: Vec<f64>) -> f64 {
     }
 }
 
-/// One train step's loss on a recording tape whose first nodes are the bound parameters.
-fn loss<T: Real>(
-    model: &ActorCritic<T>,
-    tape: &mut Tape<T>,
-    p: &crate::nn::Bound,
-    w: &Workload<T>,
-) -> Result<crate::autodiff::Var> {
-    let out = model.forward(tape, p, &w.obs)?;
-    let act = tape.constant(w.action.clone());
-    let adv = tape.constant(w.advantage.clone());
-    let logp = gaussian_log_prob(tape, out.mean, out.log_std, act)?;
-    let pg = tape.mul(logp, adv)?;
-    let pg = tape.mean_all(pg);
-    let pg = tape.neg(pg);
-    let v2 = tape.square(out.value);
-    let vl = tape.mean_all(v2);
-    let vl = tape.mul_scalar(vl, T::c(0.5));
-    Ok(tape.add(pg, vl)?)
-}
-
 /// Medians of (forward, train step) in milliseconds, and the parameter count.
 fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
     let mut model = ActorCritic::<f32>::new(ModelConfig::spec(args.model), args.seed)?;
@@ -86,7 +66,7 @@ fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
         model.forward(&mut inf, &pi, &w.obs)?;
         let t1 = Instant::now();
         tape.truncate(pt.len());
-        let l = loss(&model, &mut tape, &pt, &w)?;
+        let l = bench_loss(&model, &mut tape, &pt, &w)?;
         tape.backward(l)?;
         let mut grads = pt.grads(&tape);
         clip_grad_norm(&mut grads, 250.0);

@@ -10,11 +10,14 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::autodiff::{Real, Tensor};
+use crate::autodiff::{Real, Tape, Tensor, Var};
 
 use super::batch::{Graph, GraphBatch, ImageBatch, ObsBatch};
 use super::error::Result;
+use super::heads::gaussian_log_prob;
 use super::init::gaussian;
+use super::model::ActorCritic;
+use super::params::Bound;
 
 /// The scene sizes of a synthetic graph.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,6 +112,23 @@ pub fn workload<T: Real>(scene: &Scene, image_size: usize, batch: usize, seed: u
     let action = Tensor::from_shape_simple_fn(vec![batch, 2 * scene.uavs], || T::c(gaussian(&mut rng)));
     let advantage = Tensor::from_shape_simple_fn(vec![batch], || T::c(gaussian(&mut rng)));
     Ok(Workload { obs, action, advantage })
+}
+
+/// The reference benchmark's loss on a recording tape:
+/// `-(logp(action) * advantage).mean() + 0.5 (value^2).mean()`, a PPO-shaped objective whose
+/// backward touches every parameter.
+pub fn bench_loss<T: Real>(model: &ActorCritic<T>, tape: &mut Tape<T>, p: &Bound, w: &Workload<T>) -> Result<Var> {
+    let out = model.forward(tape, p, &w.obs)?;
+    let act = tape.constant(w.action.clone());
+    let adv = tape.constant(w.advantage.clone());
+    let logp = gaussian_log_prob(tape, out.mean, out.log_std, act)?;
+    let pg = tape.mul(logp, adv)?;
+    let pg = tape.mean_all(pg);
+    let pg = tape.neg(pg);
+    let v2 = tape.square(out.value);
+    let vl = tape.mean_all(v2);
+    let vl = tape.mul_scalar(vl, T::c(0.5));
+    Ok(tape.add(pg, vl)?)
 }
 
 #[cfg(test)]

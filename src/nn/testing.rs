@@ -83,3 +83,23 @@ pub fn permuted(gb: &GraphBatch<f64>, seed: u64) -> (GraphBatch<f64>, Vec<usize>
         GraphBatch::new(nodes, src.into(), dst.into(), efeat, gb.num_graphs, npg).expect("a permutation is valid");
     (out, old)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_graphs_have_different_edge_counts_and_isolated_nodes() {
+        let gb = small_graphs(1, 3, 6, 2);
+        let counts: Vec<usize> = (0..3).map(|g| gb.graph(g).src.len()).collect();
+        assert!(counts.windows(2).all(|w| w[0] != w[1]), "{counts:?}");
+        for g in 0..3 {
+            let last = g * 6 + 5;
+            let touching = gb.src.iter().zip(gb.dst.iter()).filter(|(&s, &d)| s == last || d == last).count();
+            assert_eq!(touching, 1, "graph {g}: only the self-loop");
+        }
+        let (p, old) = permuted(&gb, 2);
+        assert_ne!(old, (0..18).collect::<Vec<_>>());
+        assert_eq!(p.num_edges(), gb.num_edges());
+    }
+}
