@@ -50,7 +50,7 @@ fn median(mut xs: Vec<f64>) -> f64 {
     }
 }
 
-/// Medians of (forward, train step) in milliseconds, and the parameter count.
+/// Medians of (forward, train step) in milliseconds, the parameter count and the edge count.
 fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
     let mut model = ActorCritic::<f32>::new(ModelConfig::spec(args.model), args.seed)?;
     let w = workload::<f32>(&Scene::SPEC, 64, args.batch, args.seed)?;

@@ -11,9 +11,11 @@
 //! ```
 //!
 //! `W` is one `[2 d_in + d_edge, heads dh]` parameter, exactly the map of the concatenation.
-//! It is applied block by block, `z = (h W_i + b)[dst] + (h W_j)[src] + e W_e`, which is the
-//! same sum but multiplies each node's features once instead of once per edge (a batch has
-//! about three times as many edges as nodes). Edge counts per graph are free: softmax and sum
+//! Where the concatenation is narrower than the output (the first layer) it is formed and
+//! multiplied as written; otherwise `W` is applied block by block,
+//! `z = (h W_i + b)[dst] + (h W_j)[src] + e W_e`, the same sum, but each node's features are
+//! multiplied once instead of once per edge (a batch has about three times as many edges as
+//! nodes). Edge counts per graph are free: softmax and sum
 //! run over whatever edges point at a node, and a node with only its self-loop attends to itself.
 //!
 //! Initialisation: `W` orthogonal with gain sqrt 2 (the layer is followed by ELU), `b` zeros,
@@ -90,14 +92,27 @@ impl DegatLayer {
         self.heads * self.dh
     }
 
-    /// Runs the layer on node embeddings `h [n, d_in]` and edge features `e [E, d_edge]`.
-    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<DegatOutput> {
-        let (d_in, d_out, heads) = (self.d_in, self.d_out(), self.heads);
+    /// `z = [h_i || h_j || e_ij || 1] [W; b]`: the concatenation itself, with the bias as a
+    /// last row (cheaper when the concatenation is narrower than the output, as in the first
+    /// layer, 2 x 8 + 3 = 19 < 64).
+    fn z_per_edge<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<Var> {
+        let hi = tape.index_select(h, g.dst)?;
+        let hj = tape.index_select(h, g.src)?;
+        let ones = tape.constant(crate::autodiff::Tensor::from_elem(vec![g.src.len(), 1], T::one()));
+        let cat = tape.concat(&[hi, hj, e, ones], 1)?;
+        let b_row = tape.reshape(p.var(self.b), &[1, self.d_out()])?;
+        let w_b = tape.concat(&[p.var(self.w), b_row], 0)?;
+        Ok(tape.matmul(cat, w_b)?)
+    }
+
+    /// `z = (h W_i + b)[dst] + (h W_j)[src] + e W_e`: each node's features are multiplied
+    /// once, not once per edge (cheaper when the input is wide, as in the second layer).
+    fn z_per_node<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<Var> {
+        let d_in = self.d_in;
         let w = p.var(self.w);
         let w_i = tape.slice(w, 0, 0, d_in)?;
         let w_j = tape.slice(w, 0, d_in, 2 * d_in)?;
         let w_e = tape.slice(w, 0, 2 * d_in, 2 * d_in + self.d_edge)?;
-        // The bias joins the receiving node's term, once per node rather than once per edge.
         let hi = tape.matmul(h, w_i)?;
         let hi = tape.add(hi, p.var(self.b))?;
         let hj = tape.matmul(h, w_j)?;
@@ -105,7 +120,17 @@ impl DegatLayer {
         let zj = tape.index_select(hj, g.src)?;
         let ze = tape.matmul(e, w_e)?;
         let z = tape.add(zi, zj)?;
-        let z = tape.add(z, ze)?;
+        Ok(tape.add(z, ze)?)
+    }
+
+    /// Runs the layer on node embeddings `h [n, d_in]` and edge features `e [E, d_edge]`.
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<DegatOutput> {
+        let (d_in, d_out, heads) = (self.d_in, self.d_out(), self.heads);
+        let z = if 2 * d_in + self.d_edge < d_out {
+            self.z_per_edge(tape, p, h, e, g)?
+        } else {
+            self.z_per_node(tape, p, h, e, g)?
+        };
         // Per-head sums as products with 0/1 block matrices: `[E, d] x [d, heads]` for the
         // scores (with `a` in the blocks) and `[E, heads] x [heads, d]` to spread each head's
         // weight over its columns, instead of reshaped broadcasts.
@@ -167,19 +192,26 @@ mod tests {
         DegatLayer::new(store, &mut Init::new(7), "g", d_in, 3, 4, 2).unwrap()
     }
 
+    /// (d_in, d_out): the first forms z block by block (2 x 3 + 3 > 4), the second from the
+    /// concatenation (2 x 1 + 3 < 8).
+    const PATHS: [(usize, usize); 2] = [(3, 4), (1, 8)];
+
     #[test]
     fn degat_gradient_wrt_nodes_edges_and_parameters() {
-        let gb = small_graphs(1, 2, 6, 3);
-        let mut store = ParamStore::<f64>::new();
-        let l = layer(&mut store, 3);
-        let mut inputs = store.values().to_vec();
-        inputs[1] = Gen::new(3).uniform(&[4], -0.3, 0.3);
-        inputs[2] = Gen::new(4).uniform(&[2, 2], -1.0, 1.0);
-        inputs.push(gb.node_features.clone());
-        inputs.push(gb.edge_features.clone());
-        let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
-        let report = gradcheck(&inputs, |t, v| Ok(l.forward(t, &Bound::from_vars(v[..3].to_vec()), v[3], v[4], g)?.h));
-        assert!(report.passed(), "{report}");
+        for (d_in, d_out) in PATHS {
+            let gb = small_graphs(1, 2, 6, d_in);
+            let mut store = ParamStore::<f64>::new();
+            let l = DegatLayer::new(&mut store, &mut Init::new(7), "g", d_in, 3, d_out, 2).unwrap();
+            let mut inputs = store.values().to_vec();
+            inputs[1] = Gen::new(3).uniform(&[d_out], -0.3, 0.3);
+            inputs[2] = Gen::new(4).uniform(&[2, d_out / 2], -1.0, 1.0);
+            inputs.push(gb.node_features.clone());
+            inputs.push(gb.edge_features.clone());
+            let g = Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() };
+            let report =
+                gradcheck(&inputs, |t, v| Ok(l.forward(t, &Bound::from_vars(v[..3].to_vec()), v[3], v[4], g)?.h));
+            assert!(report.passed(), "{d_in}->{d_out}: {report}");
+        }
     }
 
     /// Eq. 23 by direct loops over nodes and their incoming edges, with `W` applied to the
@@ -218,19 +250,21 @@ mod tests {
 
     #[test]
     fn degat_matches_equation_23_computed_directly() {
-        let gb = small_graphs(6, 2, 6, 3);
-        let mut store = ParamStore::<f64>::new();
-        let l = layer(&mut store, 3);
-        store.values_mut()[1] = Gen::new(3).uniform(&[4], -0.3, 0.3);
-        store.values_mut()[2] = Gen::new(4).uniform(&[2, 2], -1.0, 1.0);
-        let mut tape = Tape::inference();
-        let p = store.bind(&mut tape);
-        let (x, e) = (tape.constant(gb.node_features.clone()), tape.constant(gb.edge_features.clone()));
-        let out = l.forward(&mut tape, &p, x, e, Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() });
-        let got = tape.value(out.unwrap().h).clone();
-        let want = reference(&l, &store, &gb);
-        let diff = (&got - &want).mapv(f64::abs);
-        assert!(diff.iter().all(|&d| d < 1e-12), "{diff}");
+        for (d_in, d_out) in PATHS {
+            let gb = small_graphs(6, 2, 6, d_in);
+            let mut store = ParamStore::<f64>::new();
+            let l = DegatLayer::new(&mut store, &mut Init::new(7), "g", d_in, 3, d_out, 2).unwrap();
+            store.values_mut()[1] = Gen::new(3).uniform(&[d_out], -0.3, 0.3);
+            store.values_mut()[2] = Gen::new(4).uniform(&[2, d_out / 2], -1.0, 1.0);
+            let mut tape = Tape::inference();
+            let p = store.bind(&mut tape);
+            let (x, e) = (tape.constant(gb.node_features.clone()), tape.constant(gb.edge_features.clone()));
+            let out = l.forward(&mut tape, &p, x, e, Edges { src: &gb.src, dst: &gb.dst, num_nodes: gb.num_nodes() });
+            let got = tape.value(out.unwrap().h).clone();
+            let want = reference(&l, &store, &gb);
+            let diff = (&got - &want).mapv(f64::abs);
+            assert!(diff.iter().all(|&d| d < 1e-12), "{d_in}->{d_out}: {diff}");
+        }
     }
 
     #[test]
