@@ -491,6 +491,85 @@ mod tests {
         assert_ne!(a.params(), c.params());
     }
 
+    /// `steps` Adam steps of a regression loss on a fixed batch (parameters bound once, reloaded
+    /// after each step); returns the losses and the final parameters.
+    fn train(kind: ModelKind, obs: &ObsBatch<f32>, steps: usize) -> (Vec<f32>, crate::nn::ParamStore<f32>) {
+        use crate::nn::{clip_grad_norm, Adam};
+        let mut model = ActorCritic::<f32>::new(small(kind), 7).unwrap();
+        let mut adam = Adam::new(model.params(), 3e-3);
+        let b = obs.len();
+        let target_mean = Tensor::from_shape_fn(vec![b, 4], |d| ((d[0] + d[1]) % 3) as f32 * 0.3 - 0.3);
+        let target_value = Tensor::from_shape_fn(vec![b], |d| d[0] as f32 * 0.25 - 0.5);
+        let mut tape = Tape::new();
+        let p = model.bind(&mut tape);
+        let mut losses = Vec::new();
+        for _ in 0..steps {
+            tape.truncate(p.len());
+            let out = model.forward(&mut tape, &p, obs).unwrap();
+            let (tm, tv) = (tape.constant(target_mean.clone()), tape.constant(target_value.clone()));
+            let dm = tape.sub(out.mean, tm).unwrap();
+            let dm = tape.square(dm);
+            let dv = tape.sub(out.value, tv).unwrap();
+            let dv = tape.square(dv);
+            let (lm, lv) = (tape.mean_all(dm), tape.mean_all(dv));
+            let loss = tape.add(lm, lv).unwrap();
+            losses.push(tape.value(loss)[[]]);
+            tape.backward(loss).unwrap();
+            let mut grads = p.grads(&tape);
+            clip_grad_norm(&mut grads, 1.0);
+            adam.step(model.params_mut(), &grads).unwrap();
+            p.load(&mut tape, model.params()).unwrap();
+        }
+        (losses, model.params().clone())
+    }
+
+    fn small_obs_f32(seed: u64, b: usize) -> ObsBatch<f32> {
+        let o = small_obs(seed, b);
+        let g = &o.graphs;
+        let f = |t: &Tensor<f64>| t.mapv(|x| x as f32);
+        let graphs = GraphBatch::new(
+            f(&g.node_features),
+            g.src.clone(),
+            g.dst.clone(),
+            f(&g.edge_features),
+            g.num_graphs,
+            g.nodes_per_graph,
+        )
+        .unwrap();
+        ObsBatch::new(ImageBatch::new(f(&o.images.data)).unwrap(), graphs).unwrap()
+    }
+
+    #[test]
+    fn every_model_fits_a_fixed_batch() {
+        let obs = small_obs_f32(4, 4);
+        for kind in ModelKind::ALL {
+            let (losses, _) = train(kind, &obs, 150);
+            let (first, last) = (losses[0], losses[losses.len() - 1]);
+            assert!(last < 0.2 * first, "{kind}: loss {first} -> {last}");
+        }
+    }
+
+    #[test]
+    fn training_is_bit_identical_for_any_thread_count() {
+        // 16 states: the conv weight gradient is summed over two groups of images.
+        let obs = small_obs_f32(5, 16);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| train(ModelKind::MmDegat, &obs, 3))
+        };
+        let (l1, p1) = run(1);
+        let (l2, p2) = run(2);
+        let bits = |s: &crate::nn::ParamStore<f32>| -> Vec<u32> {
+            s.values().iter().flat_map(|v| v.iter().map(|x| x.to_bits())).collect()
+        };
+        assert_eq!(
+            l1.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            l2.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+        assert_eq!(bits(&p1), bits(&p2));
+        assert_ne!(l1[0], l1[2], "the steps changed something");
+    }
+
     #[test]
     fn missing_inputs_are_errors() {
         let obs = small_obs(3, 2);
