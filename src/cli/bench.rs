@@ -8,6 +8,11 @@
 //! advantages, backward, global gradient clipping at 250, one Adam step (lr 1e-4). Three
 //! warm-up reps are dropped; the medians of the rest are reported. Everything runs inside a
 //! rayon pool of `--threads` threads.
+//!
+//! With `--training`, it instead runs `--updates` full PPO updates of `--actors` actors on the
+//! default scenario (Table II settings: whole 500-slot episodes, 3 epochs, minibatches of 64) and
+//! reports training throughput in env steps per second, split into rollout inference, env
+//! stepping and the update.
 
 use std::time::Instant;
 
@@ -24,7 +29,7 @@ pub struct Args {
     #[arg(long)]
     pub model: ModelKind,
     /// States per batch.
-    #[arg(long)]
+    #[arg(long, default_value_t = 64)]
     pub batch: usize,
     /// Threads of the rayon pool the benchmark runs in.
     #[arg(long, default_value_t = 2)]
@@ -35,6 +40,43 @@ pub struct Args {
     /// Seed of the weights and the workload.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Measure full training throughput instead (see the module docs).
+    #[arg(long)]
+    pub training: bool,
+    /// With --training: parallel actors.
+    #[arg(long, default_value_t = 15)]
+    pub actors: usize,
+    /// With --training: updates to run.
+    #[arg(long, default_value_t = 1)]
+    pub updates: usize,
+}
+
+/// Runs `--updates` PPO updates and prints throughput and its split as one JSON line.
+fn training(args: &Args) -> std::result::Result<String, CliError> {
+    use crate::rl::{PpoConfig, TrainConfig, Trainer};
+    let scenario = crate::env::ScenarioConfig::default();
+    let mut model = ModelConfig::spec(args.model);
+    model.num_uavs = scenario.num_uavs;
+    let ppo = PpoConfig { actors: args.actors, ..PpoConfig::default() };
+    let cfg = TrainConfig { scenario, model, ppo, seed: args.seed, episodes: args.updates, fixed_scenario_seed: None };
+    let mut trainer = Trainer::new(cfg).map_err(|e| CliError::Invalid(e.to_string()))?;
+    let (mut inference, mut env, mut update, mut steps) = (0.0, 0.0, 0.0, 0u64);
+    for _ in 0..args.updates {
+        let r = trainer.update().map_err(|e| CliError::Invalid(e.to_string()))?;
+        let t = trainer.last_timing();
+        (inference, env, update) = (inference + t.inference_s, env + t.env_s, update + t.update_s);
+        steps = r.env_steps;
+    }
+    let total = inference + env + update;
+    Ok(format!(
+        "{{\"model\":\"{}\",\"actors\":{},\"threads\":{},\"updates\":{},\"env_steps\":{steps},\
+         \"env_steps_per_s\":{:.1},\"inference_s\":{inference:.2},\"env_s\":{env:.2},\"update_s\":{update:.2}}}",
+        args.model,
+        args.actors,
+        args.threads,
+        args.updates,
+        steps as f64 / total
+    ))
 }
 
 const WARMUP: usize = 3;
@@ -86,7 +128,14 @@ fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
 
 /// Runs the benchmark and prints its JSON line.
 pub fn run(args: &Args) -> std::result::Result<(), CliError> {
-    for (name, v) in [("--batch", args.batch), ("--threads", args.threads), ("--reps", args.reps)] {
+    let sizes = [
+        ("--batch", args.batch),
+        ("--threads", args.threads),
+        ("--reps", args.reps),
+        ("--actors", args.actors),
+        ("--updates", args.updates),
+    ];
+    for (name, v) in sizes {
         if v == 0 {
             return Err(CliError::Invalid(format!("{name} must be at least 1")));
         }
@@ -95,6 +144,10 @@ pub fn run(args: &Args) -> std::result::Result<(), CliError> {
         .num_threads(args.threads)
         .build()
         .map_err(|e| CliError::Invalid(format!("cannot start {} threads: {e}", args.threads)))?;
+    if args.training {
+        println!("{}", pool.install(|| training(args))?);
+        return Ok(());
+    }
     let (forward_ms, train_step_ms, params, edges) = pool.install(|| time(args))?;
     // Written by hand to keep the documented key order.
     let line = format!(

@@ -18,6 +18,7 @@ use super::rollout::Transition;
 pub type Grads = Vec<Tensor<f32>>;
 
 /// One actor's trajectory with its advantages and value targets.
+#[derive(Clone)]
 pub struct ActorData {
     /// The transitions, oldest first.
     pub traj: Vec<Transition>,

@@ -31,4 +31,4 @@ pub mod trainer;
 
 pub use config::{DistMode, PpoConfig, PpoConfigError};
 pub use policy::LearnedPolicy;
-pub use trainer::{TrainConfig, TrainError, TrainState, Trainer, UpdateReport};
+pub use trainer::{Experience, Timing, TrainConfig, TrainError, TrainState, Trainer, UpdateReport};

@@ -277,6 +277,56 @@ impl Trainer {
 
     /// One round: rollout, GAE, PPO update.
     pub fn update(&mut self) -> Result<UpdateReport, TrainError> {
+        let cfg = &self.config.ppo;
+        if cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors) {
+            let lr = self.set_learning_rate();
+            let round = self.round_async()?;
+            return Ok(self.finish(round, lr));
+        }
+        let experience = self.collect()?;
+        self.learn(experience)
+    }
+
+    /// The first half of a round (sync mode, and paper mode with U = N): every actor rolls out
+    /// with the current weights, and GAE runs on its trajectory. [`Trainer::learn`] is the
+    /// second half; [`Trainer::update`] does both. The asynchronous mode interleaves the two
+    /// and has no separate halves.
+    pub fn collect(&mut self) -> Result<Experience, TrainError> {
+        let cfg = &self.config.ppo;
+        if cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors) {
+            return Err(TrainError::Invalid("the asynchronous paper mode has no separate collect phase".into()));
+        }
+        let mut rt = RolloutTime::default();
+        let fixed = self.config.fixed_scenario_seed;
+        let ro = collect(&self.model, &mut self.actors, self.rollout_steps, self.obs_norm.as_ref(), fixed, &mut rt)?;
+        if let Some(stats) = &mut self.obs_norm {
+            stats.update(&ro.raw_nodes);
+        }
+        let (gamma, lambda) = (self.config.ppo.gamma, self.config.ppo.gae_lambda);
+        let data: Vec<ActorData> =
+            ro.trajectories.into_iter().zip(&ro.bootstrap).map(|(t, &v)| actor_data(t, v, gamma, lambda)).collect();
+        Ok(Experience { data, episodes: ro.finished, rollout: rt })
+    }
+
+    /// The second half of a round: PPO epochs over `experience` (from [`Trainer::collect`]).
+    pub fn learn(&mut self, experience: Experience) -> Result<UpdateReport, TrainError> {
+        let lr = self.set_learning_rate();
+        let t_update = Instant::now();
+        let Experience { data, episodes, rollout } = experience;
+        let (stats, epochs_run) = match self.config.ppo.mode {
+            DistMode::Sync => self.learn_sync(&data)?,
+            DistMode::Paper => self.learn_barrier(&data)?,
+        };
+        let timing = Timing {
+            inference_s: rollout.inference_s,
+            env_s: rollout.env_s,
+            update_s: t_update.elapsed().as_secs_f64(),
+        };
+        Ok(self.finish(Round { data, episodes, stats, epochs_run, timing }, lr))
+    }
+
+    /// Sets (and returns) this update's learning rate, annealed if asked.
+    fn set_learning_rate(&mut self) -> f64 {
         let lr = if self.config.ppo.anneal_lr {
             let frac = 1.0 - self.update as f64 / self.total_updates().max(1) as f64;
             self.config.ppo.learning_rate * frac
@@ -284,14 +334,16 @@ impl Trainer {
             self.config.ppo.learning_rate
         };
         self.adam.lr = lr;
-        let cfg = &self.config.ppo;
-        let asynchronous = cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors);
-        let round = if asynchronous { self.round_async()? } else { self.round_sync_or_barrier()? };
+        lr
+    }
+
+    /// Counts the round and turns it into its report.
+    fn finish(&mut self, round: Round, lr: f64) -> UpdateReport {
         self.update += 1;
         self.env_steps += (self.rollout_steps * self.actors.len()) as u64;
         self.last_timing = round.timing;
         let stats = round.stats.mean();
-        Ok(UpdateReport {
+        UpdateReport {
             update: self.update,
             env_steps: self.env_steps,
             learning_rate: lr,
@@ -305,28 +357,7 @@ impl Trainer {
             gate: stats.gate,
             epochs_run: round.epochs_run,
             episodes: round.episodes,
-        })
-    }
-
-    /// A round in which all actors roll out with the same weights (sync mode, paper with U = N).
-    fn round_sync_or_barrier(&mut self) -> Result<Round, TrainError> {
-        let mut rt = RolloutTime::default();
-        let fixed = self.config.fixed_scenario_seed;
-        let ro = collect(&self.model, &mut self.actors, self.rollout_steps, self.obs_norm.as_ref(), fixed, &mut rt)?;
-        if let Some(stats) = &mut self.obs_norm {
-            stats.update(&ro.raw_nodes);
         }
-        let t_update = Instant::now();
-        let (gamma, lambda) = (self.config.ppo.gamma, self.config.ppo.gae_lambda);
-        let data: Vec<ActorData> =
-            ro.trajectories.into_iter().zip(&ro.bootstrap).map(|(t, &v)| actor_data(t, v, gamma, lambda)).collect();
-        let (stats, epochs_run) = match self.config.ppo.mode {
-            DistMode::Sync => self.learn_sync(&data)?,
-            DistMode::Paper => self.learn_barrier(&data)?,
-        };
-        let timing =
-            Timing { inference_s: rt.inference_s, env_s: rt.env_s, update_s: t_update.elapsed().as_secs_f64() };
-        Ok(Round { data, episodes: ro.finished, stats, epochs_run, timing })
     }
 
     /// Sync mode: every minibatch step averages one minibatch gradient per actor, in actor order.
@@ -522,6 +553,27 @@ impl Trainer {
         t.env_steps = state.env_steps;
         t.obs_norm = state.obs_norm;
         Ok(t)
+    }
+}
+
+/// Experience of one round (every actor's trajectory with advantages), from
+/// [`Trainer::collect`] for [`Trainer::learn`].
+#[derive(Clone)]
+pub struct Experience {
+    data: Vec<ActorData>,
+    episodes: Vec<EpisodeReport>,
+    rollout: RolloutTime,
+}
+
+impl Experience {
+    /// Transitions held (all actors).
+    pub fn len(&self) -> usize {
+        self.data.iter().map(|d| d.traj.len()).sum()
+    }
+
+    /// Whether no transition is held.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 
