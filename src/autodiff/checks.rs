@@ -116,6 +116,8 @@ fn binary_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
         (&[], &[2, 2]),
         (&[3, 4, 2], &[3, 4, 1]),
         (&[3, 1], &[3, 4]),
+        (&[2, 3, 4], &[2, 1, 4]),
+        (&[2, 1, 1, 3], &[2, 2, 2, 3]),
     ];
     for &(sa, sb) in pairs {
         let tag = format!("{sa:?}.{sb:?}");

@@ -97,6 +97,30 @@ pub fn map2_stretch<T: Real>(a: &[T], b: &[T], inner: usize, y: &mut [T], f: imp
     }
 }
 
+/// `y[i] = f(a[i], b[(i / (mid inner)) inner + i % inner])`: `b` is stretched over a block of
+/// middle axes of length `mid`, followed by `inner` elements that both share.
+pub fn map2_middle<T: Real>(a: &[T], b: &[T], mid: usize, inner: usize, y: &mut [T], f: impl Fn(T, T) -> T + Sync) {
+    let block = mid * inner;
+    debug_assert!(inner > 0 && mid > 0 && a.len() == y.len() && a.len() == b.len() * mid);
+    let run = |yc: &mut [T], ac: &[T], bc: &[T]| {
+        for ((yb, ab), bb) in yc.chunks_exact_mut(block).zip(ac.chunks_exact(block)).zip(bc.chunks_exact(inner)) {
+            for (yr, ar) in yb.chunks_exact_mut(inner).zip(ab.chunks_exact(inner)) {
+                for i in 0..inner {
+                    yr[i] = f(ar[i], bb[i]);
+                }
+            }
+        }
+    };
+    let blocks = (CHUNK / block).max(1);
+    if y.len() <= blocks * block {
+        run(y, a, b);
+    } else {
+        y.par_chunks_mut(blocks * block)
+            .zip(a.par_chunks(blocks * block).zip(b.par_chunks(blocks * inner)))
+            .for_each(|(yc, (ac, bc))| run(yc, ac, bc));
+    }
+}
+
 /// `a[i] += b[i]` (gradient accumulation).
 pub fn add_assign<T: Real>(a: &mut [T], b: &[T]) {
     debug_assert_eq!(a.len(), b.len());

@@ -8,7 +8,7 @@
 use ndarray::{Axis, IxDyn, Zip};
 
 use crate::autodiff::error::{AutodiffError, Result};
-use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_stretch, map3};
+use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_middle, map2_stretch, map3};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -51,6 +51,10 @@ enum Pattern {
     Cycle,
     /// Broadcast over trailing axes (e.g. `[E, H, 1]` against `[E, H, dh]`): element `i / inner`.
     Stretch(usize),
+    /// Broadcast over a block of middle axes (e.g. `[B, 1, D]` against `[B, H, D]`): with `mid`
+    /// the stretched length and `inner` the length after it, element
+    /// `(i / (mid inner)) inner + i % inner`.
+    Middle { mid: usize, inner: usize },
     /// Anything else: handled by ndarray's general broadcasting.
     Other,
 }
@@ -62,18 +66,18 @@ fn pattern(shape: &[usize], out: &[usize]) -> Pattern {
     }
     let mut padded = vec![1; out.len() - shape.len()];
     padded.extend_from_slice(shape);
-    // Leading ones, then exactly the output's trailing axes.
-    let lead = padded.iter().take_while(|&&d| d == 1).count();
-    if n > 0 && padded[lead..] == out[lead..] {
-        return Pattern::Cycle;
+    // The axes where the operand differs from the output must form one block of ones.
+    let Some(i) = (0..out.len()).find(|&k| padded[k] != out[k]) else { return Pattern::Full };
+    let j = (0..out.len()).rev().find(|&k| padded[k] != out[k]).map_or(out.len(), |k| k + 1);
+    if n == 0 || padded[i..j].iter().any(|&d| d != 1) {
+        return Pattern::Other;
     }
-    // Exactly the output's leading axes, then trailing ones.
-    let trail = padded.iter().rev().take_while(|&&d| d == 1).count();
-    let k = padded.len() - trail;
-    if padded[..k] == out[..k] {
-        return Pattern::Stretch(out[k..].iter().product());
+    let (mid, inner) = (out[i..j].iter().product(), out[j..].iter().product());
+    match (i, j == out.len()) {
+        (0, _) => Pattern::Cycle,
+        (_, true) => Pattern::Stretch(mid),
+        _ => Pattern::Middle { mid, inner },
     }
-    Pattern::Other
 }
 
 /// `y = f(a, b)` with broadcasting, on the fastest loop the operands' patterns allow.
@@ -88,6 +92,8 @@ fn forward_kernel<T: Real>(a: &Tensor<T>, b: &Tensor<T>, y: &mut Tensor<T>, f: i
         (Pattern::Cycle, Pattern::Full) => map2_cycle(sb, sa, ys, |q, p| f(p, q)),
         (Pattern::Full, Pattern::Stretch(inner)) => map2_stretch(sa, sb, inner, ys, f),
         (Pattern::Stretch(inner), Pattern::Full) => map2_stretch(sb, sa, inner, ys, |q, p| f(p, q)),
+        (Pattern::Full, Pattern::Middle { mid, inner }) => map2_middle(sa, sb, mid, inner, ys, f),
+        (Pattern::Middle { mid, inner }, Pattern::Full) => map2_middle(sb, sa, mid, inner, ys, |q, p| f(p, q)),
         _ => {
             let av = a.broadcast(IxDyn(&out)).expect("broadcast checked in forward");
             let bv = b.broadcast(IxDyn(&out)).expect("broadcast checked in forward");
@@ -109,6 +115,13 @@ fn expanded<'v, T: Real>(v: &'v Tensor<T>, out: &[usize], buf: &'v mut Vec<T>) -
         Pattern::Stretch(inner) => {
             buf.resize(out.iter().product(), T::zero());
             buf.chunks_exact_mut(inner).zip(vs).for_each(|(c, &x)| c.fill(x));
+            buf
+        }
+        Pattern::Middle { mid, inner } => {
+            buf.resize(out.iter().product(), T::zero());
+            for (block, src) in buf.chunks_exact_mut(mid * inner).zip(vs.chunks_exact(inner)) {
+                block.chunks_exact_mut(inner).for_each(|c| c.copy_from_slice(src));
+            }
             buf
         }
         Pattern::Other => {
@@ -162,6 +175,15 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
         }
         Pattern::Stretch(inner) => {
             let out: Vec<T> = gs.chunks_exact(inner).map(|c| c.iter().copied().sum()).collect();
+            Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
+        }
+        Pattern::Middle { mid, inner } => {
+            let mut out = vec![T::zero(); n];
+            for (o, block) in out.chunks_exact_mut(inner).zip(gs.chunks_exact(mid * inner)) {
+                for row in block.chunks_exact(inner) {
+                    o.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
+                }
+            }
             Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
         }
         Pattern::Full | Pattern::Other => {
@@ -281,6 +303,11 @@ mod tests {
     fn broadcast_shapes_follow_numpy() {
         assert_eq!(broadcast_shape("t", &[3, 1, 4], &[5, 1]).unwrap(), vec![3, 5, 4]);
         assert_eq!(broadcast_shape("t", &[], &[2, 2]).unwrap(), vec![2, 2]);
+        assert_eq!(pattern(&[4], &[3, 4]), Pattern::Cycle);
+        assert_eq!(pattern(&[3, 1], &[3, 4]), Pattern::Stretch(4));
+        assert_eq!(pattern(&[2, 1, 1, 5], &[2, 3, 4, 5]), Pattern::Middle { mid: 12, inner: 5 });
+        assert_eq!(pattern(&[3, 1, 4], &[3, 5, 4]), Pattern::Middle { mid: 5, inner: 4 });
+        assert_eq!(pattern(&[1, 5, 1], &[3, 5, 4]), Pattern::Other);
         let msg = broadcast_shape("add", &[3, 4], &[5]).unwrap_err().to_string();
         assert!(msg.contains("add") && msg.contains("[3, 4]") && msg.contains("[5]"), "{msg}");
     }
