@@ -388,11 +388,7 @@ impl Trainer {
                         sum.add(&g);
                     }
                 }
-                if let Some(mut g) = sum.mean() {
-                    acc.grad_norm += clip_grad_norm(&mut g, cfg.max_grad_norm);
-                    acc.steps += 1;
-                    self.adam.step(self.model.params_mut(), &g)?;
-                }
+                learner_step(&mut self.model, &mut self.adam, &mut sum, &mut acc, cfg.max_grad_norm)?;
             }
             acc.merge(&epoch);
             epochs_run += 1;
@@ -423,11 +419,7 @@ impl Trainer {
             acc.merge(&a);
             sum.add(&g);
         }
-        if let Some(mut g) = sum.mean() {
-            acc.grad_norm += clip_grad_norm(&mut g, cfg.max_grad_norm);
-            acc.steps += 1;
-            self.adam.step(self.model.params_mut(), &g)?;
-        }
+        learner_step(&mut self.model, &mut self.adam, &mut sum, &mut acc, cfg.max_grad_norm)?;
         Ok((acc, cfg.epochs))
     }
 
@@ -586,6 +578,23 @@ struct Round {
     timing: Timing,
 }
 
+/// One learner step (Alg. 3 lines 7-8): the mean of the summed gradients, clipped to a global
+/// norm of `max_norm`, applied by Adam; counted in `stats`. Nothing happens if none were summed.
+fn learner_step(
+    model: &mut ActorCritic<f32>,
+    adam: &mut Adam<f32>,
+    sum: &mut GradSum,
+    stats: &mut StatsAcc,
+    max_norm: f64,
+) -> Result<(), NnError> {
+    if let Some(mut g) = sum.mean() {
+        stats.grad_norm += clip_grad_norm(&mut g, max_norm);
+        stats.steps += 1;
+        adam.step(model.params_mut(), &g)?;
+    }
+    Ok(())
+}
+
 /// The learner of an asynchronous round: the global weights and the gradients waiting for a step.
 struct AsyncLearner<'a> {
     model: &'a mut ActorCritic<f32>,
@@ -597,11 +606,6 @@ struct AsyncLearner<'a> {
 impl AsyncLearner<'_> {
     /// Averages the pending gradients (in arrival order), clips and steps; nothing if none wait.
     fn step(&mut self, max_norm: f64) -> Result<(), NnError> {
-        if let Some(mut g) = self.pending.mean() {
-            self.stats.grad_norm += clip_grad_norm(&mut g, max_norm);
-            self.stats.steps += 1;
-            self.adam.step(self.model.params_mut(), &g)?;
-        }
-        Ok(())
+        learner_step(self.model, self.adam, &mut self.pending, &mut self.stats, max_norm)
     }
 }
