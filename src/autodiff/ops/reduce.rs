@@ -16,17 +16,55 @@ pub(crate) fn backward<T: Real>(
     g: &Tensor<T>,
 ) {
     let xs = acc.value(x).shape().to_vec();
-    let mut gk = g.view();
-    if !keepdim {
-        // Reinsert the reduced axes (ascending, so earlier insertions don't shift later ones).
-        for &ax in axes {
-            gk = gk.insert_axis(Axis(ax));
+    let mut dx = acc.zeros(&xs);
+    let gs = g.as_slice().expect("row-major");
+    let d = dx.as_slice_mut().expect("row-major");
+    match layout(&xs, axes) {
+        // Each output element fanned in one contiguous run (trailing axes) or one element of
+        // every row (leading axes): write the gradient straight back.
+        Layout::Trailing if !gs.is_empty() => {
+            let run = d.len() / gs.len();
+            d.chunks_exact_mut(run).zip(gs).for_each(|(c, &gv)| c.fill(gv * scale));
+        }
+        Layout::Leading if !gs.is_empty() => {
+            d.chunks_exact_mut(gs.len()).for_each(|row| row.iter_mut().zip(gs).for_each(|(o, &gv)| *o = gv * scale));
+        }
+        _ => {
+            let mut gk = g.view();
+            if !keepdim {
+                // Reinsert the reduced axes (ascending, so earlier insertions don't shift later ones).
+                for &ax in axes {
+                    gk = gk.insert_axis(Axis(ax));
+                }
+            }
+            let gb = gk.broadcast(IxDyn(&xs)).expect("reduced shape broadcasts back");
+            ndarray::Zip::from(&mut dx).and(&gb).for_each(|d, &gv| *d = gv * scale);
         }
     }
-    let gb = gk.broadcast(IxDyn(&xs)).expect("reduced shape broadcasts back");
-    let mut dx = acc.zeros(&xs);
-    ndarray::Zip::from(&mut dx).and(&gb).for_each(|d, &gv| *d = gv * scale);
     acc.add(x, dx);
+}
+
+/// Where the reduced axes sit.
+enum Layout {
+    /// The last axes: each output element sums one contiguous run.
+    Trailing,
+    /// The first axes: the input is a stack of output-shaped rows.
+    Leading,
+    /// Anywhere else.
+    Mixed,
+}
+
+/// Classifies sorted, deduplicated `axes` of a tensor of `shape`.
+fn layout(shape: &[usize], axes: &[usize]) -> Layout {
+    let first = axes.first().copied().unwrap_or(shape.len());
+    let contiguous = axes.iter().enumerate().all(|(i, &a)| a == first + i);
+    if contiguous && axes.last() == Some(&(shape.len().wrapping_sub(1))) {
+        Layout::Trailing
+    } else if contiguous && first == 0 {
+        Layout::Leading
+    } else {
+        Layout::Mixed
+    }
 }
 
 impl<T: Real> Tape<T> {
@@ -45,18 +83,15 @@ impl<T: Real> Tape<T> {
         // The reduced axes are trailing (rows of contiguous runs) or leading (sum of rows) in
         // the common cases; both are plain loops. Anything else goes through ndarray.
         let n: usize = kept.iter().product();
-        let first_kept = axes.first().copied().unwrap_or(shape.len());
-        let trailing =
-            axes.iter().enumerate().all(|(i, &a)| a == first_kept + i) && axes.last() == Some(&(shape.len() - 1));
-        let leading = axes.iter().enumerate().all(|(i, &a)| a == i);
         let mut data = self.pool.zeros(n);
         let xs = self.value(x).as_slice().expect("row-major");
+        let kind = layout(&shape, &axes);
         if n == 0 || xs.is_empty() {
             // Nothing to sum: a sum over an empty axis is zero.
-        } else if trailing {
+        } else if matches!(kind, Layout::Trailing) {
             let run = xs.len() / n;
             data.iter_mut().zip(xs.chunks_exact(run)).for_each(|(o, c)| *o = c.iter().copied().sum::<T>() * scale);
-        } else if leading {
+        } else if matches!(kind, Layout::Leading) {
             for row in xs.chunks_exact(n) {
                 data.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
             }
