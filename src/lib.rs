@@ -17,10 +17,13 @@
 //! - [`nn`]: layers (CNN, DEGAT, GCN, pooling, cross-attention, gated fusion, heads), the
 //!   MM-DEGAT and baseline actor-critic models, Adam, gradient clipping and checkpoints.
 //! - [`rl`]: PPO (Alg. 1) and the distributed actor-learner (Alg. 2-3).
+//! - [`experiment`]: train/eval runners, run directories and manifests, the reproduction presets
+//!   and job plan, reports with confidence intervals, and learning-curve plots.
 //! - [`cli`]: the command-line program's subcommands (the `mmdegat` binary is a thin wrapper).
 
 pub mod autodiff;
 pub mod cli;
 pub mod env;
+pub mod experiment;
 pub mod nn;
 pub mod rl;

@@ -1,9 +1,13 @@
 //! The command-line interface: one clap subcommand per job. Each subcommand lives in its own file
 //! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
 
+pub mod eval;
 mod gradcheck;
+pub mod report;
+pub mod reproduce;
 mod svg;
 pub mod trace;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +40,9 @@ pub enum CliError {
     /// A record could not be serialised.
     #[error("cannot serialise a trace record: {0}")]
     Json(serde_json::Error),
+    /// An experiment step (train, eval, reproduce, report) failed.
+    #[error(transparent)]
+    Experiment(#[from] crate::experiment::ExpError),
     /// An SVG picture could not be drawn.
     #[error("{path}: cannot draw SVG: {message}")]
     Svg {
@@ -64,6 +71,14 @@ pub enum Command {
     Gradcheck(gradcheck::Args),
     /// Run one episode with a rule-based policy; write it as JSON lines and/or an SVG picture.
     Trace(trace::TraceArgs),
+    /// Train one model into a run directory (config, metrics, checkpoint, curve, manifest).
+    Train(train::TrainArgs),
+    /// Evaluate a checkpoint or a rule-based policy: KPIs with 95% confidence intervals.
+    Eval(eval::EvalArgs),
+    /// Train and evaluate every method of a preset (or write the plan), then report.
+    Reproduce(reproduce::ReproduceArgs),
+    /// Aggregate finished run directories into REPORT.md.
+    Report(report::ReportArgs),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
@@ -80,5 +95,9 @@ pub fn run() -> Result<(), CliError> {
             Ok(())
         }
         Command::Trace(args) => trace::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
+        Command::Reproduce(args) => reproduce::run(&args),
+        Command::Report(args) => report::run(&args),
     }
 }

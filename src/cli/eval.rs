@@ -1,0 +1,103 @@
+//! `mmdegat eval`: evaluate a checkpoint or a rule-based policy over evaluation episodes and
+//! print Fairness, Efficiency (normalised) and Composite as mean ± 95% CI (Student t).
+
+use std::path::PathBuf;
+
+use crate::env::ScenarioConfig;
+use crate::experiment::presets::parse_scenario;
+use crate::experiment::run::{self, EvalJob, EvalResult, PolicyChoice};
+use crate::experiment::ExpError;
+
+use super::CliError;
+
+/// Arguments of `mmdegat eval`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// A training checkpoint (checkpoint.json) to evaluate.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// A rule-based policy instead: greedy or random.
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// A scenario preset (default: the checkpoint's scenario, or k4n100).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// A ScenarioConfig JSON file instead of --scenario.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Evaluation episodes (seeds derived from the run seed).
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Explicit episode seeds, comma-separated (overrides --episodes).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Option<Vec<u64>>,
+    /// The run seed the evaluation belongs to (default: the checkpoint's, or 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Rayon threads (episodes run in parallel; results do not depend on it).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Write DIR/eval.json.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overwrite an existing eval.json.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the result as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn job(args: &EvalArgs) -> Result<EvalJob, CliError> {
+    let policy = match (&args.checkpoint, &args.policy) {
+        (Some(c), None) => PolicyChoice::Checkpoint(c.clone()),
+        (None, Some(p)) => PolicyChoice::rule(p)?,
+        _ => {
+            return Err(ExpError::Usage("give exactly one of --checkpoint FILE or --policy greedy|random".into()).into())
+        }
+    };
+    let scenario = match (&args.scenario, &args.config) {
+        (Some(_), Some(_)) => return Err(ExpError::Usage("give --scenario or --config, not both".into()).into()),
+        (Some(name), None) => Some(parse_scenario(name)?.config()),
+        (None, Some(path)) => Some(ScenarioConfig::from_file(path)?),
+        (None, None) => None,
+    };
+    Ok(EvalJob {
+        policy,
+        scenario,
+        seeds: args.seeds.clone(),
+        episodes: args.episodes,
+        seed: args.seed,
+        threads: args.threads,
+        out: args.out.clone(),
+        force: args.force,
+    })
+}
+
+/// The result as a plain-text table.
+pub fn table(r: &EvalResult) -> String {
+    let s = &r.summary;
+    format!(
+        "{} on {} (run seed {}, {} episodes), mean ± 95% CI:\n  Fairness    {}\n  Efficiency  {}\n  Composite   {}\n  Reward      {}\n",
+        r.method,
+        r.scenario,
+        r.seed,
+        r.episodes.len(),
+        s.fairness.display(4),
+        s.efficiency.display(4),
+        s.composite.display(4),
+        s.reward.display(3)
+    )
+}
+
+/// Runs `mmdegat eval`.
+pub fn run(args: &EvalArgs) -> Result<(), CliError> {
+    let result = run::eval(&job(args)?)?;
+    if args.json {
+        let text = serde_json::to_string_pretty(&result).map_err(CliError::Json)?;
+        println!("{text}");
+    } else {
+        print!("{}", table(&result));
+    }
+    Ok(())
+}

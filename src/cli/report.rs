@@ -1,0 +1,29 @@
+//! `mmdegat report`: aggregate finished run directories (from anywhere) into REPORT.md,
+//! per_seed.csv, summary.json and learning-curve SVGs.
+
+use std::path::PathBuf;
+
+use crate::experiment::report;
+
+use super::CliError;
+
+/// Arguments of `mmdegat report`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReportArgs {
+    /// Directories to search (recursively) for eval.json and finished training runs.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Where to write the report (default: the first directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Runs `mmdegat report`.
+pub fn run(args: &ReportArgs) -> Result<(), CliError> {
+    let out = args.out.clone().or_else(|| args.dirs.first().cloned()).unwrap_or_default();
+    let outcome = report::report(&args.dirs, &out)?;
+    for f in &outcome.files {
+        println!("{}", out.join(f).display());
+    }
+    Ok(())
+}

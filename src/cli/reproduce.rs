@@ -1,0 +1,116 @@
+//! `mmdegat reproduce`: build a preset's grid of jobs, write it as a plan (job lists and a
+//! Slurm script), and, unless only the plan was asked for, run every job here and report.
+//!
+//! The local runner parses each job line with the same parser as the command line and runs it
+//! with paths taken relative to the plan directory; finished jobs are skipped and interrupted
+//! training runs resumed, so an interrupted `reproduce` continues where it stopped.
+
+use std::path::{Path, PathBuf};
+
+use clap::Parser;
+
+use crate::experiment::plan::{self, hms, RUNS};
+use crate::experiment::presets::ReproPreset;
+use crate::experiment::run::{CHECKPOINT, EVAL, MANIFEST};
+use crate::experiment::{report, ExpError};
+
+use super::{Cli, CliError, Command};
+
+/// Arguments of `mmdegat reproduce`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReproduceArgs {
+    /// quick (minutes), study (overnight) or paper (Table II).
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    /// Run everything into this directory (plan, runs/, REPORT.md).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Only write the plan (job lists, Slurm script) into this directory and print the estimate.
+    #[arg(long)]
+    pub plan: Option<PathBuf>,
+    /// Rayon threads per job.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Replace a different plan and re-run every job from scratch.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs one job line of a plan, relative to `base`. Returns false when it was already done.
+fn run_line(line: &str, base: &Path, force: bool) -> Result<bool, CliError> {
+    let cli = Cli::try_parse_from(line.split_whitespace())
+        .map_err(|e| ExpError::Usage(format!("bad job line `{line}`: {}", e.kind())))?;
+    match cli.command {
+        Command::Train(mut a) => {
+            let out = base.join(a.out.take().unwrap_or_default());
+            if !force && out.join(MANIFEST).exists() {
+                return Ok(false);
+            }
+            if !force && out.join(CHECKPOINT).exists() {
+                a = super::train::TrainArgs { config: None, resume: true, ..a };
+            } else {
+                a.config = a.config.map(|c| base.join(c));
+                a.force = force;
+            }
+            a.out = Some(out);
+            super::train::run(&a)?;
+        }
+        Command::Eval(mut a) => {
+            let out = base.join(a.out.take().unwrap_or_default());
+            if !force && out.join(EVAL).exists() {
+                return Ok(false);
+            }
+            a.checkpoint = a.checkpoint.map(|c| base.join(c));
+            a.config = a.config.map(|c| base.join(c));
+            a.out = Some(out);
+            a.force = force;
+            super::eval::run(&a)?;
+        }
+        _ => return Err(ExpError::Usage(format!("job line `{line}` is neither train nor eval")).into()),
+    }
+    Ok(true)
+}
+
+/// Runs `mmdegat reproduce`.
+pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
+    let preset: ReproPreset = args.preset.parse()?;
+    let spec = preset.spec();
+    let dir = match (&args.out, &args.plan) {
+        (Some(d), None) | (None, Some(d)) => d.clone(),
+        _ => return Err(ExpError::Usage("give exactly one of --out DIR (run) or --plan DIR (plan only)".into()).into()),
+    };
+    let grid = plan::build(&spec, args.threads);
+    println!(
+        "preset {}: {} scenarios x {} seeds, {} training runs and {} evaluations; estimated wall time on 2 cores: {}",
+        preset.name(),
+        spec.scenarios.len(),
+        spec.seeds.len(),
+        grid.train.len(),
+        grid.eval.len(),
+        hms(grid.estimate_s)
+    );
+    plan::write(&grid, &dir, args.force)?;
+    if args.plan.is_some() {
+        println!("plan written to {}: run `bash slurm.sh` there, then see REPORT.md", dir.display());
+        return Ok(());
+    }
+    let total = grid.train.len() + grid.eval.len();
+    for (i, line) in grid.train.iter().chain(&grid.eval).enumerate() {
+        eprintln!("[{}/{total}] {line}", i + 1);
+        if !run_line(line, &dir, args.force)? {
+            eprintln!("  already done, skipped");
+        }
+    }
+    let outcome = report::report(&[dir.join(RUNS)], &dir)?;
+    println!("{}", dir.join(report::REPORT).display());
+    for r in &outcome.rows {
+        println!(
+            "  {} {:<10} composite {} (paper {})",
+            r.scenario,
+            r.method,
+            r.composite.display(3),
+            r.paper.map_or("—".to_owned(), |p| format!("{:.3}", p[2]))
+        );
+    }
+    Ok(())
+}

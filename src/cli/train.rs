@@ -1,0 +1,198 @@
+//! `mmdegat train`: resolve a training config from a preset, a scenario, a config file and
+//! flags, then run it into a run directory (see [`crate::experiment::run`] for the files).
+
+use std::path::PathBuf;
+
+use crate::env::ScenarioConfig;
+use crate::experiment::presets::{model_config, parse_model, parse_scenario, ReproPreset, TINY_IMAGE};
+use crate::experiment::run::{self, TrainJob};
+use crate::experiment::{read_text, ExpError};
+use crate::rl::{DistMode, PpoConfig, TrainConfig};
+
+use super::CliError;
+
+/// Arguments of `mmdegat train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// The network: mm-degat, cnn-ppo, degat-ppo or gcn-ppo (default mm-degat).
+    #[arg(long)]
+    pub model: Option<String>,
+    /// A scenario preset: k3n100, k4n100 (default), k5n100 or k4n150.
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// A JSON file holding either a full TrainConfig (keys `scenario`, `model`, `ppo`, `seed`,
+    /// `episodes`, `fixed_scenario_seed`) or a ScenarioConfig (missing fields take defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Training sizes of a reproduction preset: quick, study or paper (default: paper = Table II).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// The run seed (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Episodes per actor.
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Parallel actors (environments).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Distributed mode: sync (default) or paper (Alg. 2-3 with U = actors).
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Episode length T_max in slots.
+    #[arg(long)]
+    pub slots: Option<usize>,
+    /// Use the small network on a 16x16 image (for tests and smoke runs).
+    #[arg(long, hide = true)]
+    pub tiny: bool,
+    /// Rayon threads (results do not depend on it).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// The run directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Overwrite a previous run in --out.
+    #[arg(long)]
+    pub force: bool,
+    /// Write the checkpoint every this many updates (and at the end).
+    #[arg(long, default_value_t = 10)]
+    pub checkpoint_every: u64,
+    /// Stop after this many updates (checkpoint written); continue later with --resume.
+    #[arg(long)]
+    pub max_updates: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_mode(s: &str) -> Result<DistMode, ExpError> {
+    match s {
+        "sync" => Ok(DistMode::Sync),
+        "paper" => Ok(DistMode::Paper),
+        other => Err(ExpError::Unknown { what: "mode", name: other.into(), expected: "sync, paper".into() }),
+    }
+}
+
+/// What a `--config` file held.
+enum ConfigFile {
+    Train(Box<TrainConfig>),
+    Scenario(Box<ScenarioConfig>),
+}
+
+fn read_config_file(path: &std::path::Path) -> Result<ConfigFile, CliError> {
+    let text = read_text(path)?;
+    let malformed = |what, message: String| ExpError::Malformed {
+        path: path.display().to_string(),
+        what,
+        message: message.replace('\n', " "),
+    };
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| malformed("config (not JSON)", e.to_string()))?;
+    if value.get("scenario").is_some() || value.get("model").is_some() || value.get("ppo").is_some() {
+        let config: TrainConfig =
+            serde_json::from_value(value).map_err(|e| malformed("training config", e.to_string()))?;
+        Ok(ConfigFile::Train(Box::new(config)))
+    } else {
+        let config = ScenarioConfig::from_json_str(&text).map_err(|e| malformed("scenario config", e.to_string()))?;
+        Ok(ConfigFile::Scenario(Box::new(config)))
+    }
+}
+
+/// The training config the arguments describe.
+pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
+    let spec = match &args.preset {
+        Some(p) => p.parse::<ReproPreset>()?.spec(),
+        None => ReproPreset::Paper.spec(),
+    };
+    let kind = args.model.as_deref().map(parse_model).transpose()?;
+    let file = args.config.as_deref().map(read_config_file).transpose()?;
+    if args.scenario.is_some() && args.config.is_some() {
+        return Err(ExpError::Usage("give --scenario or --config, not both".into()).into());
+    }
+    let mut config = match file {
+        Some(ConfigFile::Train(c)) => *c,
+        other => {
+            let kind = kind.unwrap_or(crate::nn::ModelKind::MmDegat);
+            let scenario = match other {
+                Some(ConfigFile::Scenario(s)) => *s,
+                _ => spec.scenario(parse_scenario(args.scenario.as_deref().unwrap_or("k4n100"))?),
+            };
+            let model = model_config(kind, scenario.num_uavs, spec.tiny);
+            let ppo = PpoConfig { actors: spec.actors, learning_rate: spec.learning_rate, ..PpoConfig::default() };
+            TrainConfig { scenario, model, ppo, seed: 1, episodes: spec.episodes, fixed_scenario_seed: None }
+        }
+    };
+    if let Some(k) = kind {
+        config.model.kind = k;
+    }
+    if let Some(s) = args.seed {
+        config.seed = s;
+    }
+    if let Some(e) = args.episodes {
+        config.episodes = e;
+    }
+    if let Some(a) = args.actors {
+        config.ppo.actors = a;
+    }
+    if let Some(m) = &args.mode {
+        config.ppo.mode = parse_mode(m)?;
+    }
+    if let Some(s) = args.slots {
+        config.scenario.episode_slots = s;
+    }
+    if args.tiny {
+        config.scenario.image_cells = TINY_IMAGE;
+        config.model = model_config(config.model.kind, config.scenario.num_uavs, true);
+    }
+    if config.episodes == 0 {
+        return Err(ExpError::Usage("--episodes must be at least 1".into()).into());
+    }
+    Ok(config)
+}
+
+/// Runs `mmdegat train`.
+pub fn run(args: &TrainArgs) -> Result<(), CliError> {
+    let out = args.out.clone().ok_or_else(|| ExpError::Usage("give the run directory with --out DIR".into()))?;
+    let config_flags = args.model.is_some()
+        || args.scenario.is_some()
+        || args.config.is_some()
+        || args.preset.is_some()
+        || args.seed.is_some()
+        || args.episodes.is_some()
+        || args.actors.is_some()
+        || args.mode.is_some()
+        || args.slots.is_some()
+        || args.tiny;
+    if args.resume && config_flags {
+        return Err(
+            ExpError::Usage("--resume takes the config from the checkpoint; drop the config flags".into()).into()
+        );
+    }
+    if args.resume && args.force {
+        return Err(ExpError::Usage("give --resume or --force, not both".into()).into());
+    }
+    let config = if args.resume { run::read_checkpoint(&out.join(run::CHECKPOINT))?.config } else { resolve(args)? };
+    let job = TrainJob {
+        config,
+        out: out.clone(),
+        threads: args.threads,
+        resume: args.resume,
+        force: args.force,
+        checkpoint_every: args.checkpoint_every,
+        max_updates: args.max_updates,
+        progress: !args.quiet,
+    };
+    let o = run::train(&job)?;
+    let state = if o.finished { "finished" } else { "stopped (continue with --resume)" };
+    println!(
+        "{}: {state} after {}/{} updates, {:.1} env steps/s",
+        out.display(),
+        o.updates,
+        o.total_updates,
+        o.steps_per_s
+    );
+    Ok(())
+}

@@ -1,0 +1,138 @@
+//! The experiments layer: training and evaluation runs on disk, the reproduction grid, reports.
+//!
+//! ```text
+//! presets (quick/study/paper) --plan--> jobs (one `mmdegat train`/`eval` line each)
+//!   --run (local, or a Slurm array)--> run directories (config, metrics, checkpoint, manifest, eval)
+//!   --report--> REPORT.md, per-seed CSV, summary JSON, learning-curve SVGs
+//! ```
+//!
+//! - [`presets`]: the three reproduction sizes, the methods and how a run's config is built.
+//! - [`plan`]: the grid of jobs as command lines, the job list and the Slurm script.
+//! - [`run`]: the train and eval runners, run directories, atomic checkpoints, manifests.
+//! - [`stats`]: mean and Student-t 95% confidence intervals.
+//! - [`report`]: aggregation of finished run directories into REPORT.md, CSV and JSON.
+//! - [`plot`]: learning curves as SVG (plotters).
+//! - [`paper`]: the paper's Table III and IV numbers, as data.
+//!
+//! Everything a run writes except `timing.csv` and the progress bar is a function of its config
+//! and seed, so the same inputs give byte-identical files.
+
+pub mod paper;
+pub mod plan;
+pub mod plot;
+pub mod presets;
+pub mod report;
+pub mod run;
+pub mod stats;
+
+use std::path::Path;
+
+/// Why an experiment step failed. Every message is one line.
+#[derive(Debug, thiserror::Error)]
+pub enum ExpError {
+    /// A file or directory could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path concerned.
+        path: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A JSON file could not be parsed.
+    #[error("{path}: malformed {what}: {message}")]
+    Malformed {
+        /// The file.
+        path: String,
+        /// What it should have held (a checkpoint, a config, ...).
+        what: &'static str,
+        /// The parser's message, on one line.
+        message: String,
+    },
+    /// A value could not be serialised.
+    #[error("cannot serialise {0}")]
+    Serialise(String),
+    /// Training failed.
+    #[error(transparent)]
+    Train(#[from] crate::rl::TrainError),
+    /// The simulator failed.
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    /// A scenario config was invalid.
+    #[error(transparent)]
+    Config(#[from] crate::env::ConfigError),
+    /// The network failed during evaluation.
+    #[error("evaluation: {0}")]
+    Nn(#[from] crate::nn::NnError),
+    /// The output directory already holds a run.
+    #[error("{0} already holds a run ({1}); use --force to overwrite it or --resume to continue it")]
+    Occupied(String, String),
+    /// A name given on the command line is not known.
+    #[error("unknown {what} `{name}` (expected one of: {expected})")]
+    Unknown {
+        /// What kind of name (model, preset, scenario, ...).
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The accepted names.
+        expected: String,
+    },
+    /// The arguments do not fit together.
+    #[error("{0}")]
+    Usage(String),
+    /// A picture could not be drawn.
+    #[error("{path}: cannot draw SVG: {message}")]
+    Svg {
+        /// The SVG file.
+        path: String,
+        /// The backend's message.
+        message: String,
+    },
+    /// Nothing to report.
+    #[error("no finished runs found under {0}")]
+    NoRuns(String),
+}
+
+/// Result alias of the experiments layer.
+pub type Result<T> = std::result::Result<T, ExpError>;
+
+/// An I/O error about `path`.
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ExpError + '_ {
+    move |source| ExpError::Io { path: path.display().to_string(), source }
+}
+
+/// Reads `path` as text.
+pub(crate) fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(io_err(path))
+}
+
+/// Parses the JSON file `path` as a `T`, naming `what` in the error.
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &'static str) -> Result<T> {
+    let text = read_text(path)?;
+    serde_json::from_str(&text).map_err(|e| ExpError::Malformed {
+        path: path.display().to_string(),
+        what,
+        message: e.to_string().replace('\n', " "),
+    })
+}
+
+/// Pretty JSON of `value` with a trailing newline.
+pub(crate) fn to_json<T: serde::Serialize>(value: &T) -> Result<String> {
+    let mut s = serde_json::to_string_pretty(value).map_err(|e| ExpError::Serialise(e.to_string()))?;
+    s.push('\n');
+    Ok(s)
+}
+
+/// Writes `text` to `path` atomically: a temporary file beside it, then a rename.
+pub(crate) fn write_atomic(path: &Path, text: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// The SHA-256 of `bytes`, as lowercase hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}

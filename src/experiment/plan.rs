@@ -1,0 +1,182 @@
+//! The reproduction grid as jobs: every training run and evaluation of a preset as one
+//! `mmdegat train ...` / `mmdegat eval ...` command line, paths relative to the plan directory.
+//!
+//! ```text
+//! PresetSpec --build--> Plan { configs/*.json, train_jobs.txt, eval_jobs.txt }
+//!   --write--> plan directory (+ slurm.sh, job.sbatch, estimate)
+//!   --reproduce (local, in order) or sbatch (array jobs)--> runs/<scenario>/<method>/seed<S>/
+//!   --mmdegat report runs--> REPORT.md
+//! ```
+//!
+//! The local `reproduce` parses and runs exactly these lines, so both paths write the same files.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::env::ScenarioConfig;
+use crate::nn::ModelKind;
+use crate::rl::TrainConfig;
+
+use super::presets::{PresetSpec, TABLE_ORDER};
+use super::{io_err, to_json, write_atomic, ExpError, Result};
+
+/// The training job list.
+pub const TRAIN_JOBS: &str = "train_jobs.txt";
+/// The evaluation job list (runs after every training job).
+pub const EVAL_JOBS: &str = "eval_jobs.txt";
+/// Submits the arrays to Slurm.
+pub const SLURM: &str = "slurm.sh";
+/// The array job body.
+pub const SBATCH: &str = "job.sbatch";
+/// Where the runs go, relative to the plan directory.
+pub const RUNS: &str = "runs";
+
+/// Measured seconds per environment step (all actors' steps counted) on 2 cores of the
+/// development machine, per model kind, for the small network on 16x16 images and the spec
+/// network on 64x64 images, K = 4, N = 100 (see README, "Presets").
+fn seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
+    match (kind, tiny) {
+        (ModelKind::MmDegat, true) => 0.0045,
+        (ModelKind::CnnPpo, true) => 0.0025,
+        (ModelKind::DegatPpo, true) => 0.0030,
+        (ModelKind::GcnPpo, true) => 0.0020,
+        (ModelKind::MmDegat, false) => 0.060,
+        (ModelKind::CnnPpo, false) => 0.040,
+        (ModelKind::DegatPpo, false) => 0.015,
+        (ModelKind::GcnPpo, false) => 0.010,
+    }
+}
+
+/// Measured seconds per evaluation step (inference and env only; Greedy is about the same).
+const EVAL_SECONDS_PER_STEP: f64 = 0.0015;
+
+/// A preset's jobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Training configs, by file name under `configs/`.
+    pub train_configs: Vec<(String, TrainConfig)>,
+    /// Scenario configs for the Greedy evaluations, by file name under `configs/`.
+    pub scenario_configs: Vec<(String, ScenarioConfig)>,
+    /// `mmdegat train ...` lines.
+    pub train: Vec<String>,
+    /// `mmdegat eval ...` lines.
+    pub eval: Vec<String>,
+    /// Estimated wall-clock seconds on 2 cores, run one job after another.
+    pub estimate_s: f64,
+}
+
+/// Builds the grid of `spec` with `threads` threads per job.
+pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
+    let mut plan = Plan {
+        train_configs: Vec::new(),
+        scenario_configs: Vec::new(),
+        train: Vec::new(),
+        eval: Vec::new(),
+        estimate_s: 0.0,
+    };
+    for (i, &scenario) in spec.scenarios.iter().enumerate() {
+        let sname = scenario.name();
+        let sfile = format!("{sname}-scenario.json");
+        plan.scenario_configs.push((sfile.clone(), spec.scenario(scenario)));
+        for &seed in &spec.seeds {
+            let mut runs: Vec<(String, TrainConfig, bool)> = TABLE_ORDER
+                .iter()
+                .map(|&kind| (kind.name().to_owned(), spec.train_config(kind, scenario, seed, spec.actors), true))
+                .collect();
+            if i == 0 && spec.single_env_comparison {
+                runs.push(("mm-degat-single".into(), spec.train_config(ModelKind::MmDegat, scenario, seed, 1), false));
+            }
+            for (label, config, evaluate) in runs {
+                let file = format!("{sname}-{label}-s{seed}.json");
+                let out = format!("{RUNS}/{sname}/{label}/seed{seed}");
+                let steps = (config.episodes * config.ppo.actors * config.scenario.episode_slots) as f64;
+                plan.estimate_s += steps * seconds_per_step(config.model.kind, spec.tiny);
+                plan.train
+                    .push(format!("mmdegat train --config configs/{file} --out {out} --threads {threads} --quiet"));
+                if evaluate {
+                    plan.eval.push(format!(
+                        "mmdegat eval --checkpoint {out}/checkpoint.json --episodes {} --out {out} --threads {threads}",
+                        spec.eval_episodes
+                    ));
+                    plan.estimate_s +=
+                        (spec.eval_episodes * config.scenario.episode_slots) as f64 * EVAL_SECONDS_PER_STEP;
+                }
+                plan.train_configs.push((file, config));
+            }
+            plan.eval.push(format!(
+                "mmdegat eval --policy greedy --config configs/{sfile} --seed {seed} --episodes {} --out {RUNS}/{sname}/greedy/seed{seed} --threads {threads}",
+                spec.eval_episodes
+            ));
+            plan.estimate_s +=
+                (spec.eval_episodes * spec.scenario(scenario).episode_slots) as f64 * EVAL_SECONDS_PER_STEP;
+        }
+    }
+    plan
+}
+
+/// Human-readable duration.
+pub fn hms(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    format!("{}h {:02}m {:02}s", s / 3600, (s / 60) % 60, s % 60)
+}
+
+fn text_lines(lines: &[String]) -> String {
+    lines.iter().map(|l| format!("{l}\n")).collect()
+}
+
+/// The Slurm array body: runs line `$SLURM_ARRAY_TASK_ID` of the job list given as `$1`.
+fn sbatch() -> String {
+    "#!/usr/bin/env bash\n\
+     #SBATCH --cpus-per-task=2\n\
+     #SBATCH --time=48:00:00\n\
+     # Runs line SLURM_ARRAY_TASK_ID of the job list $1, from the plan directory.\n\
+     set -euo pipefail\n\
+     line=$(sed -n \"${SLURM_ARRAY_TASK_ID}p\" \"$1\")\n\
+     exec ${MMDEGAT:-mmdegat} ${line#mmdegat }\n"
+        .to_owned()
+}
+
+/// Submits training, then evaluation (after all training succeeds), then the report.
+fn slurm(plan: &Plan) -> String {
+    let mut s = String::from(
+        "#!/usr/bin/env bash\n\
+         # Submit the plan to Slurm from the plan directory: `bash slurm.sh`.\n\
+         # Set MMDEGAT to the binary's path if `mmdegat` is not on PATH on the nodes.\n\
+         set -euo pipefail\n\
+         cd \"$(dirname \"$0\")\"\n",
+    );
+    let _ = writeln!(s, "train=$(sbatch --parsable --array=1-{} {SBATCH} {TRAIN_JOBS})", plan.train.len());
+    let _ = writeln!(
+        s,
+        "eval=$(sbatch --parsable --dependency=afterok:$train --array=1-{} {SBATCH} {EVAL_JOBS})",
+        plan.eval.len()
+    );
+    let _ = writeln!(s, "sbatch --dependency=afterok:$eval --wrap \"${{MMDEGAT:-mmdegat}} report {RUNS} --out .\"");
+    s
+}
+
+/// Writes the plan into `dir`: configs, job lists, Slurm scripts. Refuses to replace a
+/// different plan already there unless `force`.
+pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
+    let train = text_lines(&plan.train);
+    let existing = dir.join(TRAIN_JOBS);
+    if existing.exists() && !force {
+        let old = std::fs::read_to_string(&existing).map_err(io_err(&existing))?;
+        if old != train || std::fs::read_to_string(dir.join(EVAL_JOBS)).ok().as_deref() != Some(&text_lines(&plan.eval))
+        {
+            return Err(ExpError::Occupied(dir.display().to_string(), format!("a different plan in {TRAIN_JOBS}")));
+        }
+    }
+    let configs = dir.join("configs");
+    std::fs::create_dir_all(&configs).map_err(io_err(&configs))?;
+    for (file, config) in &plan.train_configs {
+        write_atomic(&configs.join(file), to_json(config)?.as_bytes())?;
+    }
+    for (file, config) in &plan.scenario_configs {
+        write_atomic(&configs.join(file), to_json(config)?.as_bytes())?;
+    }
+    write_atomic(&dir.join(TRAIN_JOBS), train.as_bytes())?;
+    write_atomic(&dir.join(EVAL_JOBS), text_lines(&plan.eval).as_bytes())?;
+    write_atomic(&dir.join(SBATCH), sbatch().as_bytes())?;
+    write_atomic(&dir.join(SLURM), slurm(plan).as_bytes())
+}

@@ -1,0 +1,259 @@
+//! The reproduction presets (`quick`, `study`, `paper`), the five compared methods, and how one
+//! run's [`TrainConfig`] is built from a preset, a method, a scenario and a seed.
+//!
+//! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores: fewer
+//! and shorter episodes, fewer actors and (quick) a small network on a 16x16 image; every
+//! deviation is a field here, so it is written into each run's `config.json`.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::env::{Preset, ScenarioConfig};
+use crate::nn::conv::CnnConfig;
+use crate::nn::{ModelConfig, ModelKind};
+use crate::rl::{PpoConfig, TrainConfig};
+
+use super::ExpError;
+
+/// A compared method: one of the four learned models or the Greedy baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// A PPO-trained network.
+    Learned(ModelKind),
+    /// The rule-based Greedy baseline.
+    Greedy,
+}
+
+/// The learned models in the order of the paper's tables.
+pub const TABLE_ORDER: [ModelKind; 4] = [ModelKind::MmDegat, ModelKind::DegatPpo, ModelKind::CnnPpo, ModelKind::GcnPpo];
+
+impl Method {
+    /// All five methods, in table order.
+    pub fn all() -> Vec<Method> {
+        TABLE_ORDER.into_iter().map(Method::Learned).chain([Method::Greedy]).collect()
+    }
+
+    /// The position in the paper's tables (Greedy last).
+    pub fn order(self) -> usize {
+        match self {
+            Method::Learned(k) => TABLE_ORDER.iter().position(|&t| t == k).unwrap_or(0),
+            Method::Greedy => TABLE_ORDER.len(),
+        }
+    }
+
+    /// The CLI name (`mm-degat`, ..., `greedy`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Learned(k) => k.name(),
+            Method::Greedy => "greedy",
+        }
+    }
+
+    /// The name as the paper prints it.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            Method::Learned(k) => match k {
+                ModelKind::MmDegat => "MM-DEGAT",
+                ModelKind::DegatPpo => "DEGAT-PPO",
+                ModelKind::CnnPpo => "CNN-PPO",
+                ModelKind::GcnPpo => "GCN-PPO",
+            },
+            Method::Greedy => "Greedy",
+        }
+    }
+}
+
+impl FromStr for Method {
+    type Err = ExpError;
+
+    fn from_str(s: &str) -> Result<Self, ExpError> {
+        Method::all().into_iter().find(|m| m.name() == s).ok_or_else(|| ExpError::Unknown {
+            what: "method",
+            name: s.into(),
+            expected: Method::all().iter().map(|m| m.name()).collect::<Vec<_>>().join(", "),
+        })
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Parses a model name, with the one-line error of this layer.
+pub fn parse_model(s: &str) -> Result<ModelKind, ExpError> {
+    s.parse().map_err(|_| ExpError::Unknown {
+        what: "model",
+        name: s.into(),
+        expected: ModelKind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", "),
+    })
+}
+
+/// Parses a scenario preset name (`k3n100`, `k4n100`, `k5n100`, `k4n150`).
+pub fn parse_scenario(s: &str) -> Result<Preset, ExpError> {
+    Preset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
+        what: "scenario",
+        name: s.into(),
+        expected: Preset::ALL.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "),
+    })
+}
+
+/// The name of a scenario by its size, `k{K}n{N}` (the preset names for the paper's four).
+pub fn scenario_name(config: &ScenarioConfig) -> String {
+    format!("k{}n{}", config.num_uavs, config.num_users)
+}
+
+/// A reproduction size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReproPreset {
+    /// A smoke run: minutes on 2 cores.
+    Quick,
+    /// Overnight on 2 cores.
+    Study,
+    /// Table II as written.
+    Paper,
+}
+
+impl ReproPreset {
+    /// Every preset.
+    pub const ALL: [ReproPreset; 3] = [ReproPreset::Quick, ReproPreset::Study, ReproPreset::Paper];
+
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReproPreset::Quick => "quick",
+            ReproPreset::Study => "study",
+            ReproPreset::Paper => "paper",
+        }
+    }
+
+    /// The preset's sizes.
+    pub fn spec(self) -> PresetSpec {
+        match self {
+            ReproPreset::Quick => PresetSpec {
+                preset: self,
+                scenarios: vec![Preset::K4N100],
+                seeds: vec![1, 2],
+                episodes: 20,
+                actors: 2,
+                episode_slots: Some(25),
+                tiny: true,
+                learning_rate: 1e-3,
+                eval_episodes: 5,
+                single_env_comparison: true,
+            },
+            ReproPreset::Study => PresetSpec {
+                preset: self,
+                scenarios: vec![Preset::K3N100, Preset::K5N100, Preset::K4N100, Preset::K4N150],
+                seeds: vec![1, 2, 3],
+                episodes: 30,
+                actors: 4,
+                episode_slots: Some(100),
+                tiny: true,
+                learning_rate: 1e-3,
+                eval_episodes: 10,
+                single_env_comparison: true,
+            },
+            ReproPreset::Paper => PresetSpec {
+                preset: self,
+                scenarios: vec![Preset::K3N100, Preset::K5N100, Preset::K4N100, Preset::K4N150],
+                seeds: (1..=10).collect(),
+                episodes: 2500,
+                actors: 15,
+                episode_slots: None,
+                tiny: false,
+                learning_rate: 1e-4,
+                eval_episodes: 10,
+                single_env_comparison: true,
+            },
+        }
+    }
+}
+
+impl FromStr for ReproPreset {
+    type Err = ExpError;
+
+    fn from_str(s: &str) -> Result<Self, ExpError> {
+        ReproPreset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
+            what: "preset",
+            name: s.into(),
+            expected: "quick, study, paper".into(),
+        })
+    }
+}
+
+/// What a reproduction preset trains and evaluates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PresetSpec {
+    /// Which preset.
+    pub preset: ReproPreset,
+    /// The scenarios (Table III: k3n100, k5n100; Table IV: k4n100, k4n150).
+    pub scenarios: Vec<Preset>,
+    /// Run seeds.
+    pub seeds: Vec<u64>,
+    /// Episodes per actor (Table II: 2500).
+    pub episodes: usize,
+    /// Parallel actors (Table II: 15).
+    pub actors: usize,
+    /// Shortened episode length T_max (Table I: 500 slots), `None` keeps it.
+    pub episode_slots: Option<usize>,
+    /// Use the small network ([`tiny_model`]) on a 16x16 image instead of the spec's sizes.
+    pub tiny: bool,
+    /// Adam learning rate (Table II: 1e-4; the short presets use 1e-3 to learn in few updates).
+    pub learning_rate: f64,
+    /// Evaluation episodes per run.
+    pub eval_episodes: usize,
+    /// Also train MM-DEGAT with one actor in the first scenario (the Fig. 3 comparison).
+    pub single_env_comparison: bool,
+}
+
+impl PresetSpec {
+    /// The scenario config of `scenario` under this preset.
+    pub fn scenario(&self, scenario: Preset) -> ScenarioConfig {
+        let mut config = scenario.config();
+        if let Some(slots) = self.episode_slots {
+            config.episode_slots = slots;
+        }
+        if self.tiny {
+            config.image_cells = TINY_IMAGE;
+        }
+        config
+    }
+
+    /// The training config of one run.
+    pub fn train_config(&self, kind: ModelKind, scenario: Preset, seed: u64, actors: usize) -> TrainConfig {
+        let scenario = self.scenario(scenario);
+        let model = model_config(kind, scenario.num_uavs, self.tiny);
+        let ppo = PpoConfig { actors, learning_rate: self.learning_rate, ..PpoConfig::default() };
+        TrainConfig { scenario, model, ppo, seed, episodes: self.episodes, fixed_scenario_seed: None }
+    }
+}
+
+/// Image side of the small network, cells.
+pub const TINY_IMAGE: usize = 16;
+
+/// A small network of `kind` for `uavs` UAVs on a 16x16 image: for smoke runs and tests.
+pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
+    ModelConfig {
+        kind,
+        num_uavs: uavs,
+        node_dim: 8,
+        edge_dim: 3,
+        graph_hidden: 16,
+        graph_heads: 2,
+        d_model: 32,
+        attn_heads: 2,
+        head_hidden: 32,
+        cnn: CnnConfig { in_channels: 2, image_size: TINY_IMAGE, channels: [4, 8, 8], out_dim: 32 },
+    }
+}
+
+/// The spec's network (or the small one) of `kind` for `uavs` UAVs.
+pub fn model_config(kind: ModelKind, uavs: usize, tiny: bool) -> ModelConfig {
+    if tiny {
+        tiny_model(kind, uavs)
+    } else {
+        ModelConfig { num_uavs: uavs, ..ModelConfig::spec(kind) }
+    }
+}

@@ -1,0 +1,484 @@
+//! Aggregates finished run directories into `REPORT.md`, `per_seed.csv`, `summary.json` and
+//! learning-curve SVGs.
+//!
+//! ```text
+//! every eval.json under the inputs --> one row per (scenario, method, seed) = the mean over
+//!     its evaluation episodes --> per_seed.csv --> mean ± 95% CI over seeds --> the tables
+//! every finished training run (manifest.json + episodes.csv) --> mean reward over actors per
+//!     episode --> per scenario and method, mean and min-max band over seeds --> curves_*.svg;
+//!     MM-DEGAT with 1 actor against N actors --> fig3_*.svg
+//! ```
+//!
+//! The paper's numbers ([`super::paper`]) sit in their own columns beside ours. Runs are
+//! sorted by scenario, method and seed, and no path or time is written, so the same run files
+//! give the same report bytes wherever they lie.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::rl::TrainConfig;
+
+use super::paper;
+use super::plot::{curves, Series};
+use super::presets::{scenario_name, Method};
+use super::run::{EvalResult, Manifest, EPISODES, EVAL, MANIFEST};
+use super::stats::Summary;
+use super::{io_err, read_json, read_text, to_json, write_atomic, ExpError, Result};
+
+/// The report's Markdown file.
+pub const REPORT: &str = "REPORT.md";
+/// One row per scenario, method and seed.
+pub const PER_SEED: &str = "per_seed.csv";
+/// The aggregated table as JSON.
+pub const SUMMARY: &str = "summary.json";
+
+/// One episode index of a learning curve: mean and band.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CurvePoint {
+    /// Episode number per actor, from 1.
+    pub episode: usize,
+    /// Mean accumulated reward.
+    pub mean: f64,
+    /// Lower edge of the band.
+    pub min: f64,
+    /// Upper edge of the band.
+    pub max: f64,
+}
+
+/// Reads `episodes.csv` into the mean, min and max reward over actors of each episode index.
+pub fn read_episode_curve(path: &Path) -> Result<Vec<CurvePoint>> {
+    let text = read_text(path)?;
+    let bad = |line: &str| ExpError::Malformed {
+        path: path.display().to_string(),
+        what: "episodes CSV",
+        message: format!("bad row `{line}`"),
+    };
+    let mut by_episode: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let episode: usize = f.get(2).and_then(|s| s.parse().ok()).ok_or_else(|| bad(line))?;
+        let reward: f64 = f.get(4).and_then(|s| s.parse().ok()).ok_or_else(|| bad(line))?;
+        by_episode.entry(episode + 1).or_default().push(reward);
+    }
+    Ok(by_episode.into_iter().map(|(episode, r)| band(episode, &r)).collect())
+}
+
+fn band(episode: usize, xs: &[f64]) -> CurvePoint {
+    CurvePoint {
+        episode,
+        mean: xs.iter().sum::<f64>() / xs.len() as f64,
+        min: xs.iter().copied().fold(f64::INFINITY, f64::min),
+        max: xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    }
+}
+
+/// A finished training run found on disk.
+#[derive(Debug, Clone)]
+struct TrainRun {
+    config: TrainConfig,
+    curve: Vec<CurvePoint>,
+}
+
+/// Sort key of a scenario: table position, K, N.
+type ScenarioKey = (usize, usize, usize);
+/// Sort key of a method: table position, name.
+type MethodKey = (usize, String);
+
+/// Everything found under the input directories.
+#[derive(Debug, Default)]
+struct Found {
+    evals: Vec<EvalResult>,
+    trains: Vec<TrainRun>,
+}
+
+fn scan(dir: &Path, found: &mut Found) -> Result<()> {
+    let mut entries: Vec<PathBuf> =
+        std::fs::read_dir(dir).map_err(io_err(dir))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            scan(&p, found)?;
+        } else if p.file_name().is_some_and(|n| n == EVAL) {
+            found.evals.push(read_json(&p, "evaluation")?);
+        } else if p.file_name().is_some_and(|n| n == MANIFEST) {
+            let m: Manifest = read_json(&p, "manifest")?;
+            if let (true, Some(config)) = (m.command == "train", m.train_config) {
+                let curve = read_episode_curve(&dir.join(EPISODES))?;
+                found.trains.push(TrainRun { config, curve });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Scenario sort key: the paper's table order first (Table III, then IV), others after.
+fn scenario_key(k: usize, n: usize) -> ScenarioKey {
+    let order = [(3, 100), (5, 100), (4, 100), (4, 150)];
+    (order.iter().position(|&o| o == (k, n)).unwrap_or(order.len()), k, n)
+}
+
+fn method_key(name: &str) -> MethodKey {
+    (name.parse::<Method>().map_or(usize::MAX, |m| m.order()), name.to_owned())
+}
+
+fn display_name(name: &str) -> String {
+    name.parse::<Method>().map_or_else(|_| name.to_owned(), |m| m.paper_name().to_owned())
+}
+
+/// One (scenario, method) cell of the tables.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Scenario name.
+    pub scenario: String,
+    /// UAVs.
+    pub num_uavs: usize,
+    /// Users.
+    pub num_users: usize,
+    /// Method name.
+    pub method: String,
+    /// Run seeds, ascending.
+    pub seeds: Vec<u64>,
+    /// Fairness over seeds.
+    pub fairness: Summary,
+    /// Normalised efficiency over seeds.
+    pub efficiency: Summary,
+    /// Composite over seeds.
+    pub composite: Summary,
+    /// The paper's (fairness, efficiency, composite), if it reports this cell.
+    pub paper: Option<[f64; 3]>,
+}
+
+/// What `report` wrote.
+#[derive(Debug, Clone)]
+pub struct ReportOutcome {
+    /// The table rows.
+    pub rows: Vec<Row>,
+    /// Files written, relative to the output directory.
+    pub files: Vec<String>,
+}
+
+/// Aggregates every run under `inputs` into `out`.
+pub fn report(inputs: &[PathBuf], out: &Path) -> Result<ReportOutcome> {
+    let mut found = Found::default();
+    for dir in inputs {
+        scan(dir, &mut found)?;
+    }
+    if found.evals.is_empty() {
+        let names: Vec<String> = inputs.iter().map(|p| p.display().to_string()).collect();
+        return Err(ExpError::NoRuns(names.join(", ")));
+    }
+    std::fs::create_dir_all(out).map_err(io_err(out))?;
+    found.evals.sort_by(|a, b| {
+        (scenario_key(a.num_uavs, a.num_users), method_key(&a.method), a.seed).cmp(&(
+            scenario_key(b.num_uavs, b.num_users),
+            method_key(&b.method),
+            b.seed,
+        ))
+    });
+    let mut files = Vec::new();
+
+    let mut csv = String::from("scenario,method,seed,episodes,fairness,efficiency,composite,reward\n");
+    for e in &found.evals {
+        let s = &e.summary;
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{}",
+            e.scenario,
+            e.method,
+            e.seed,
+            s.fairness.n,
+            s.fairness.mean,
+            s.efficiency.mean,
+            s.composite.mean,
+            s.reward.mean
+        );
+    }
+    write_atomic(&out.join(PER_SEED), csv.as_bytes())?;
+    files.push(PER_SEED.to_owned());
+
+    let rows = table_rows(&found.evals);
+    write_atomic(&out.join(SUMMARY), to_json(&rows)?.as_bytes())?;
+    files.push(SUMMARY.to_owned());
+
+    let pictures = draw_curves(&found, out)?;
+    files.extend(pictures.iter().map(|(_, f)| f.clone()));
+    let md = markdown(&found, &rows, &pictures);
+    write_atomic(&out.join(REPORT), md.as_bytes())?;
+    files.push(REPORT.to_owned());
+    Ok(ReportOutcome { rows, files })
+}
+
+fn table_rows(evals: &[EvalResult]) -> Vec<Row> {
+    let mut rows: Vec<Row> = Vec::new();
+    for e in evals {
+        let same = rows.last().is_some_and(|r| r.scenario == e.scenario && r.method == e.method);
+        if !same {
+            rows.push(Row {
+                scenario: e.scenario.clone(),
+                num_uavs: e.num_uavs,
+                num_users: e.num_users,
+                method: e.method.clone(),
+                seeds: Vec::new(),
+                fairness: Summary::of(&[]),
+                efficiency: Summary::of(&[]),
+                composite: Summary::of(&[]),
+                paper: paper::lookup(e.num_uavs, e.num_users, &e.method)
+                    .map(|p| [p.fairness, p.efficiency, p.composite]),
+            });
+        }
+        if let Some(r) = rows.last_mut() {
+            r.seeds.push(e.seed);
+        }
+    }
+    for r in &mut rows {
+        let of = |f: fn(&EvalResult) -> f64| {
+            let xs: Vec<f64> =
+                evals.iter().filter(|e| e.scenario == r.scenario && e.method == r.method).map(f).collect();
+            Summary::of(&xs)
+        };
+        r.fairness = of(|e| e.summary.fairness.mean);
+        r.efficiency = of(|e| e.summary.efficiency.mean);
+        r.composite = of(|e| e.summary.composite.mean);
+    }
+    rows
+}
+
+/// Mean and min-max band over seeds of curves, up to the shortest curve's length.
+fn across_seeds(curves: &[&Vec<CurvePoint>]) -> Vec<CurvePoint> {
+    let len = curves.iter().map(|c| c.len()).min().unwrap_or(0);
+    (0..len)
+        .map(|i| {
+            let xs: Vec<f64> = curves.iter().map(|c| c[i].mean).collect();
+            band(curves[0][i].episode, &xs)
+        })
+        .collect()
+}
+
+/// Draws one curve picture per scenario and the Fig. 3 comparisons; returns (caption, file).
+fn draw_curves(found: &Found, out: &Path) -> Result<Vec<(String, String)>> {
+    let mut by_scenario: BTreeMap<ScenarioKey, BTreeMap<MethodKey, Vec<&TrainRun>>> = BTreeMap::new();
+    let mut single: BTreeMap<ScenarioKey, Vec<&TrainRun>> = BTreeMap::new();
+    for t in &found.trains {
+        let s = &t.config.scenario;
+        let key = scenario_key(s.num_uavs, s.num_users);
+        if t.config.ppo.actors == 1 {
+            if t.config.model.kind == crate::nn::ModelKind::MmDegat {
+                single.entry(key).or_default().push(t);
+            }
+        } else {
+            by_scenario.entry(key).or_default().entry(method_key(t.config.model.kind.name())).or_default().push(t);
+        }
+    }
+    let mut pictures = Vec::new();
+    for (key, methods) in &by_scenario {
+        let name = format!("k{}n{}", key.1, key.2);
+        let series: Vec<Series> = methods
+            .iter()
+            .map(|((_, m), runs)| Series {
+                name: format!("{} ({} seeds)", display_name(m), runs.len()),
+                points: across_seeds(&runs.iter().map(|r| &r.curve).collect::<Vec<_>>()),
+            })
+            .collect();
+        let greedy: Vec<f64> = found
+            .evals
+            .iter()
+            .filter(|e| e.method == "greedy" && e.scenario == name)
+            .map(|e| e.summary.reward.mean)
+            .collect();
+        let refs: Vec<(String, f64)> = if greedy.is_empty() {
+            Vec::new()
+        } else {
+            vec![("Greedy (evaluation mean)".to_owned(), greedy.iter().sum::<f64>() / greedy.len() as f64)]
+        };
+        let file = format!("curves_{name}.svg");
+        let title = format!("{name}: training reward, mean over seeds (band: min-max)");
+        curves(&series, &refs, &out.join(&file), &title)?;
+        pictures.push((format!("Learning curves, {name}"), file));
+        if let (Some(dist), Some(one)) = (methods.get(&method_key("mm-degat")), single.get(key)) {
+            let actors = dist.first().map_or(0, |r| r.config.ppo.actors);
+            let series = [
+                Series {
+                    name: format!("distributed, {actors} actors ({} seeds)", dist.len()),
+                    points: across_seeds(&dist.iter().map(|r| &r.curve).collect::<Vec<_>>()),
+                },
+                Series {
+                    name: format!("single environment ({} seeds)", one.len()),
+                    points: across_seeds(&one.iter().map(|r| &r.curve).collect::<Vec<_>>()),
+                },
+            ];
+            let file = format!("fig3_{name}.svg");
+            curves(&series, &[], &out.join(&file), &format!("{name}: MM-DEGAT, distributed vs single-env (Fig. 3)"))?;
+            pictures.push((format!("Fig. 3 comparison, {name}"), file));
+        }
+    }
+    Ok(pictures)
+}
+
+fn paper_cell(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "—".to_owned(), |x| format!("{x:.digits$}"))
+}
+
+/// Whether `paper` lies inside `ours`'s 95% CI.
+fn inside(ours: &Summary, paper: f64) -> Option<bool> {
+    ours.ci95.map(|ci| (ours.mean - paper).abs() <= ci)
+}
+
+fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> String {
+    let mut md = String::from("# MM-DEGAT reproduction report\n\n");
+    let _ = writeln!(
+        md,
+        "Built by `mmdegat report` from {} evaluations and {} finished training runs. Our numbers are \
+         the mean ± 95% confidence interval (Student t) over run seeds of each seed's mean over its \
+         evaluation episodes; the per-seed values are in `{PER_SEED}`. The paper's numbers (Tables III \
+         and IV) are in their own columns, copied from the paper, never combined with ours.\n",
+        found.evals.len(),
+        found.trains.len()
+    );
+    md.push_str("## Training budgets\n\n| Scenario | Method | Seeds | Actors | Episodes per actor | T_max (slots) | Network d_model | Image |\n|---|---|---|---|---|---|---|---|\n");
+    let mut budgets: BTreeMap<(ScenarioKey, MethodKey, usize), (usize, &TrainConfig)> = BTreeMap::new();
+    for t in &found.trains {
+        let s = &t.config.scenario;
+        let key = (scenario_key(s.num_uavs, s.num_users), method_key(t.config.model.kind.name()), t.config.ppo.actors);
+        budgets.entry(key).or_insert((0, &t.config)).0 += 1;
+    }
+    for ((_, (_, m), actors), (n, c)) in &budgets {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {n} | {actors} | {} | {} | {} | {}x{} |",
+            scenario_name(&c.scenario),
+            display_name(m),
+            c.episodes,
+            c.scenario.episode_slots,
+            c.model.d_model,
+            c.scenario.image_cells,
+            c.scenario.image_cells
+        );
+    }
+    let reduced = found.trains.iter().any(|t| {
+        t.config.episodes < 2500
+            || t.config.ppo.actors < 15 && t.config.ppo.actors != 1
+            || t.config.scenario.episode_slots < 500
+            || t.config.model.d_model < 256
+    });
+    md.push_str(
+        "\nTable II trains for 2500 episodes with 15 parallel environments, 500-slot episodes and the full networks.\n",
+    );
+    if reduced {
+        md.push_str(
+            "**These runs used a smaller budget than Table II** (see the table above), so their numbers \
+             are not expected to reach the paper's.\n",
+        );
+    }
+    md.push_str("\n## Results\n");
+    let mut scenario = String::new();
+    for r in rows {
+        if r.scenario != scenario {
+            scenario = r.scenario.clone();
+            let table = paper::PAPER_ROWS
+                .iter()
+                .find(|p| p.num_uavs == r.num_uavs && p.num_users == r.num_users)
+                .map_or_else(|| "not in the paper".to_owned(), |p| format!("paper Table {}", p.table));
+            let _ = writeln!(
+                md,
+                "\n### {} ({} UAVs, {} users; {table})\n\n| Method | Seeds | Fair. (ours) | Eff. (ours) | Comp. (ours) | Fair. (paper) | Eff. (paper) | Comp. (paper) |\n|---|---|---|---|---|---|---|---|",
+                r.scenario, r.num_uavs, r.num_users
+            );
+        }
+        let p = r.paper;
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            display_name(&r.method),
+            r.seeds.len(),
+            r.fairness.display(3),
+            r.efficiency.display(4),
+            r.composite.display(3),
+            paper_cell(p.map(|v| v[0]), 3),
+            paper_cell(p.map(|v| v[1]), 4),
+            paper_cell(p.map(|v| v[2]), 3)
+        );
+    }
+    md.push_str("\n## Where our numbers differ from the paper's\n\n");
+    md.push_str(&differences(rows));
+    md.push_str(
+        "- The paper does not define E_max of eq. (19); we derive it from the config (one UAV hovering \
+         and using all subchannels at the rate directly below it, `design/PARAMETERS.md`), so our \
+         normalised efficiency is on our scale, not necessarily the paper's.\n\n",
+    );
+    if !pictures.is_empty() {
+        md.push_str("## Learning curves\n\nAccumulated training reward per episode (the mean over actors), averaged over seeds; the band spans the seeds' minimum and maximum. Fig. 3 of the paper compares distributed training with single-environment training of MM-DEGAT.\n\n");
+        for (caption, file) in pictures {
+            let _ = writeln!(md, "![{caption}]({file})\n");
+        }
+    }
+    md
+}
+
+/// Honest, computed statements of where ours and the paper's disagree.
+fn differences(rows: &[Row]) -> String {
+    let mut out = String::new();
+    let mut scenarios: Vec<&str> = rows.iter().map(|r| r.scenario.as_str()).collect();
+    scenarios.dedup();
+    for s in scenarios {
+        let these: Vec<&Row> = rows.iter().filter(|r| r.scenario == s).collect();
+        let best_ours = these.iter().max_by(|a, b| a.composite.mean.total_cmp(&b.composite.mean));
+        let best_paper = these.iter().filter(|r| r.paper.is_some()).max_by(|a, b| {
+            a.paper.map(|p| p[2]).partial_cmp(&b.paper.map(|p| p[2])).unwrap_or(std::cmp::Ordering::Equal)
+        });
+        if let Some(b) = best_ours {
+            let _ = write!(out, "- {s}: our best composite is {} ({:.3})", display_name(&b.method), b.composite.mean);
+            match best_paper.and_then(|p| p.paper.map(|v| (p, v))) {
+                Some((p, v)) if p.method == b.method => {
+                    let _ = writeln!(out, "; the paper's best is the same method ({:.3}).", v[2]);
+                }
+                Some((p, v)) => {
+                    let _ = writeln!(
+                        out,
+                        "; the paper's best is {} ({:.3}): **the ranking differs**.",
+                        display_name(&p.method),
+                        v[2]
+                    );
+                }
+                None => {
+                    let _ = writeln!(out, "; the paper reports no numbers for this scenario.");
+                }
+            }
+        }
+        let (mut within, mut outside, mut no_ci) = (0, Vec::new(), 0);
+        for r in &these {
+            let Some(p) = r.paper else { continue };
+            for (label, ours, theirs) in [
+                ("fairness", &r.fairness, p[0]),
+                ("efficiency", &r.efficiency, p[1]),
+                ("composite", &r.composite, p[2]),
+            ] {
+                match inside(ours, theirs) {
+                    Some(true) => within += 1,
+                    Some(false) => {
+                        outside.push(format!("{} {label} {:+.3}", display_name(&r.method), ours.mean - theirs))
+                    }
+                    None => no_ci += 1,
+                }
+            }
+        }
+        if within + outside.len() + no_ci > 0 {
+            let _ = write!(
+                out,
+                "  - The paper's value lies inside our 95% CI in {within} of {} cells",
+                within + outside.len() + no_ci
+            );
+            if no_ci > 0 {
+                let _ = write!(out, " ({no_ci} without a CI: one seed)");
+            }
+            if outside.is_empty() {
+                out.push_str(".\n");
+            } else {
+                let _ = writeln!(out, "; outside it (ours minus paper): {}.", outside.join(", "));
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,571 @@
+//! The train and eval runners and the files of a run directory.
+//!
+//! A training run directory holds:
+//!
+//! ```text
+//! config.json      the resolved TrainConfig (written first)
+//! metrics.csv      one row per PPO update (losses, diagnostics, mean episode KPIs)
+//! episodes.csv     one row per finished training episode (reward parts and KPIs)
+//! checkpoint.json  the TrainState: every `checkpoint_every` updates and at the end, atomically
+//! timing.csv       wall-clock seconds per update (the only file that is not reproducible)
+//! curve.svg        accumulated reward per episode (Fig. 3 style), when the run is finished
+//! manifest.json    crate version, git commit, config, seeds, threads, SHA-256 of the
+//!                  checkpoint and the CSVs, when the run is finished
+//! ```
+//!
+//! `--resume` restores the checkpoint, cuts every CSV back to the checkpoint's update count (rows
+//! written after the last checkpoint are replayed), and continues: the final files are the
+//! bytes an uninterrupted run writes. An evaluation writes `eval.json` (its own manifest, the
+//! per-episode KPIs and their summaries) into its output directory.
+
+use std::fs::OpenOptions;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::env::kpi::Kpis;
+use crate::env::{Env, Greedy, Policy, RandomPolicy, ScenarioConfig};
+use crate::rl::{LearnedPolicy, TrainConfig, TrainState, Trainer, UpdateReport};
+
+use super::stats::Summary;
+use super::{io_err, read_json, read_text, sha256_hex, to_json, write_atomic, ExpError, Result};
+
+/// The resolved config.
+pub const CONFIG: &str = "config.json";
+/// Per-update metrics.
+pub const METRICS: &str = "metrics.csv";
+/// Per-episode metrics.
+pub const EPISODES: &str = "episodes.csv";
+/// The checkpoint.
+pub const CHECKPOINT: &str = "checkpoint.json";
+/// Wall-clock timings.
+pub const TIMING: &str = "timing.csv";
+/// The learning curve.
+pub const CURVE: &str = "curve.svg";
+/// The manifest.
+pub const MANIFEST: &str = "manifest.json";
+/// An evaluation's results.
+pub const EVAL: &str = "eval.json";
+
+/// Every file a run may write; any of them in an output directory means it holds a run.
+pub const RUN_FILES: [&str; 8] = [CONFIG, METRICS, EPISODES, CHECKPOINT, TIMING, CURVE, MANIFEST, EVAL];
+
+const METRICS_HEADER: &str = "update,env_steps,learning_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,\
+grad_norm,explained_variance,gate_graph,gate_image,epochs_run,episodes,mean_reward,mean_fairness,mean_efficiency_norm,\
+mean_composite";
+const EPISODES_HEADER: &str = "update,actor,episode,seed,reward,reward_efficiency,reward_fairness,penalty,\
+efficiency_bit_per_j,efficiency_norm,fairness,composite";
+const TIMING_HEADER: &str = "update,inference_s,env_s,update_s,total_s";
+
+/// How to run one training job.
+#[derive(Debug, Clone)]
+pub struct TrainJob {
+    /// The run's config (ignored with `resume`: the checkpoint's is used).
+    pub config: TrainConfig,
+    /// The run directory.
+    pub out: PathBuf,
+    /// Rayon threads.
+    pub threads: usize,
+    /// Continue from `out/checkpoint.json`.
+    pub resume: bool,
+    /// Overwrite a previous run in `out`.
+    pub force: bool,
+    /// Write the checkpoint every this many updates (and at the end).
+    pub checkpoint_every: u64,
+    /// Stop after this many updates in this invocation (checkpoint written; resume later).
+    pub max_updates: Option<u64>,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// What a training invocation did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainOutcome {
+    /// Updates done in total.
+    pub updates: u64,
+    /// Updates the run takes.
+    pub total_updates: u64,
+    /// Whether the run finished (manifest written).
+    pub finished: bool,
+    /// Environment steps per wall-clock second in this invocation.
+    pub steps_per_s: f64,
+}
+
+/// The manifest of a finished run or evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// `train` or `eval`.
+    pub command: String,
+    /// The crate version that wrote it.
+    pub crate_version: String,
+    /// `git rev-parse HEAD` in the working directory, when it is a git checkout.
+    pub git_commit: Option<String>,
+    /// Rayon threads (results do not depend on it).
+    pub threads: usize,
+    /// The run seed.
+    pub seed: u64,
+    /// The episode seeds (evaluation) or empty (training draws them from the run seed).
+    pub episode_seeds: Vec<u64>,
+    /// The full training config (training runs and evaluated checkpoints).
+    pub train_config: Option<TrainConfig>,
+    /// The evaluated scenario (evaluations).
+    pub scenario: Option<ScenarioConfig>,
+    /// SHA-256 of each written (or evaluated) file, by name.
+    pub sha256: Vec<(String, String)>,
+}
+
+impl Manifest {
+    fn new(command: &str, threads: usize, seed: u64) -> Self {
+        Manifest {
+            command: command.into(),
+            crate_version: env!("CARGO_PKG_VERSION").into(),
+            git_commit: git_commit(),
+            threads,
+            seed,
+            episode_seeds: Vec::new(),
+            train_config: None,
+            scenario: None,
+            sha256: Vec::new(),
+        }
+    }
+}
+
+/// The current git commit, if the working directory is a checkout and git is installed.
+fn git_commit() -> Option<String> {
+    let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
+    let s = String::from_utf8(out.stdout).ok()?.trim().to_owned();
+    (out.status.success() && !s.is_empty()).then_some(s)
+}
+
+/// The first run file present in `dir`, if any.
+pub fn existing_run_file(dir: &Path) -> Option<&'static str> {
+    RUN_FILES.into_iter().find(|f| dir.join(f).exists())
+}
+
+/// Refuses an occupied `dir` unless `force` (then clears the run files); creates it.
+fn claim_dir(dir: &Path, force: bool) -> Result<()> {
+    if let Some(file) = existing_run_file(dir) {
+        if !force {
+            return Err(ExpError::Occupied(dir.display().to_string(), file.into()));
+        }
+        for f in RUN_FILES {
+            let p = dir.join(f);
+            if p.exists() {
+                std::fs::remove_file(&p).map_err(io_err(&p))?;
+            }
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(io_err(dir))
+}
+
+/// A rayon pool of `threads` threads.
+pub fn pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .map_err(|e| ExpError::Usage(format!("cannot start {threads} threads: {e}")))
+}
+
+/// Keeps the header and the rows whose first column (the update) is at most `update`.
+fn truncate_csv(path: &Path, header: &str, update: u64) -> Result<()> {
+    let text = if path.exists() { read_text(path)? } else { String::new() };
+    let mut out = format!("{header}\n");
+    for line in text.lines().skip(1) {
+        let u = line.split(',').next().and_then(|f| f.parse::<u64>().ok());
+        match u {
+            Some(u) if u <= update => {
+                out.push_str(line);
+                out.push('\n');
+            }
+            Some(_) => {}
+            None => {
+                return Err(ExpError::Malformed {
+                    path: path.display().to_string(),
+                    what: "metrics CSV",
+                    message: format!("row `{line}` has no update number"),
+                })
+            }
+        }
+    }
+    write_atomic(path, out.as_bytes())
+}
+
+fn append(path: &Path, text: &str) -> Result<()> {
+    let mut f = OpenOptions::new().append(true).create(true).open(path).map_err(io_err(path))?;
+    f.write_all(text.as_bytes()).map_err(io_err(path))
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| x.to_string()).unwrap_or_default()
+}
+
+/// The metrics row of one update.
+fn metrics_row(r: &UpdateReport) -> String {
+    let n = r.episodes.len();
+    let mean = |f: &dyn Fn(&crate::rl::rollout::EpisodeReport) -> f64| {
+        (n > 0).then(|| r.episodes.iter().map(f).sum::<f64>() / n as f64)
+    };
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+        r.update,
+        r.env_steps,
+        r.learning_rate,
+        r.policy_loss,
+        r.value_loss,
+        r.entropy,
+        r.approx_kl,
+        r.clip_fraction,
+        r.grad_norm,
+        r.explained_variance,
+        opt(r.gate.map(|g| g[0])),
+        opt(r.gate.map(|g| g[1])),
+        r.epochs_run,
+        n,
+        opt(mean(&|e| e.reward)),
+        opt(mean(&|e| e.kpis.fairness)),
+        opt(mean(&|e| e.kpis.efficiency_norm)),
+        opt(mean(&|e| e.kpis.composite)),
+    )
+}
+
+/// The episode rows of one update.
+fn episode_rows(r: &UpdateReport) -> String {
+    r.episodes
+        .iter()
+        .map(|e| {
+            format!(
+                "{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                r.update,
+                e.actor,
+                e.episode,
+                e.seed,
+                e.reward,
+                e.reward_efficiency,
+                e.reward_fairness,
+                e.penalty,
+                e.kpis.efficiency_bit_per_j,
+                e.kpis.efficiency_norm,
+                e.kpis.fairness,
+                e.kpis.composite
+            )
+        })
+        .collect()
+}
+
+fn write_checkpoint(trainer: &Trainer, dir: &Path) -> Result<()> {
+    let state = trainer.state()?;
+    let json = serde_json::to_string(&state).map_err(|e| ExpError::Serialise(format!("checkpoint: {e}")))?;
+    write_atomic(&dir.join(CHECKPOINT), json.as_bytes())
+}
+
+/// Reads a checkpoint file.
+pub fn read_checkpoint(path: &Path) -> Result<TrainState> {
+    read_json(path, "checkpoint")
+}
+
+fn progress_bar(show: bool, total: u64, done: u64) -> ProgressBar {
+    let target = if show { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
+    let bar = ProgressBar::with_draw_target(Some(total), target);
+    let style = ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} updates, ETA {eta} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_position(done);
+    bar
+}
+
+/// Runs (or resumes) one training job and writes its run directory.
+pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
+    let dir = &job.out;
+    let mut trainer = if job.resume {
+        let state = read_checkpoint(&dir.join(CHECKPOINT))?;
+        let update = state.update;
+        truncate_csv(&dir.join(METRICS), METRICS_HEADER, update)?;
+        truncate_csv(&dir.join(EPISODES), EPISODES_HEADER, update)?;
+        truncate_csv(&dir.join(TIMING), TIMING_HEADER, update)?;
+        for f in [CURVE, MANIFEST] {
+            let p = dir.join(f);
+            if p.exists() {
+                std::fs::remove_file(&p).map_err(io_err(&p))?;
+            }
+        }
+        Trainer::resume(state)?
+    } else {
+        let trainer = Trainer::new(job.config.clone())?;
+        claim_dir(dir, job.force)?;
+        write_atomic(&dir.join(CONFIG), to_json(&job.config)?.as_bytes())?;
+        write_atomic(&dir.join(METRICS), format!("{METRICS_HEADER}\n").as_bytes())?;
+        write_atomic(&dir.join(EPISODES), format!("{EPISODES_HEADER}\n").as_bytes())?;
+        write_atomic(&dir.join(TIMING), format!("{TIMING_HEADER}\n").as_bytes())?;
+        trainer
+    };
+    let pool = pool(job.threads)?;
+    let total = trainer.total_updates();
+    let bar = progress_bar(job.progress, total, trainer.updates_done());
+    let start = Instant::now();
+    let first_steps = trainer.state()?.env_steps;
+    let mut steps = first_steps;
+    let mut done_here = 0;
+    pool.install(|| -> Result<()> {
+        while !trainer.is_done() && job.max_updates.is_none_or(|m| done_here < m) {
+            let r = trainer.update()?;
+            done_here += 1;
+            steps = r.env_steps;
+            append(&dir.join(METRICS), &metrics_row(&r))?;
+            append(&dir.join(EPISODES), &episode_rows(&r))?;
+            let t = trainer.last_timing();
+            let timing = format!("{},{},{},{},{}\n", r.update, t.inference_s, t.env_s, t.update_s, t.total());
+            append(&dir.join(TIMING), &timing)?;
+            if r.update % job.checkpoint_every.max(1) == 0 {
+                write_checkpoint(&trainer, dir)?;
+            }
+            bar.set_position(r.update);
+            if let Some(e) = r.episodes.last() {
+                let rate = (steps - first_steps) as f64 / start.elapsed().as_secs_f64().max(1e-9);
+                bar.set_message(format!(
+                    "episode {} reward {:.2} F {:.3} E {:.3} C {:.3} {:.0} steps/s",
+                    e.episode + 1,
+                    e.reward,
+                    e.kpis.fairness,
+                    e.kpis.efficiency_norm,
+                    e.kpis.composite,
+                    rate
+                ));
+            }
+        }
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    write_checkpoint(&trainer, dir)?;
+    let finished = trainer.is_done();
+    if finished {
+        let curves = super::report::read_episode_curve(&dir.join(EPISODES))?;
+        super::plot::run_curve(&curves, &dir.join(CURVE), &format!("{} training", trainer.config().model.kind))?;
+        let mut m = Manifest::new("train", job.threads, trainer.config().seed);
+        m.train_config = Some(trainer.config().clone());
+        for f in [CHECKPOINT, CONFIG, METRICS, EPISODES] {
+            let bytes = std::fs::read(dir.join(f)).map_err(io_err(&dir.join(f)))?;
+            m.sha256.push((f.into(), sha256_hex(&bytes)));
+        }
+        write_atomic(&dir.join(MANIFEST), to_json(&m)?.as_bytes())?;
+    }
+    let steps_per_s = (steps - first_steps) as f64 / start.elapsed().as_secs_f64().max(1e-9);
+    Ok(TrainOutcome { updates: trainer.updates_done(), total_updates: total, finished, steps_per_s })
+}
+
+/// The policy an evaluation runs.
+#[derive(Debug, Clone)]
+pub enum PolicyChoice {
+    /// A trained network from a checkpoint.
+    Checkpoint(PathBuf),
+    /// The Greedy baseline.
+    Greedy,
+    /// Uniform random actions (seeded by the episode seed).
+    Random,
+}
+
+impl PolicyChoice {
+    /// Parses `greedy` or `random`.
+    pub fn rule(name: &str) -> Result<Self> {
+        match name {
+            "greedy" => Ok(PolicyChoice::Greedy),
+            "random" => Ok(PolicyChoice::Random),
+            other => Err(ExpError::Unknown { what: "policy", name: other.into(), expected: "greedy, random".into() }),
+        }
+    }
+}
+
+/// One evaluation episode's outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalEpisode {
+    /// The episode seed (the layout).
+    pub seed: u64,
+    /// Accumulated reward.
+    pub reward: f64,
+    /// The episode's KPIs at its end.
+    pub kpis: Kpis,
+}
+
+/// The summaries of an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalSummary {
+    /// Jain's fairness.
+    pub fairness: Summary,
+    /// Normalised efficiency.
+    pub efficiency: Summary,
+    /// Composite score.
+    pub composite: Summary,
+    /// Accumulated reward.
+    pub reward: Summary,
+}
+
+impl EvalSummary {
+    /// Summarises episodes.
+    pub fn of(episodes: &[EvalEpisode]) -> Self {
+        let col = |f: fn(&EvalEpisode) -> f64| Summary::of(&episodes.iter().map(f).collect::<Vec<_>>());
+        EvalSummary {
+            fairness: col(|e| e.kpis.fairness),
+            efficiency: col(|e| e.kpis.efficiency_norm),
+            composite: col(|e| e.kpis.composite),
+            reward: col(|e| e.reward),
+        }
+    }
+}
+
+/// The contents of `eval.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalResult {
+    /// The method (`mm-degat`, ..., `greedy`, `random`).
+    pub method: String,
+    /// The scenario's name, `k{K}n{N}`.
+    pub scenario: String,
+    /// UAVs K.
+    pub num_uavs: usize,
+    /// Users N.
+    pub num_users: usize,
+    /// The run seed the evaluation belongs to.
+    pub seed: u64,
+    /// Every episode.
+    pub episodes: Vec<EvalEpisode>,
+    /// Mean and 95% CI over the episodes.
+    pub summary: EvalSummary,
+    /// How it was produced.
+    pub manifest: Manifest,
+}
+
+/// How to run one evaluation.
+#[derive(Debug, Clone)]
+pub struct EvalJob {
+    /// The policy.
+    pub policy: PolicyChoice,
+    /// The scenario; `None` takes the checkpoint's.
+    pub scenario: Option<ScenarioConfig>,
+    /// The episode seeds.
+    pub seeds: Option<Vec<u64>>,
+    /// Episodes when `seeds` is `None`: seeds [`eval_seeds`] of the run seed.
+    pub episodes: usize,
+    /// The run seed (a checkpoint's own seed when `None`).
+    pub seed: Option<u64>,
+    /// Rayon threads (episodes run in parallel; results do not depend on it).
+    pub threads: usize,
+    /// Write `out/eval.json` here.
+    pub out: Option<PathBuf>,
+    /// Overwrite a previous `eval.json`.
+    pub force: bool,
+}
+
+/// The evaluation episode seeds of run seed `seed`: `1_000_000 + 1000 seed + i`. Training draws
+/// its episode seeds from 64-bit random streams, so these layouts are unseen in training (with
+/// overwhelming probability), and every method of the same run seed meets the same layouts.
+pub fn eval_seeds(seed: u64, episodes: usize) -> Vec<u64> {
+    (0..episodes as u64).map(|i| 1_000_000 + 1000 * seed + i).collect()
+}
+
+/// Runs one episode of `policy` on layout `seed`: the one evaluation path of every method.
+pub fn run_episode(env: &mut Env, policy: &mut dyn Policy, seed: u64) -> Result<EvalEpisode> {
+    let mut obs = env.reset(seed);
+    policy.reset(env);
+    let mut reward = 0.0;
+    loop {
+        let action = policy.act(env, &obs);
+        let step = env.step(&action)?;
+        reward += step.reward;
+        obs = step.obs;
+        if step.done {
+            return Ok(EvalEpisode { seed, reward, kpis: env.kpis() });
+        }
+    }
+}
+
+/// Evaluates `policy` on `scenario` over `seeds`, episodes in parallel, results in seed order.
+pub fn evaluate(
+    scenario: &ScenarioConfig,
+    seeds: &[u64],
+    model: Option<&crate::nn::ActorCritic<f32>>,
+    rule: &PolicyChoice,
+) -> Result<Vec<EvalEpisode>> {
+    seeds
+        .par_iter()
+        .map(|&seed| {
+            let mut env = Env::new(scenario.clone())?;
+            match (model, rule) {
+                (Some(m), _) => {
+                    let mut p = LearnedPolicy::new(m.clone());
+                    let e = run_episode(&mut env, &mut p, seed)?;
+                    match p.take_error() {
+                        Some(err) => Err(ExpError::Nn(err)),
+                        None => Ok(e),
+                    }
+                }
+                (None, PolicyChoice::Random) => run_episode(&mut env, &mut RandomPolicy::new(seed), seed),
+                (None, _) => run_episode(&mut env, &mut Greedy::new(), seed),
+            }
+        })
+        .collect()
+}
+
+/// Runs an evaluation job; writes `eval.json` when asked.
+pub fn eval(job: &EvalJob) -> Result<EvalResult> {
+    if let Some(dir) = &job.out {
+        let p = dir.join(EVAL);
+        if p.exists() && !job.force {
+            return Err(ExpError::Occupied(dir.display().to_string(), EVAL.into()));
+        }
+    }
+    let (model, train_config, method, mut sha) = match &job.policy {
+        PolicyChoice::Checkpoint(path) => {
+            let bytes = std::fs::read(path).map_err(io_err(path))?;
+            let state: TrainState = serde_json::from_slice(&bytes).map_err(|e| ExpError::Malformed {
+                path: path.display().to_string(),
+                what: "checkpoint",
+                message: e.to_string(),
+            })?;
+            let config = state.config.clone();
+            let model = Trainer::resume(state)?.model().clone();
+            let method = config.model.kind.name().to_owned();
+            (Some(model), Some(config), method, vec![(CHECKPOINT.to_owned(), sha256_hex(&bytes))])
+        }
+        PolicyChoice::Greedy => (None, None, "greedy".to_owned(), Vec::new()),
+        PolicyChoice::Random => (None, None, "random".to_owned(), Vec::new()),
+    };
+    let scenario = match (&job.scenario, &train_config) {
+        (Some(s), _) => s.clone(),
+        (None, Some(c)) => c.scenario.clone(),
+        (None, None) => ScenarioConfig::default(),
+    };
+    scenario.validate()?;
+    let seed = job.seed.or(train_config.as_ref().map(|c| c.seed)).unwrap_or(1);
+    let seeds = job.seeds.clone().unwrap_or_else(|| eval_seeds(seed, job.episodes));
+    if seeds.is_empty() {
+        return Err(ExpError::Usage("no evaluation episodes (give --episodes >= 1 or --seeds)".into()));
+    }
+    let episodes = pool(job.threads)?.install(|| evaluate(&scenario, &seeds, model.as_ref(), &job.policy))?;
+    let mut manifest = Manifest::new("eval", job.threads, seed);
+    manifest.episode_seeds = seeds;
+    manifest.train_config = train_config;
+    manifest.scenario = Some(scenario.clone());
+    manifest.sha256.append(&mut sha);
+    let result = EvalResult {
+        method,
+        scenario: super::presets::scenario_name(&scenario),
+        num_uavs: scenario.num_uavs,
+        num_users: scenario.num_users,
+        seed,
+        summary: EvalSummary::of(&episodes),
+        episodes,
+        manifest,
+    };
+    if let Some(dir) = &job.out {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        write_atomic(&dir.join(EVAL), to_json(&result)?.as_bytes())?;
+    }
+    Ok(result)
+}
