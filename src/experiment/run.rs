@@ -515,9 +515,14 @@ pub fn evaluate(
 /// Runs an evaluation job; writes `eval.json` when asked.
 pub fn eval(job: &EvalJob) -> Result<EvalResult> {
     if let Some(dir) = &job.out {
-        let p = dir.join(EVAL);
-        if p.exists() && !job.force {
-            return Err(ExpError::Occupied(dir.display().to_string(), EVAL.into()));
+        // A checkpoint's evaluation belongs beside its training run; a rule-based policy's
+        // evaluation needs a directory of its own.
+        let taken = match job.policy {
+            PolicyChoice::Checkpoint(_) => dir.join(EVAL).exists().then_some(EVAL),
+            _ => existing_run_file(dir),
+        };
+        if let (Some(file), false) = (taken, job.force) {
+            return Err(ExpError::Occupied(dir.display().to_string(), file.into()));
         }
     }
     let (model, train_config, method, mut sha) = match &job.policy {

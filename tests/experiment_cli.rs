@@ -1,0 +1,310 @@
+//! The experiments CLI end to end on tiny configs: train -> checkpoint -> eval -> report,
+//! bit-identical resume, the plan of the paper preset, and bad input (one-line errors, non-zero
+//! exit, nothing overwritten).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use sha2::Digest;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mmdegat-exp-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run_ok(args: &[&str]) -> Output {
+    let out = bin().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?} failed: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A 2-UAV, 10-user scenario with 6-slot episodes and the small network's 16x16 image.
+fn scenario_file(dir: &Path) -> String {
+    let path = dir.join("scenario.json");
+    std::fs::write(&path, r#"{"num_uavs": 2, "num_users": 10, "episode_slots": 6, "image_cells": 16}"#).unwrap();
+    path.display().to_string()
+}
+
+fn train(scenario: &str, model: &str, seed: &str, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "train",
+        "--model",
+        model,
+        "--config",
+        scenario,
+        "--tiny",
+        "--episodes",
+        "3",
+        "--actors",
+        "2",
+        "--seed",
+        seed,
+        "--quiet",
+        "--out",
+    ];
+    let out = out.display().to_string();
+    args.push(&out);
+    args.extend_from_slice(extra);
+    run_ok(&args)
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// t_{0.975, 1} from a printed Student-t table (independent of the code under test).
+const T975_DF1: f64 = 12.706;
+
+#[test]
+fn train_checkpoint_eval_report_end_to_end() {
+    let dir = scratch("e2e");
+    let scenario = scenario_file(&dir);
+    let runs = dir.join("runs");
+    for model in ["mm-degat", "gcn-ppo"] {
+        for seed in ["1", "2"] {
+            let run = runs.join(model).join(format!("seed{seed}"));
+            train(&scenario, model, seed, &run, &[]);
+            for f in ["config.json", "metrics.csv", "episodes.csv", "checkpoint.json", "curve.svg", "manifest.json"] {
+                assert!(run.join(f).exists(), "{model} {seed}: no {f}");
+            }
+            // 3 episodes of 6 slots per actor = 3 updates; 2 actors finish one episode each.
+            let metrics = read(&run.join("metrics.csv"));
+            assert_eq!(metrics.lines().count(), 1 + 3, "{metrics}");
+            assert_eq!(read(&run.join("episodes.csv")).lines().count(), 1 + 6);
+            let manifest: serde_json::Value = serde_json::from_str(&read(&run.join("manifest.json"))).unwrap();
+            let ckpt = std::fs::read(run.join("checkpoint.json")).unwrap();
+            let sha: String = sha2::Sha256::digest(&ckpt).iter().map(|b| format!("{b:02x}")).collect();
+            let recorded = manifest["sha256"].as_array().unwrap().iter().find(|e| e[0] == "checkpoint.json").unwrap();
+            assert_eq!(recorded[1].as_str(), Some(sha.as_str()), "manifest hash is not the checkpoint's");
+            assert_eq!(manifest["train_config"]["seed"].as_u64(), Some(seed.parse().unwrap()));
+            assert_eq!(manifest["crate_version"].as_str(), Some(env!("CARGO_PKG_VERSION")));
+            let ckpt_path = run.join("checkpoint.json").display().to_string();
+            let out = run.display().to_string();
+            run_ok(&["eval", "--checkpoint", &ckpt_path, "--episodes", "3", "--out", &out]);
+        }
+    }
+    for seed in ["1", "2"] {
+        let out = runs.join("greedy").join(format!("seed{seed}")).display().to_string();
+        let stdout = run_ok(&[
+            "eval",
+            "--policy",
+            "greedy",
+            "--config",
+            &scenario,
+            "--seed",
+            seed,
+            "--episodes",
+            "3",
+            "--out",
+            &out,
+        ])
+        .stdout;
+        assert!(String::from_utf8(stdout).unwrap().contains("Composite"));
+    }
+
+    // eval.json's summary is the mean of its episodes, on the layouts it names.
+    let e: serde_json::Value = serde_json::from_str(&read(&runs.join("mm-degat/seed1/eval.json"))).unwrap();
+    let eps = e["episodes"].as_array().unwrap();
+    assert_eq!(eps.len(), 3);
+    let mean = eps.iter().map(|x| x["kpis"]["composite"].as_f64().unwrap()).sum::<f64>() / 3.0;
+    assert!((e["summary"]["composite"]["mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+    let greedy: serde_json::Value = serde_json::from_str(&read(&runs.join("greedy/seed1/eval.json"))).unwrap();
+    assert_eq!(greedy["episodes"][0]["seed"], e["episodes"][0]["seed"], "methods of one seed share layouts");
+
+    let report_dir = dir.join("report");
+    let report_arg = report_dir.display().to_string();
+    run_ok(&["report", &runs.display().to_string(), "--out", &report_arg]);
+    let md = read(&report_dir.join("REPORT.md"));
+    let csv = read(&report_dir.join("per_seed.csv"));
+
+    // Recompute the table from the per-seed CSV.
+    let mut per: BTreeMap<String, Vec<[f64; 3]>> = BTreeMap::new();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let v = |i: usize| f[i].parse::<f64>().unwrap();
+        per.entry(f[1].to_owned()).or_default().push([v(4), v(5), v(6)]);
+    }
+    assert_eq!(per.len(), 3, "{csv}");
+    let names = [("mm-degat", "MM-DEGAT"), ("gcn-ppo", "GCN-PPO"), ("greedy", "Greedy")];
+    for (method, shown) in names {
+        let xs = &per[method];
+        assert_eq!(xs.len(), 2);
+        let row = md.lines().find(|l| l.starts_with(&format!("| {shown} | 2 |"))).unwrap_or_else(|| panic!("{md}"));
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        for (j, digits) in [(0, 3), (1, 4), (2, 3)] {
+            let (a, b) = (xs[0][j], xs[1][j]);
+            let m = (a + b) / 2.0;
+            let s = ((a - m).powi(2) + (b - m).powi(2)).sqrt();
+            let ci = T975_DF1 * s / 2f64.sqrt();
+            assert_eq!(cells[3 + j], format!("{m:.digits$} ± {ci:.digits$}"), "{method} column {j}: {row}");
+        }
+        assert_eq!(cells[6..9], ["—", "—", "—"], "no paper numbers for 2 UAVs / 10 users");
+    }
+    assert!(md.contains("smaller budget than Table II"));
+    for f in ["curves_k2n10.svg", "summary.json"] {
+        assert!(report_dir.join(f).exists(), "no {f}");
+    }
+    // Same runs, same report bytes.
+    let again = dir.join("report2");
+    run_ok(&["report", &runs.display().to_string(), "--out", &again.display().to_string()]);
+    for f in ["REPORT.md", "per_seed.csv", "summary.json", "curves_k2n10.svg"] {
+        assert_eq!(read(&report_dir.join(f)), read(&again.join(f)), "{f} differs between two reports");
+    }
+}
+
+const RUN_FILES: [&str; 6] =
+    ["config.json", "metrics.csv", "episodes.csv", "checkpoint.json", "curve.svg", "manifest.json"];
+
+#[test]
+fn resume_gives_the_files_of_an_uninterrupted_run() {
+    let dir = scratch("resume");
+    let scenario = scenario_file(&dir);
+    let (full, part) = (dir.join("full"), dir.join("part"));
+    let every = ["--checkpoint-every", "1"];
+    train(&scenario, "mm-degat", "7", &full, &every);
+    let stopped = train(&scenario, "mm-degat", "7", &part, &["--checkpoint-every", "1", "--max-updates", "2"]);
+    assert!(String::from_utf8_lossy(&stopped.stdout).contains("2/3 updates"));
+    assert!(!part.join("manifest.json").exists(), "a stopped run has no manifest");
+    // A crash after the checkpoint leaves rows of an update the checkpoint does not hold.
+    for f in ["metrics.csv", "episodes.csv"] {
+        let mut text = read(&part.join(f));
+        text.push_str("3,999,garbage\n");
+        std::fs::write(part.join(f), text).unwrap();
+    }
+    run_ok(&["train", "--resume", "--quiet", "--out", &part.display().to_string()]);
+    for f in RUN_FILES {
+        assert!(read(&full.join(f)) == read(&part.join(f)), "{f} differs after resume");
+    }
+    // The same config and seed give the same bytes; another seed does not.
+    let again = dir.join("again");
+    train(&scenario, "mm-degat", "7", &again, &every);
+    for f in RUN_FILES {
+        assert!(read(&full.join(f)) == read(&again.join(f)), "{f} differs between two runs");
+    }
+    let other = dir.join("other");
+    train(&scenario, "mm-degat", "8", &other, &every);
+    assert_ne!(read(&full.join("metrics.csv")), read(&other.join("metrics.csv")));
+}
+
+/// Runs `args`, expects a non-zero exit with one `error: ` line on stderr.
+fn fails_with_one_line(args: &[&str]) -> String {
+    let out = bin().args(args).output().unwrap();
+    assert!(!out.status.success(), "{args:?} succeeded");
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    assert!(err.starts_with("error: "), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    err
+}
+
+fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn bad_input_is_a_one_line_error_and_overwrites_nothing() {
+    let dir = scratch("errors");
+    let scenario = scenario_file(&dir);
+    let run = dir.join("run");
+    train(&scenario, "cnn-ppo", "1", &run, &[]);
+    let before = snapshot(&run);
+    let out = run.display().to_string();
+    let (bad_json, bad_field, missing) = (dir.join("bad.json"), dir.join("field.json"), dir.join("missing.json"));
+    std::fs::write(&bad_json, "{ not json").unwrap();
+    std::fs::write(&bad_field, r#"{"num_users": -3}"#).unwrap();
+    let broken_ckpt = dir.join("broken-checkpoint.json");
+    std::fs::write(&broken_ckpt, r#"{"config": 1}"#).unwrap();
+    let (bad_json, bad_field, missing, broken_ckpt) = (
+        bad_json.display().to_string(),
+        bad_field.display().to_string(),
+        missing.display().to_string(),
+        broken_ckpt.display().to_string(),
+    );
+    let other = dir.join("other").display().to_string();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["train", "--model", "resnet", "--out", &other], "unknown model `resnet`"),
+        (vec!["train", "--preset", "huge", "--out", &other], "unknown preset `huge`"),
+        (vec!["reproduce", "--preset", "huge", "--out", &other], "unknown preset `huge`"),
+        (vec!["train", "--scenario", "k9n9", "--out", &other], "unknown scenario"),
+        (vec!["train", "--mode", "async", "--out", &other], "unknown mode"),
+        (vec!["train", "--config", &bad_json, "--out", &other], "malformed"),
+        (vec!["train", "--config", &bad_field, "--out", &other], "num_users"),
+        (vec!["train", "--config", &missing, "--out", &other], "missing.json"),
+        (vec!["eval", "--checkpoint", &broken_ckpt], "malformed checkpoint"),
+        (vec!["eval", "--checkpoint", &missing], "missing.json"),
+        (vec!["eval", "--policy", "smart"], "unknown policy"),
+        (vec!["train", "--resume", "--out", &other], "checkpoint.json"),
+        (vec!["report", &other], "other"),
+        // The run directory holds a run: refused without --force, for train and eval alike.
+        (vec!["train", "--config", &scenario, "--tiny", "--episodes", "1", "--out", &out], "already holds a run"),
+        (
+            vec!["eval", "--policy", "greedy", "--config", &scenario, "--out", &out, "--episodes", "1"],
+            "already holds a run",
+        ),
+    ];
+    for (args, needle) in &cases {
+        let err = fails_with_one_line(args);
+        assert!(err.contains(needle), "{args:?}: `{err}` lacks `{needle}`");
+    }
+    let ckpt = run.join("checkpoint.json").display().to_string();
+    run_ok(&["eval", "--checkpoint", &ckpt, "--out", &out, "--episodes", "1"]);
+    let first_eval = read(&run.join("eval.json"));
+    fails_with_one_line(&["eval", "--checkpoint", &ckpt, "--out", &out, "--episodes", "2"]);
+    assert_eq!(read(&run.join("eval.json")), first_eval, "eval.json was overwritten");
+    let mut after = snapshot(&run);
+    after.remove("eval.json");
+    assert!(after == before, "a refused command changed the run directory");
+    // --force replaces the run.
+    train(&scenario, "gcn-ppo", "1", &run, &["--force"]);
+    assert!(read(&run.join("config.json")).contains("gcn-ppo"));
+    assert!(!run.join("eval.json").exists(), "--force clears the previous run's files");
+}
+
+#[test]
+fn the_paper_preset_plans_table_ii_and_estimates_its_time() {
+    let dir = scratch("plan");
+    let out = run_ok(&["reproduce", "--preset", "paper", "--plan", &dir.display().to_string()]);
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(stdout.contains("estimated wall time on 2 cores"), "{stdout}");
+    let train = read(&dir.join("train_jobs.txt"));
+    let eval = read(&dir.join("eval_jobs.txt"));
+    // 4 scenarios x 10 seeds x 4 learned models, plus 10 single-environment MM-DEGAT runs.
+    assert_eq!(train.lines().count(), 4 * 10 * 4 + 10);
+    // Every learned run is evaluated, and Greedy once per scenario and seed.
+    assert_eq!(eval.lines().count(), 4 * 10 * 4 + 4 * 10);
+    assert!(train.lines().all(|l| l.starts_with("mmdegat train --config configs/")));
+    let first = train.lines().next().unwrap();
+    let config_path = first.split_whitespace().nth(3).unwrap();
+    let config: serde_json::Value = serde_json::from_str(&read(&dir.join(config_path))).unwrap();
+    assert_eq!(config["episodes"], 2500);
+    assert_eq!(config["ppo"]["actors"], 15);
+    assert_eq!(config["ppo"]["learning_rate"], 1e-4);
+    assert_eq!(config["ppo"]["minibatch_size"], 64);
+    assert_eq!(config["scenario"]["episode_slots"], 500);
+    assert_eq!(config["model"]["d_model"], 256);
+    let slurm = read(&dir.join("slurm.sh"));
+    assert!(slurm.contains(&format!("--array=1-{}", 4 * 10 * 4 + 10)));
+    assert!(slurm.contains("afterok"));
+    // A different plan in the same directory is refused.
+    let err = fails_with_one_line(&["reproduce", "--preset", "study", "--plan", &dir.display().to_string()]);
+    assert!(err.contains("different plan"), "{err}");
+}
