@@ -308,3 +308,50 @@ fn the_paper_preset_plans_table_ii_and_estimates_its_time() {
     let err = fails_with_one_line(&["reproduce", "--preset", "study", "--plan", &dir.display().to_string()]);
     assert!(err.contains("different plan"), "{err}");
 }
+
+/// Every file under `dir`, by path relative to it.
+fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn local_reproduce_and_the_planned_jobs_write_the_same_files() {
+    let (local, planned) = (scratch("local"), scratch("planned"));
+    run_ok(&["reproduce", "--preset", "smoke", "--out", &local.display().to_string()]);
+    run_ok(&["reproduce", "--preset", "smoke", "--plan", &planned.display().to_string()]);
+    // Run the job lists as a cluster would: one process per line, from the plan directory.
+    let jobs = read(&planned.join("train_jobs.txt")) + &read(&planned.join("eval_jobs.txt"));
+    for line in jobs.lines() {
+        let args: Vec<&str> = line.split_whitespace().skip(1).collect();
+        let out = bin().args(&args).current_dir(&planned).output().unwrap();
+        assert!(out.status.success(), "{line}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let out = bin().args(["report", "runs", "--out", "."]).current_dir(&planned).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (a, b) = (tree(&local), tree(&planned));
+    let names = |t: &BTreeMap<PathBuf, Vec<u8>>| t.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(names(&a), names(&b));
+    assert!(a.contains_key(Path::new("REPORT.md")) && a.contains_key(Path::new("fig3_k3n100.svg")));
+    for (path, bytes) in &a {
+        if path.file_name().is_some_and(|n| n == "timing.csv") {
+            continue;
+        }
+        assert!(bytes == &b[path], "{} differs between the local and the planned path", path.display());
+    }
+    // Running it again skips every finished job and rewrites the same report.
+    let again = run_ok(&["reproduce", "--preset", "smoke", "--out", &local.display().to_string()]);
+    assert_eq!(String::from_utf8_lossy(&again.stderr).matches("already done, skipped").count(), jobs.lines().count());
+    assert!(tree(&local) == a, "a second reproduce changed files");
+}

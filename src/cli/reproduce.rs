@@ -19,10 +19,10 @@ use super::{Cli, CliError, Command};
 /// Arguments of `mmdegat reproduce`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReproduceArgs {
-    /// quick (minutes), study (overnight) or paper (Table II).
+    /// quick (minutes), study (overnight), paper (Table II) or smoke (seconds, for tests).
     #[arg(long, default_value = "quick")]
     pub preset: String,
-    /// Run everything into this directory (plan, runs/, REPORT.md).
+    /// Run everything into this directory (plan, runs/, REPORT.md); default `results/PRESET`.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Only write the plan (job lists, Slurm script) into this directory and print the estimate.
@@ -77,7 +77,10 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     let spec = preset.spec();
     let dir = match (&args.out, &args.plan) {
         (Some(d), None) | (None, Some(d)) => d.clone(),
-        _ => return Err(ExpError::Usage("give exactly one of --out DIR (run) or --plan DIR (plan only)".into()).into()),
+        (None, None) => PathBuf::from("results").join(preset.name()),
+        (Some(_), Some(_)) => {
+            return Err(ExpError::Usage("give exactly one of --out DIR (run) or --plan DIR (plan only)".into()).into())
+        }
     };
     let grid = plan::build(&spec, args.threads);
     println!(

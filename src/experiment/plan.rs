@@ -31,24 +31,36 @@ pub const SBATCH: &str = "job.sbatch";
 /// Where the runs go, relative to the plan directory.
 pub const RUNS: &str = "runs";
 
-/// Measured seconds per environment step (all actors' steps counted) on 2 cores of the
-/// development machine, per model kind, for the small network on 16x16 images and the spec
-/// network on 64x64 images, K = 4, N = 100 (see README, "Presets").
-fn seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
+/// Measured training seconds per environment step (every actor's step counted, rollout and
+/// update together) on 2 shared cores of the development machine, K = 4, N = 100: the small
+/// network on 16x16 images (quick preset settings) and the spec network on 64x64 images.
+fn train_seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
     match (kind, tiny) {
-        (ModelKind::MmDegat, true) => 0.0045,
-        (ModelKind::CnnPpo, true) => 0.0025,
-        (ModelKind::DegatPpo, true) => 0.0030,
-        (ModelKind::GcnPpo, true) => 0.0020,
-        (ModelKind::MmDegat, false) => 0.060,
-        (ModelKind::CnnPpo, false) => 0.040,
-        (ModelKind::DegatPpo, false) => 0.015,
-        (ModelKind::GcnPpo, false) => 0.010,
+        (ModelKind::MmDegat, true) => 0.0012,
+        (ModelKind::CnnPpo, true) => 0.0001,
+        (ModelKind::DegatPpo, true) => 0.0007,
+        (ModelKind::GcnPpo, true) => 0.00025,
+        (ModelKind::MmDegat, false) => 0.0138,
+        (ModelKind::CnnPpo, false) => 0.0034,
+        (ModelKind::DegatPpo, false) => 0.0032,
+        (ModelKind::GcnPpo, false) => 0.0011,
     }
 }
 
-/// Measured seconds per evaluation step (inference and env only; Greedy is about the same).
-const EVAL_SECONDS_PER_STEP: f64 = 0.0015;
+/// How much slower a step is than with K = 4, N = 100: `((K + N) / 104)^0.6`, fitted to
+/// MM-DEGAT and DEGAT-PPO timings at N = 150 (1.24x and 1.30x measured).
+fn size_factor(scenario: &ScenarioConfig) -> f64 {
+    ((scenario.num_uavs + scenario.num_users) as f64 / 104.0).powf(0.6)
+}
+
+/// Measured evaluation seconds per step: a network's inference and the env (`None`: Greedy).
+fn eval_seconds_per_step(learned: Option<ModelKind>, tiny: bool) -> f64 {
+    match (learned, tiny) {
+        (None, _) => 0.00004,
+        (Some(_), true) => 0.0002,
+        (Some(_), false) => 0.003,
+    }
+}
 
 /// A preset's jobs.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,7 +102,8 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                 let file = format!("{sname}-{label}-s{seed}.json");
                 let out = format!("{RUNS}/{sname}/{label}/seed{seed}");
                 let steps = (config.episodes * config.ppo.actors * config.scenario.episode_slots) as f64;
-                plan.estimate_s += steps * seconds_per_step(config.model.kind, spec.tiny);
+                plan.estimate_s +=
+                    steps * train_seconds_per_step(config.model.kind, spec.tiny) * size_factor(&config.scenario);
                 plan.train
                     .push(format!("mmdegat train --config configs/{file} --out {out} --threads {threads} --quiet"));
                 if evaluate {
@@ -98,8 +111,8 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                         "mmdegat eval --checkpoint {out}/checkpoint.json --episodes {} --out {out} --threads {threads}",
                         spec.eval_episodes
                     ));
-                    plan.estimate_s +=
-                        (spec.eval_episodes * config.scenario.episode_slots) as f64 * EVAL_SECONDS_PER_STEP;
+                    plan.estimate_s += (spec.eval_episodes * config.scenario.episode_slots) as f64
+                        * eval_seconds_per_step(Some(config.model.kind), spec.tiny);
                 }
                 plan.train_configs.push((file, config));
             }
@@ -107,8 +120,8 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                 "mmdegat eval --policy greedy --config configs/{sfile} --seed {seed} --episodes {} --out {RUNS}/{sname}/greedy/seed{seed} --threads {threads}",
                 spec.eval_episodes
             ));
-            plan.estimate_s +=
-                (spec.eval_episodes * spec.scenario(scenario).episode_slots) as f64 * EVAL_SECONDS_PER_STEP;
+            plan.estimate_s += (spec.eval_episodes * spec.scenario(scenario).episode_slots) as f64
+                * eval_seconds_per_step(None, spec.tiny);
         }
     }
     plan

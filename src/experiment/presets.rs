@@ -1,9 +1,18 @@
 //! The reproduction presets (`quick`, `study`, `paper`), the five compared methods, and how one
 //! run's [`TrainConfig`] is built from a preset, a method, a scenario and a seed.
 //!
-//! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores: fewer
-//! and shorter episodes, fewer actors and (quick) a small network on a 16x16 image; every
-//! deviation is a field here, so it is written into each run's `config.json`.
+//! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores:
+//!
+//! | preset | scenarios | seeds | actors | episodes | T_max | network | learning rate |
+//! |---|---|---|---|---|---|---|---|
+//! | quick | k4n100 | 2 | 4 | 120 | 50 | small, 16x16 image | 3e-3 |
+//! | study | all four | 3 | 4 | 50 | 500 | spec | 3e-4 |
+//! | paper | all four | 10 | 15 | 2500 | 500 | spec | 1e-4 |
+//! | smoke | k3n100 | 2 | 2 | 2 | 2 | small, 16x16 image | 1e-3 |
+//!
+//! (`smoke` takes seconds and exists for the tests of the local and planned paths.)
+//!
+//! Every deviation is a field of [`PresetSpec`] and ends up in each run's `config.json`.
 
 use std::fmt;
 use std::str::FromStr;
@@ -113,11 +122,13 @@ pub enum ReproPreset {
     Study,
     /// Table II as written.
     Paper,
+    /// A seconds-long grid for tests: two seeds, two-slot episodes, the small network.
+    Smoke,
 }
 
 impl ReproPreset {
     /// Every preset.
-    pub const ALL: [ReproPreset; 3] = [ReproPreset::Quick, ReproPreset::Study, ReproPreset::Paper];
+    pub const ALL: [ReproPreset; 4] = [ReproPreset::Quick, ReproPreset::Study, ReproPreset::Paper, ReproPreset::Smoke];
 
     /// The CLI name.
     pub fn name(self) -> &'static str {
@@ -125,6 +136,7 @@ impl ReproPreset {
             ReproPreset::Quick => "quick",
             ReproPreset::Study => "study",
             ReproPreset::Paper => "paper",
+            ReproPreset::Smoke => "smoke",
         }
     }
 
@@ -135,24 +147,36 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100],
                 seeds: vec![1, 2],
-                episodes: 20,
-                actors: 2,
-                episode_slots: Some(25),
+                episodes: 120,
+                actors: 4,
+                episode_slots: Some(50),
                 tiny: true,
-                learning_rate: 1e-3,
-                eval_episodes: 5,
+                learning_rate: 3e-3,
+                eval_episodes: 10,
                 single_env_comparison: true,
             },
             ReproPreset::Study => PresetSpec {
                 preset: self,
                 scenarios: vec![Preset::K3N100, Preset::K5N100, Preset::K4N100, Preset::K4N150],
                 seeds: vec![1, 2, 3],
-                episodes: 30,
+                episodes: 50,
                 actors: 4,
-                episode_slots: Some(100),
+                episode_slots: None,
+                tiny: false,
+                learning_rate: 3e-4,
+                eval_episodes: 10,
+                single_env_comparison: true,
+            },
+            ReproPreset::Smoke => PresetSpec {
+                preset: self,
+                scenarios: vec![Preset::K3N100],
+                seeds: vec![1, 2],
+                episodes: 2,
+                actors: 2,
+                episode_slots: Some(2),
                 tiny: true,
                 learning_rate: 1e-3,
-                eval_episodes: 10,
+                eval_episodes: 2,
                 single_env_comparison: true,
             },
             ReproPreset::Paper => PresetSpec {
@@ -178,7 +202,7 @@ impl FromStr for ReproPreset {
         ReproPreset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
             what: "preset",
             name: s.into(),
-            expected: "quick, study, paper".into(),
+            expected: "quick, study, paper, smoke".into(),
         })
     }
 }
@@ -200,7 +224,8 @@ pub struct PresetSpec {
     pub episode_slots: Option<usize>,
     /// Use the small network ([`tiny_model`]) on a 16x16 image instead of the spec's sizes.
     pub tiny: bool,
-    /// Adam learning rate (Table II: 1e-4; the short presets use 1e-3 to learn in few updates).
+    /// Adam learning rate (Table II: 1e-4; the shorter presets take larger steps to learn in
+    /// fewer updates).
     pub learning_rate: f64,
     /// Evaluation episodes per run.
     pub eval_episodes: usize,

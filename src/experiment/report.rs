@@ -246,12 +246,31 @@ fn table_rows(evals: &[EvalResult]) -> Vec<Row> {
     rows
 }
 
-/// Mean and min-max band over seeds of curves, up to the shortest curve's length.
+/// The moving-average window of the report's curves: a twentieth of the run, at least 1.
+fn smoothing_window(len: usize) -> usize {
+    (len / 20).max(1)
+}
+
+/// Trailing moving average of `xs` over `w` points (fewer at the start).
+fn moving_average(xs: &[f64], w: usize) -> Vec<f64> {
+    (0..xs.len())
+        .map(|i| {
+            let from = (i + 1).saturating_sub(w);
+            xs[from..=i].iter().sum::<f64>() / (i + 1 - from) as f64
+        })
+        .collect()
+}
+
+/// Mean and min-max band over seeds of the curves, each first smoothed by a trailing moving
+/// average, up to the shortest curve's length.
 fn across_seeds(curves: &[&Vec<CurvePoint>]) -> Vec<CurvePoint> {
     let len = curves.iter().map(|c| c.len()).min().unwrap_or(0);
+    let w = smoothing_window(len);
+    let smooth: Vec<Vec<f64>> =
+        curves.iter().map(|c| moving_average(&c[..len].iter().map(|p| p.mean).collect::<Vec<_>>(), w)).collect();
     (0..len)
         .map(|i| {
-            let xs: Vec<f64> = curves.iter().map(|c| c[i].mean).collect();
+            let xs: Vec<f64> = smooth.iter().map(|c| c[i]).collect();
             band(curves[0][i].episode, &xs)
         })
         .collect()
@@ -294,7 +313,7 @@ fn draw_curves(found: &Found, out: &Path) -> Result<Vec<(String, String)>> {
             vec![("Greedy (evaluation mean)".to_owned(), greedy.iter().sum::<f64>() / greedy.len() as f64)]
         };
         let file = format!("curves_{name}.svg");
-        let title = format!("{name}: training reward, mean over seeds (band: min-max)");
+        let title = format!("{name}: training reward (moving average), mean over seeds, band min-max");
         curves(&series, &refs, &out.join(&file), &title)?;
         pictures.push((format!("Learning curves, {name}"), file));
         if let (Some(dist), Some(one)) = (methods.get(&method_key("mm-degat")), single.get(key)) {
@@ -409,7 +428,13 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
          normalised efficiency is on our scale, not necessarily the paper's.\n\n",
     );
     if !pictures.is_empty() {
-        md.push_str("## Learning curves\n\nAccumulated training reward per episode (the mean over actors), averaged over seeds; the band spans the seeds' minimum and maximum. Fig. 3 of the paper compares distributed training with single-environment training of MM-DEGAT.\n\n");
+        md.push_str(
+            "## Learning curves\n\nAccumulated training reward per episode (the mean over actors), \
+             smoothed by a trailing moving average over a twentieth of the run, averaged over seeds; \
+             the band spans the seeds' minimum and maximum. Every method of one seed meets the same \
+             sequence of layouts, so the curves share their ups and downs. Fig. 3 of the paper \
+             compares distributed training with single-environment training of MM-DEGAT.\n\n",
+        );
         for (caption, file) in pictures {
             let _ = writeln!(md, "![{caption}]({file})\n");
         }

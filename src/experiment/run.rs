@@ -103,7 +103,7 @@ pub struct Manifest {
     pub command: String,
     /// The crate version that wrote it.
     pub crate_version: String,
-    /// `git rev-parse HEAD` in the working directory, when it is a git checkout.
+    /// The commit of the checkout the binary was built in, when there is one.
     pub git_commit: Option<String>,
     /// Rayon threads (results do not depend on it).
     pub threads: usize,
@@ -135,9 +135,13 @@ impl Manifest {
     }
 }
 
-/// The current git commit, if the working directory is a checkout and git is installed.
+/// The git commit of the checkout the running binary was built in (`git rev-parse HEAD` in the
+/// executable's directory, e.g. `target/release`), if it is one and git is installed; the
+/// working directory does not matter.
 fn git_commit() -> Option<String> {
-    let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
+    let exe = std::env::current_exe().ok()?;
+    let dir = exe.parent()?;
+    let out = std::process::Command::new("git").arg("-C").arg(dir).args(["rev-parse", "HEAD"]).output().ok()?;
     let s = String::from_utf8(out.stdout).ok()?.trim().to_owned();
     (out.status.success() && !s.is_empty()).then_some(s)
 }
