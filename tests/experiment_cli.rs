@@ -254,6 +254,8 @@ fn bad_input_is_a_one_line_error_and_overwrites_nothing() {
         (vec!["eval", "--policy", "smart"], "unknown policy"),
         (vec!["train", "--resume", "--out", &other], "checkpoint.json"),
         (vec!["report", &other], "other"),
+        (vec!["eval", "--policy", "greedy", "--seeds", "1,x"], "--seeds"),
+        (vec!["train", "--no-such-flag"], "--no-such-flag"),
         // The run directory holds a run: refused without --force, for train and eval alike.
         (vec!["train", "--config", &scenario, "--tiny", "--episodes", "1", "--out", &out], "already holds a run"),
         (
@@ -289,8 +291,8 @@ fn the_paper_preset_plans_table_ii_and_estimates_its_time() {
     let eval = read(&dir.join("eval_jobs.txt"));
     // 4 scenarios x 10 seeds x 4 learned models, plus 10 single-environment MM-DEGAT runs.
     assert_eq!(train.lines().count(), 4 * 10 * 4 + 10);
-    // Every learned run is evaluated, and Greedy once per scenario and seed.
-    assert_eq!(eval.lines().count(), 4 * 10 * 4 + 4 * 10);
+    // Every learned run is evaluated, and Greedy and random once per scenario and seed.
+    assert_eq!(eval.lines().count(), 4 * 10 * 4 + 4 * 10 * 2);
     assert!(train.lines().all(|l| l.starts_with("mmdegat train --config configs/")));
     let first = train.lines().next().unwrap();
     let config_path = first.split_whitespace().nth(3).unwrap();

@@ -14,6 +14,9 @@ use clap::{Parser, Subcommand};
 /// Errors surfaced to the user of the command-line program.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
+    /// The command line did not parse.
+    #[error("{0}")]
+    Usage(String),
     /// A gradient check failed (the message names the checks).
     #[error("{0}")]
     Check(String),
@@ -53,6 +56,12 @@ pub enum CliError {
     },
 }
 
+/// The first line of a clap message, without its `error: ` prefix.
+fn one_line(message: &str) -> String {
+    let first = message.lines().next().unwrap_or_default();
+    first.strip_prefix("error: ").unwrap_or(first).to_owned()
+}
+
 /// `mmdegat`: reproduce the MM-DEGAT paper on an ordinary machine.
 #[derive(Debug, Parser)]
 #[command(name = "mmdegat", version, about, long_about = None)]
@@ -82,8 +91,19 @@ pub enum Command {
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
+///
+/// Usage errors (an unknown flag, a value that does not parse) become one-line errors like every
+/// other; `--help` and `--version` print and exit as usual.
 pub fn run() -> Result<(), CliError> {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => match e.kind() {
+            clap::error::ErrorKind::DisplayHelp
+            | clap::error::ErrorKind::DisplayVersion
+            | clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+            _ => return Err(CliError::Usage(one_line(&e.to_string()))),
+        },
+    };
     match cli.command {
         Command::Gradcheck(args) => gradcheck::run(&args),
         Command::Info => {

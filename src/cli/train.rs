@@ -113,6 +113,13 @@ pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
         return Err(ExpError::Usage("give --scenario or --config, not both".into()).into());
     }
     let mut config = match file {
+        Some(ConfigFile::Train(_)) if args.preset.is_some() => {
+            return Err(ExpError::Usage(
+                "--preset sizes a run built from --scenario or a scenario config; a full training config already fixes them"
+                    .into(),
+            )
+            .into())
+        }
         Some(ConfigFile::Train(c)) => *c,
         other => {
             let kind = kind.unwrap_or(crate::nn::ModelKind::MmDegat);

@@ -116,12 +116,15 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                 }
                 plan.train_configs.push((file, config));
             }
-            plan.eval.push(format!(
-                "mmdegat eval --policy greedy --config configs/{sfile} --seed {seed} --episodes {} --out {RUNS}/{sname}/greedy/seed{seed} --threads {threads}",
-                spec.eval_episodes
-            ));
-            plan.estimate_s += (spec.eval_episodes * spec.scenario(scenario).episode_slots) as f64
-                * eval_seconds_per_step(None, spec.tiny);
+            // Greedy (the paper's baseline) and uniform random actions (our reference point).
+            for rule in ["greedy", "random"] {
+                plan.eval.push(format!(
+                    "mmdegat eval --policy {rule} --config configs/{sfile} --seed {seed} --episodes {} --out {RUNS}/{sname}/{rule}/seed{seed} --threads {threads}",
+                    spec.eval_episodes
+                ));
+                plan.estimate_s += (spec.eval_episodes * spec.scenario(scenario).episode_slots) as f64
+                    * eval_seconds_per_step(None, spec.tiny);
+            }
         }
     }
     plan

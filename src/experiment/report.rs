@@ -125,7 +125,10 @@ fn method_key(name: &str) -> MethodKey {
 }
 
 fn display_name(name: &str) -> String {
-    name.parse::<Method>().map_or_else(|_| name.to_owned(), |m| m.paper_name().to_owned())
+    match name {
+        "random" => "Random (reference)".to_owned(),
+        _ => name.parse::<Method>().map_or_else(|_| name.to_owned(), |m| m.paper_name().to_owned()),
+    }
 }
 
 /// One (scenario, method) cell of the tables.
