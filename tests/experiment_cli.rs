@@ -194,6 +194,12 @@ fn resume_gives_the_files_of_an_uninterrupted_run() {
     for f in RUN_FILES {
         assert!(read(&full.join(f)) == read(&again.join(f)), "{f} differs between two runs");
     }
+    // The thread count changes no result (only the manifest records it).
+    let one = dir.join("one-thread");
+    train(&scenario, "mm-degat", "7", &one, &["--checkpoint-every", "1", "--threads", "1"]);
+    for f in RUN_FILES.iter().filter(|f| **f != "manifest.json") {
+        assert!(read(&full.join(f)) == read(&one.join(f)), "{f} differs between 1 and 2 threads");
+    }
     let other = dir.join("other");
     train(&scenario, "mm-degat", "8", &other, &every);
     assert_ne!(read(&full.join("metrics.csv")), read(&other.join("metrics.csv")));

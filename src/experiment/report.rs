@@ -510,3 +510,26 @@ fn differences(rows: &[Row]) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moving_average_is_trailing_and_shorter_at_the_start() {
+        assert_eq!(moving_average(&[1.0, 3.0, 5.0, 7.0], 2), vec![1.0, 2.0, 4.0, 6.0]);
+        assert_eq!(moving_average(&[2.0, 4.0], 1), vec![2.0, 4.0]);
+        assert_eq!(smoothing_window(10), 1);
+        assert_eq!(smoothing_window(120), 6);
+    }
+
+    #[test]
+    fn scenarios_sort_in_table_order_and_methods_as_in_the_paper() {
+        let mut s = [(4, 150), (9, 9), (3, 100), (4, 100), (5, 100)];
+        s.sort_by_key(|&(k, n)| scenario_key(k, n));
+        assert_eq!(s, [(3, 100), (5, 100), (4, 100), (4, 150), (9, 9)]);
+        let mut m = ["random", "greedy", "gcn-ppo", "mm-degat", "cnn-ppo", "degat-ppo"];
+        m.sort_by_key(|n| method_key(n));
+        assert_eq!(m, ["mm-degat", "degat-ppo", "cnn-ppo", "gcn-ppo", "greedy", "random"]);
+    }
+}

@@ -578,3 +578,27 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
     }
     Ok(result)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truncate_keeps_the_header_and_rows_up_to_the_update() {
+        let dir = std::env::temp_dir().join(format!("mmdegat-truncate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("m.csv");
+        std::fs::write(&p, "update,x\n1,a\n2,b\n3,c\n").unwrap();
+        truncate_csv(&p, "update,x", 2).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "update,x\n1,a\n2,b\n");
+        std::fs::write(&p, "update,x\nnot-a-number,a\n").unwrap();
+        assert!(truncate_csv(&p, "update,x", 2).unwrap_err().to_string().contains("no update number"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn evaluation_seeds_depend_on_the_run_seed_only() {
+        assert_eq!(eval_seeds(2, 3), vec![1_002_000, 1_002_001, 1_002_002]);
+        assert_ne!(eval_seeds(1, 3), eval_seeds(2, 3));
+    }
+}
