@@ -2,15 +2,22 @@
 //! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
 
 mod bench;
+pub mod eval;
 mod gradcheck;
+pub mod report;
+pub mod reproduce;
 mod svg;
 pub mod trace;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
 /// Errors surfaced to the user of the command-line program.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
+    /// The command line did not parse.
+    #[error("{0}")]
+    Usage(String),
     /// A gradient check failed (the message names the checks).
     #[error("{0}")]
     Check(String),
@@ -43,6 +50,9 @@ pub enum CliError {
     /// A record could not be serialised.
     #[error("cannot serialise a trace record: {0}")]
     Json(serde_json::Error),
+    /// An experiment step (train, eval, reproduce, report) failed.
+    #[error(transparent)]
+    Experiment(#[from] crate::experiment::ExpError),
     /// An SVG picture could not be drawn.
     #[error("{path}: cannot draw SVG: {message}")]
     Svg {
@@ -51,6 +61,12 @@ pub enum CliError {
         /// The drawing backend's message.
         message: String,
     },
+}
+
+/// The first line of a clap message, without its `error: ` prefix.
+fn one_line(message: &str) -> String {
+    let first = message.lines().next().unwrap_or_default();
+    first.strip_prefix("error: ").unwrap_or(first).to_owned()
 }
 
 /// `mmdegat`: reproduce the MM-DEGAT paper on an ordinary machine.
@@ -73,11 +89,30 @@ pub enum Command {
     Trace(trace::TraceArgs),
     /// Time a network's forward pass and train step on the reference workload (one JSON line).
     Bench(bench::Args),
+    /// Train one model into a run directory (config, metrics, checkpoint, curve, manifest).
+    Train(train::TrainArgs),
+    /// Evaluate a checkpoint or a rule-based policy: KPIs with 95% confidence intervals.
+    Eval(eval::EvalArgs),
+    /// Train and evaluate every method of a preset (or write the plan), then report.
+    Reproduce(reproduce::ReproduceArgs),
+    /// Aggregate finished run directories into REPORT.md.
+    Report(report::ReportArgs),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
+///
+/// Usage errors (an unknown flag, a value that does not parse) become one-line errors like every
+/// other; `--help` and `--version` print and exit as usual.
 pub fn run() -> Result<(), CliError> {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => match e.kind() {
+            clap::error::ErrorKind::DisplayHelp
+            | clap::error::ErrorKind::DisplayVersion
+            | clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+            _ => return Err(CliError::Usage(one_line(&e.to_string()))),
+        },
+    };
     match cli.command {
         Command::Gradcheck(args) => gradcheck::run(&args),
         Command::Bench(args) => bench::run(&args),
@@ -90,5 +125,9 @@ pub fn run() -> Result<(), CliError> {
             Ok(())
         }
         Command::Trace(args) => trace::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
+        Command::Reproduce(args) => reproduce::run(&args),
+        Command::Report(args) => report::run(&args),
     }
 }
