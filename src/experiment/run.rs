@@ -312,7 +312,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     let total = trainer.total_updates();
     let bar = progress_bar(job.progress, total, trainer.updates_done());
     let start = Instant::now();
-    let first_steps = trainer.state()?.env_steps;
+    let first_steps = trainer.env_steps();
     let mut steps = first_steps;
     let mut done_here = 0;
     pool.install(|| -> Result<()> {
@@ -493,16 +493,16 @@ pub fn run_episode(env: &mut Env, policy: &mut dyn Policy, seed: u64) -> Result<
 pub fn evaluate(
     scenario: &ScenarioConfig,
     seeds: &[u64],
-    model: Option<&crate::nn::ActorCritic<f32>>,
+    learned: Option<&LearnedPolicy>,
     rule: &PolicyChoice,
 ) -> Result<Vec<EvalEpisode>> {
     seeds
         .par_iter()
         .map(|&seed| {
             let mut env = Env::new(scenario.clone())?;
-            match (model, rule) {
-                (Some(m), _) => {
-                    let mut p = LearnedPolicy::new(m.clone());
+            match (learned, rule) {
+                (Some(policy), _) => {
+                    let mut p = policy.clone();
                     let e = run_episode(&mut env, &mut p, seed)?;
                     match p.take_error() {
                         Some(err) => Err(ExpError::Nn(err)),
@@ -538,7 +538,8 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
                 message: e.to_string(),
             })?;
             let config = state.config.clone();
-            let model = Trainer::resume(state)?.model().clone();
+            // The trainer's policy carries the run's observation normalisation, if it used one.
+            let model = Trainer::resume(state)?.policy();
             let method = config.model.kind.name().to_owned();
             (Some(model), Some(config), method, vec![(CHECKPOINT.to_owned(), sha256_hex(&bytes))])
         }

@@ -65,6 +65,14 @@ impl LearnedPolicy {
     }
 }
 
+impl Clone for LearnedPolicy {
+    /// The same network and normalisation with a fresh inference tape (a pending error is not
+    /// copied).
+    fn clone(&self) -> Self {
+        LearnedPolicy::new(self.model.clone()).with_obs_norm(self.obs_norm.clone())
+    }
+}
+
 impl Policy for LearnedPolicy {
     fn name(&self) -> &str {
         self.model.config().kind.name()

@@ -254,6 +254,11 @@ impl Trainer {
         self.update
     }
 
+    /// Environment steps done (all actors).
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
     /// Updates the whole run takes: every actor runs `episodes` episodes.
     pub fn total_updates(&self) -> u64 {
         let per_episode = (self.config.scenario.episode_slots / self.rollout_steps) as u64;
