@@ -32,12 +32,12 @@ impl<T: Real> Tape<T> {
         let mut y = self.zeros(&shape);
         Zip::from(y.lanes_mut(Axis(axis))).and(self.value(x).lanes(Axis(axis))).for_each(|mut yl, xl| {
             let m = xl.iter().copied().fold(T::neg_infinity(), T::max);
-            let den: T = xl.iter().map(|&v| (v - m).exp_fast()).sum();
+            let den: T = xl.iter().map(|&v| (v - m).exp()).sum();
             if log {
                 let lse = m + den.ln();
                 Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = v - lse);
             } else {
-                Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = (v - m).exp_fast() / den);
+                Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = (v - m).exp() / den);
             }
         });
         Ok(self.push(y, &[x], Op::Softmax { x, axis, log }))
