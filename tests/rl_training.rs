@@ -105,6 +105,9 @@ fn invalid_training_configs_are_errors() {
     cfg.ppo.rollout_steps = Some(3);
     assert!(Trainer::new(cfg).unwrap_err().to_string().contains("rollout_steps"));
     let mut cfg = tiny(ModelKind::CnnPpo, DistMode::Sync);
+    cfg.scenario.image_cells = 32;
+    assert!(Trainer::new(cfg).unwrap_err().to_string().contains("image_cells"));
+    let mut cfg = tiny(ModelKind::CnnPpo, DistMode::Sync);
     cfg.ppo.epochs = 0;
     assert!(Trainer::new(cfg).unwrap_err().to_string().contains("epochs"));
 }

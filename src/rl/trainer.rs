@@ -206,6 +206,12 @@ impl Trainer {
                 config.model.num_uavs, config.scenario.num_uavs
             )));
         }
+        if config.model.kind.uses_image() && config.model.cnn.image_size != config.scenario.image_cells {
+            return Err(TrainError::Invalid(format!(
+                "the model's CNN reads {0}x{0} images but the scenario renders {1}x{1} (image_cells)",
+                config.model.cnn.image_size, config.scenario.image_cells
+            )));
+        }
         let slots = config.scenario.episode_slots;
         let rollout_steps = config.ppo.rollout_steps.unwrap_or(slots);
         if slots % rollout_steps != 0 {
