@@ -288,8 +288,7 @@ impl Trainer {
 
     /// One round: rollout, GAE, PPO update.
     pub fn update(&mut self) -> Result<UpdateReport, TrainError> {
-        let cfg = &self.config.ppo;
-        if cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors) {
+        if self.asynchronous() {
             let lr = self.set_learning_rate();
             let round = self.round_async()?;
             return Ok(self.finish(round, lr));
@@ -303,8 +302,7 @@ impl Trainer {
     /// second half; [`Trainer::update`] does both. The asynchronous mode interleaves the two
     /// and has no separate halves.
     pub fn collect(&mut self) -> Result<Experience, TrainError> {
-        let cfg = &self.config.ppo;
-        if cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors) {
+        if self.asynchronous() {
             return Err(TrainError::Invalid("the asynchronous paper mode has no separate collect phase".into()));
         }
         let mut rt = RolloutTime::default();
@@ -334,6 +332,12 @@ impl Trainer {
             update_s: t_update.elapsed().as_secs_f64(),
         };
         Ok(self.finish(Round { data, episodes, stats, epochs_run, timing }, lr))
+    }
+
+    /// Paper mode with U < N: rollouts and learning interleave (see the module docs).
+    fn asynchronous(&self) -> bool {
+        let cfg = &self.config.ppo;
+        cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors)
     }
 
     /// Sets (and returns) this update's learning rate, annealed if asked.

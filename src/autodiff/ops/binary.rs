@@ -210,12 +210,14 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: Bi
     let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
     let (zero, one) = (T::zero(), T::one());
     // d(a op b)/da as a function of (a, b, g), and likewise for b.
-    let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], f: &GradKernel<'_, T>| {
+    // `uses` says which operands the kernel reads: only those are expanded to the output's size
+    // (a broadcast operand it does not read would be copied for nothing).
+    let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
         if acc.wants(v) {
             let mut d = acc.zeros(&out);
             let (mut ba, mut bb) = (Vec::new(), Vec::new());
-            let ea = expanded(acc.value(a), &out, &mut ba);
-            let eb = expanded(acc.value(b), &out, &mut bb);
+            let ea: &[T] = if uses.0 { expanded(acc.value(a), &out, &mut ba) } else { &[] };
+            let eb: &[T] = if uses.1 { expanded(acc.value(b), &out, &mut bb) } else { &[] };
             f(ea, eb, d.as_slice_mut().expect("row-major"));
             let d = reduce_to_shape(d, shape);
             acc.add(v, d);
@@ -234,20 +236,28 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: Bi
             }
         }
         BinaryKind::Mul => {
-            grad(acc, a, &sa, &|_, eb, d| map2(eb, gs, d, |q, gv| gv * q));
-            grad(acc, b, &sb, &|ea, _, d| map2(ea, gs, d, |p, gv| gv * p));
+            grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv * q));
+            grad(acc, b, &sb, (true, false), &|ea, _, d| map2(ea, gs, d, |p, gv| gv * p));
         }
         BinaryKind::Div => {
-            grad(acc, a, &sa, &|_, eb, d| map2(eb, gs, d, |q, gv| gv / q));
-            grad(acc, b, &sb, &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
+            grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv / q));
+            grad(acc, b, &sb, (true, true), &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
         }
         BinaryKind::Minimum => {
-            grad(acc, a, &sa, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p <= q { gv } else { zero }));
-            grad(acc, b, &sb, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p <= q { zero } else { gv }));
+            grad(acc, a, &sa, (true, true), &|ea, eb, d| {
+                map3(ea, eb, gs, d, move |p, q, gv| if p <= q { gv } else { zero })
+            });
+            grad(acc, b, &sb, (true, true), &|ea, eb, d| {
+                map3(ea, eb, gs, d, move |p, q, gv| if p <= q { zero } else { gv })
+            });
         }
         BinaryKind::Maximum => {
-            grad(acc, a, &sa, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p >= q { gv } else { zero }));
-            grad(acc, b, &sb, &|ea, eb, d| map3(ea, eb, gs, d, move |p, q, gv| if p >= q { zero } else { gv }));
+            grad(acc, a, &sa, (true, true), &|ea, eb, d| {
+                map3(ea, eb, gs, d, move |p, q, gv| if p >= q { gv } else { zero })
+            });
+            grad(acc, b, &sb, (true, true), &|ea, eb, d| {
+                map3(ea, eb, gs, d, move |p, q, gv| if p >= q { zero } else { gv })
+            });
         }
     }
 }
