@@ -9,6 +9,7 @@
 //! - [`tape`]: the tape (a `Vec` of nodes with integer ids), [`Var`], the backward loop, the
 //!   inference mode and allocation reuse.
 //! - [`ops`]: every op, its forward and backward side by side.
+//! - [`profile`]: an op-level profiler (time per op and input shapes, forward and backward).
 //! - [`gemm`]: the thread-parallel matrix product every op's arithmetic runs on.
 //! - [`gradcheck`]: the finite-difference checker every op is tested with, and [`checks`]: the
 //!   suite of named op checks run by the tests and by `mmdegat gradcheck`.
@@ -33,6 +34,7 @@ pub mod gemm;
 pub mod gradcheck;
 pub mod kernels;
 pub mod ops;
+pub mod profile;
 pub mod scalar;
 pub mod tape;
 

@@ -19,12 +19,14 @@
 
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::Instant;
 
 use ndarray::{ArrayD, IxDyn};
 
 use super::error::{AutodiffError, Result};
 use super::kernels;
 use super::ops;
+use super::profile::Profile;
 use super::scalar::Real;
 
 /// A tensor: an owned, dynamically-shaped, row-major ndarray.
@@ -86,6 +88,52 @@ pub(crate) enum Op<T: Real> {
     Custom { inputs: Vec<Var>, backward: CustomBackward<T> },
 }
 
+impl<T: Real> Op<T> {
+    /// The op's name, as the profiler shows it.
+    fn name(&self) -> &'static str {
+        match self {
+            Op::Leaf => "leaf",
+            Op::Unary { kind, .. } => kind.name(),
+            Op::Binary { kind, .. } => kind.name(),
+            Op::Sum { .. } => "sum",
+            Op::Matmul { .. } => "matmul",
+            Op::Reshape { .. } => "reshape",
+            Op::Permute { .. } => "permute",
+            Op::Concat { .. } => "concat",
+            Op::Slice { .. } => "slice",
+            Op::IndexSelect { .. } => "index_select",
+            Op::ScatterAdd { .. } => "scatter_add",
+            Op::SegmentSoftmax { .. } => "segment_softmax",
+            Op::Softmax { log: false, .. } => "softmax",
+            Op::Softmax { log: true, .. } => "log_softmax",
+            Op::Conv2d { .. } => "conv2d",
+            Op::LayerNorm { .. } => "layer_norm",
+            Op::Custom { .. } => "custom",
+        }
+    }
+
+    /// The op's inputs, in order.
+    fn inputs(&self) -> Vec<Var> {
+        match self {
+            Op::Leaf => vec![],
+            Op::Unary { x, .. }
+            | Op::Sum { x, .. }
+            | Op::Reshape { x }
+            | Op::Permute { x, .. }
+            | Op::Slice { x, .. }
+            | Op::IndexSelect { x, .. }
+            | Op::ScatterAdd { x, .. }
+            | Op::SegmentSoftmax { x, .. }
+            | Op::Softmax { x, .. } => vec![*x],
+            Op::Binary { a, b, .. } | Op::Matmul { a, b } => vec![*a, *b],
+            Op::Concat { xs, .. } => xs.clone(),
+            Op::Conv2d { x, w, b, .. } => [Some(*x), Some(*w), *b].into_iter().flatten().collect(),
+            Op::LayerNorm { x, gamma, beta, .. } => vec![*x, *gamma, *beta],
+            Op::Custom { inputs, .. } => inputs.clone(),
+        }
+    }
+}
+
 /// `a` in row-major layout, copying only when it is not already.
 fn row_major<T: Real>(a: Tensor<T>) -> Tensor<T> {
     if a.is_standard_layout() {
@@ -145,6 +193,7 @@ pub struct Tape<T: Real> {
     grads: Vec<Option<Tensor<T>>>,
     record: bool,
     pub(crate) pool: BufferPool<T>,
+    profile: Option<Box<Profile>>,
 }
 
 impl<T: Real> Default for Tape<T> {
@@ -156,12 +205,34 @@ impl<T: Real> Default for Tape<T> {
 impl<T: Real> Tape<T> {
     /// A tape that records every op for a later [`Tape::backward`].
     pub fn new() -> Self {
-        Tape { nodes: Vec::new(), grads: Vec::new(), record: true, pool: BufferPool::default() }
+        Tape { nodes: Vec::new(), grads: Vec::new(), record: true, pool: BufferPool::default(), profile: None }
     }
 
     /// A tape that only computes values (no backward graph, no saved intermediates).
     pub fn inference() -> Self {
         Tape { record: false, ..Self::new() }
+    }
+
+    /// Turns the op-level profiler on (with empty timings) or off; see [`super::profile`].
+    pub fn set_profiling(&mut self, on: bool) {
+        self.profile = on.then(|| Box::new(Profile::default()));
+    }
+
+    /// The timings collected since profiling was turned on, if it is on.
+    pub fn profile(&self) -> Option<&Profile> {
+        self.profile.as_deref()
+    }
+
+    /// A profiler label: the op name and its inputs' shapes, e.g. `matmul [3,4]x[4,5]`.
+    fn label(&self, name: &str, inputs: &[Var]) -> String {
+        let shapes: Vec<String> = inputs
+            .iter()
+            .map(|v| {
+                let dims: Vec<String> = self.nodes[v.0].value.shape().iter().map(usize::to_string).collect();
+                format!("[{}]", dims.join(","))
+            })
+            .collect();
+        format!("{name} {}", shapes.join("x"))
     }
 
     /// Whether this tape records ops for backward.
@@ -246,6 +317,9 @@ impl<T: Real> Tape<T> {
     }
 
     fn push_leaf(&mut self, value: Tensor<T>, requires_grad: bool) -> Var {
+        if let Some(p) = self.profile.as_mut() {
+            p.mark = Some(Instant::now());
+        }
         self.nodes.push(Node { value: row_major(value), op: Op::Leaf, requires_grad });
         Var(self.nodes.len() - 1)
     }
@@ -293,6 +367,12 @@ impl<T: Real> Tape<T> {
     /// Appends an op's result. `inputs` decide whether it needs a gradient; on an inference tape
     /// (or when no input needs one) the op and its saved data are dropped right here.
     pub(crate) fn push(&mut self, value: Tensor<T>, inputs: &[Var], op: Op<T>) -> Var {
+        let label = self.profile.is_some().then(|| self.label(op.name(), inputs));
+        if let (Some(label), Some(p)) = (label, self.profile.as_mut()) {
+            let now = Instant::now();
+            p.add_forward(label, p.mark.map_or(std::time::Duration::ZERO, |m| now - m));
+            p.mark = Some(now);
+        }
         let requires_grad = self.record && inputs.iter().any(|v| self.nodes[v.0].requires_grad);
         let op = if requires_grad { op } else { Op::Leaf };
         self.nodes.push(Node { value, op, requires_grad });
@@ -341,7 +421,19 @@ impl<T: Real> Tape<T> {
         for i in (0..=output.0).rev() {
             let Some(g) = grads[i].take() else { continue };
             if self.nodes[i].requires_grad {
-                self.backward_node(i, &g, &mut grads);
+                let node = &self.nodes[i];
+                let label = (self.profile.is_some() && !matches!(node.op, Op::Leaf))
+                    .then(|| self.label(node.op.name(), &node.op.inputs()));
+                if let Some(label) = label {
+                    let t0 = Instant::now();
+                    self.backward_node(i, &g, &mut grads);
+                    let d = t0.elapsed();
+                    if let Some(p) = self.profile.as_mut() {
+                        p.add_backward(label, d);
+                    }
+                } else {
+                    self.backward_node(i, &g, &mut grads);
+                }
             }
             grads[i] = Some(g);
         }

@@ -9,6 +9,9 @@
 //! warm-up reps are dropped; the medians of the rest are reported. Everything runs inside a
 //! rayon pool of `--threads` threads.
 //!
+//! With `--profile`, a further `--reps` reps run with the tape's op profiler on
+//! ([`crate::autodiff::profile`]) and per-op tables go to stderr; the JSON line is unaffected.
+//!
 //! With `--training`, it instead runs `--updates` full PPO updates of `--actors` actors on the
 //! default scenario (Table II settings: whole 500-slot episodes, 3 epochs, minibatches of 64) and
 //! reports training throughput in env steps per second, split into rollout inference, env
@@ -49,6 +52,10 @@ pub struct Args {
     /// With --training: updates to run.
     #[arg(long, default_value_t = 1)]
     pub updates: usize,
+    /// After the timed reps, run as many profiled ones and print a per-op time table (to stderr)
+    /// for the forward pass and for the train step.
+    #[arg(long)]
+    pub profile: bool,
 }
 
 /// Runs `--updates` PPO updates and prints throughput and its split as one JSON line.
@@ -92,8 +99,22 @@ fn median(mut xs: Vec<f64>) -> f64 {
     }
 }
 
-/// Medians of (forward, train step) in milliseconds, the parameter count and the edge count.
-fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
+/// What [`time`] measured.
+struct Timing {
+    forward_ms: f64,
+    train_step_ms: f64,
+    params: usize,
+    edges: usize,
+    /// With `--profile`: the op tables of the forward pass and of the train step.
+    profile: Option<(String, String)>,
+}
+
+/// Rows of each `--profile` table.
+const PROFILE_ROWS: usize = 25;
+
+/// Medians of (forward, train step) in milliseconds, the parameter count and the edge count;
+/// with `--profile`, a further `reps` profiled reps (not part of the medians) and their tables.
+fn time(args: &Args) -> Result<Timing> {
     let mut model = ActorCritic::<f32>::new(ModelConfig::spec(args.model), args.seed)?;
     let w = workload::<f32>(&Scene::SPEC, 64, args.batch, args.seed)?;
     let mut adam = Adam::new(model.params(), 1e-4);
@@ -102,7 +123,12 @@ fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
     let mut tape = Tape::new();
     let pt = model.bind(&mut tape);
     let (mut fw, mut step) = (Vec::new(), Vec::new());
-    for rep in 0..args.reps + WARMUP {
+    let profiled = if args.profile { args.reps } else { 0 };
+    for rep in 0..WARMUP + args.reps + profiled {
+        if rep == WARMUP + args.reps {
+            inf.set_profiling(true);
+            tape.set_profiling(true);
+        }
         let t0 = Instant::now();
         inf.truncate(pi.len());
         model.forward(&mut inf, &pi, &w.obs)?;
@@ -118,12 +144,23 @@ fn time(args: &Args) -> Result<(f64, f64, usize, usize)> {
         // The rollout copy sees the new weights too (outside the timed regions, as a rollout
         // worker would receive them once per update, not once per forward).
         pi.load(&mut inf, model.params())?;
-        if rep >= WARMUP {
+        if (WARMUP..WARMUP + args.reps).contains(&rep) {
             fw.push((t1 - t0).as_secs_f64() * 1e3);
             step.push((t2 - t1).as_secs_f64() * 1e3);
         }
     }
-    Ok((median(fw), median(step), model.num_params(), w.obs.graphs.num_edges()))
+    let passes = u32::try_from(profiled).unwrap_or(u32::MAX);
+    let profile = match (inf.profile(), tape.profile()) {
+        (Some(f), Some(t)) => Some((f.table(passes, PROFILE_ROWS), t.table(passes, PROFILE_ROWS))),
+        _ => None,
+    };
+    Ok(Timing {
+        forward_ms: median(fw),
+        train_step_ms: median(step),
+        params: model.num_params(),
+        edges: w.obs.graphs.num_edges(),
+        profile,
+    })
 }
 
 /// Runs the benchmark and prints its JSON line.
@@ -148,7 +185,7 @@ pub fn run(args: &Args) -> std::result::Result<(), CliError> {
         println!("{}", pool.install(|| training(args))?);
         return Ok(());
     }
-    let (forward_ms, train_step_ms, params, edges) = pool.install(|| time(args))?;
+    let Timing { forward_ms, train_step_ms, params, edges, profile } = pool.install(|| time(args))?;
     // Written by hand to keep the documented key order.
     let line = format!(
         "{{\"model\":\"{}\",\"batch\":{},\"threads\":{},\"params\":{params},\"edges\":{edges},\
@@ -156,6 +193,10 @@ pub fn run(args: &Args) -> std::result::Result<(), CliError> {
         args.model, args.batch, args.threads
     );
     println!("{line}");
+    if let Some((forward, step)) = profile {
+        eprintln!("forward pass (inference tape), {} profiled reps:\n{forward}", args.reps);
+        eprintln!("train step (forward + backward on a recording tape):\n{step}");
+    }
     Ok(())
 }
 

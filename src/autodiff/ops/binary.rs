@@ -30,7 +30,8 @@ pub enum BinaryKind {
 }
 
 impl BinaryKind {
-    fn name(self) -> &'static str {
+    /// The op's name, as errors and the profiler show it.
+    pub(crate) fn name(self) -> &'static str {
         match self {
             BinaryKind::Add => "add",
             BinaryKind::Sub => "sub",

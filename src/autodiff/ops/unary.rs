@@ -38,6 +38,27 @@ pub enum UnaryKind<T> {
     Clamp(T, T),
 }
 
+impl<T> UnaryKind<T> {
+    /// The op's name, as the profiler shows it.
+    pub(crate) fn name(&self) -> &'static str {
+        match self {
+            UnaryKind::Neg => "neg",
+            UnaryKind::AddScalar(_) => "add_scalar",
+            UnaryKind::MulScalar(_) => "mul_scalar",
+            UnaryKind::Exp => "exp",
+            UnaryKind::Log => "log",
+            UnaryKind::Sqrt => "sqrt",
+            UnaryKind::Square => "square",
+            UnaryKind::Tanh => "tanh",
+            UnaryKind::Sigmoid => "sigmoid",
+            UnaryKind::Relu => "relu",
+            UnaryKind::LeakyRelu(_) => "leaky_relu",
+            UnaryKind::Elu(_) => "elu",
+            UnaryKind::Clamp(..) => "clamp",
+        }
+    }
+}
+
 /// `y = f(x)` for one kind: the kind is matched once, then a monomorphised loop runs.
 fn forward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &mut [T]) {
     let zero = T::zero();
