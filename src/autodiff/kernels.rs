@@ -59,7 +59,7 @@ pub fn map3<T: Real>(a: &[T], b: &[T], c: &[T], y: &mut [T], f: impl Fn(T, T, T)
 /// such as a bias row added to every row). `a.len()` must be a multiple of `b.len()`.
 pub fn map2_cycle<T: Real>(a: &[T], b: &[T], y: &mut [T], f: impl Fn(T, T) -> T + Sync) {
     let n = b.len();
-    debug_assert!(n > 0 && a.len() % n == 0 && a.len() == y.len());
+    debug_assert!(n > 0 && a.len().is_multiple_of(n) && a.len() == y.len());
     // Chunks of whole repetitions, so each chunk starts at b[0].
     let chunk = (CHUNK / n).max(1) * n;
     let run = |yc: &mut [T], ac: &[T]| {

@@ -35,6 +35,7 @@ pub mod gradcheck;
 pub mod kernels;
 pub mod ops;
 pub mod profile;
+pub mod rowgemm;
 pub mod scalar;
 pub mod tape;
 

@@ -73,7 +73,7 @@ impl CrossAttention {
         d: usize,
         heads: usize,
     ) -> Result<Self> {
-        if heads == 0 || d % heads != 0 {
+        if heads == 0 || !d.is_multiple_of(heads) {
             return Err(NnError::Param {
                 name: name.into(),
                 reason: format!("width {d} is not a multiple of {heads} heads"),

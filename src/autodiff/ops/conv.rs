@@ -5,10 +5,10 @@
 //! convolution is then one matrix product with the weight viewed as `[O, C KH KW]`:
 //!
 //! ```text
-//! y_b = W cols_b + bias            [O, OH OW]
+//! y_b = W cols_b + bias            [O, OH OW]   (the row kernel, `rowgemm`)
 //! dW += g_b cols_b^T               (summed over the batch in index order)
 //! dbias += sum_{pixels} g_b
-//! dcols_b = W^T g_b, then col2im scatters dcols_b back onto dx_b (the adjoint of im2col)
+//! dcols_b = W^T g_b (row kernel, with W^T formed once), then col2im scatters dcols_b back onto dx_b (the adjoint of im2col)
 //! ```
 //!
 //! Shapes: `x [B, C, H, W]`, `w [O, C, KH, KW]`, `bias [O]`, `y [B, O, OH, OW]` with
@@ -22,6 +22,7 @@ use rayon::prelude::*;
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm;
+use crate::autodiff::rowgemm::gemm_rows;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -210,12 +211,13 @@ pub(crate) fn backward<T: Real>(
     if acc.wants(x) {
         let img = geom.c_in * geom.h * geom.w;
         let (wval, dx) = acc.value_and_slot(w, x);
-        let wv = mat(wval.as_slice().expect("row-major"), o, kk);
+        // W^T once, row-major, so every image's product runs on the row kernel.
+        let wt: Vec<T> = wval.view().into_shape_with_order((o, kk)).expect("2-D").t().iter().copied().collect();
         let dx = dx.as_slice_mut().expect("row-major");
         dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
             || vec![T::zero(); kk * np],
             |dcols, (dxb, gb)| {
-                gemm(wv.t(), mat(gb, o, np), T::zero(), mat_mut(dcols, kk, np));
+                gemm_rows(&wt, gb, dcols, kk, o, np);
                 geom.col2im(dcols, dxb);
             },
         );
@@ -244,18 +246,17 @@ impl<T: Real> Tape<T> {
         let mut cols = if keep { self.pool.zeros(geom.batch * kk * np) } else { Vec::new() };
         {
             let xs = self.value(x).as_slice().expect("row-major");
-            let wv = mat(self.value(w).as_slice().expect("row-major"), o, kk);
+            let ws = self.value(w).as_slice().expect("row-major");
             let bv = bias.map(|b| self.value(b).as_slice().expect("1-D"));
             let img = geom.c_in * geom.h * geom.w;
             let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
                 geom.im2col(xb, cb);
-                let mut yv = mat_mut(yb, o, np);
+                gemm_rows(ws, cb, yb, o, kk, np);
                 if let Some(bv) = bv {
-                    for (oc, mut row) in yv.rows_mut().into_iter().enumerate() {
-                        row.fill(bv[oc]);
+                    for (row, &bo) in yb.chunks_exact_mut(np).zip(bv) {
+                        row.iter_mut().for_each(|v| *v += bo);
                     }
                 }
-                gemm(wv, mat(cb, kk, np), T::one(), yv.view_mut());
             };
             let ys = y.as_slice_mut().expect("row-major");
             if keep {

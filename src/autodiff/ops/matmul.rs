@@ -11,6 +11,7 @@ use ndarray::{ArrayView2, ArrayViewMut2, Axis, Ix2, Ix3};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm as par_gemm;
+use crate::autodiff::rowgemm::gemm_rows;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -109,24 +110,19 @@ impl<T: Real> Tape<T> {
     pub fn matmul(&mut self, a: Var, b: Var) -> Result<Var> {
         let (lay, out_shape) = layout(self.shape(a), self.shape(b))?;
         let mut y = self.zeros(&out_shape);
+        // The forward product runs on `rowgemm`, whose rows do not depend on how many rows the
+        // product has (see there); the backward products keep the general strided GEMM.
+        let n = out_shape[out_shape.len() - 1];
+        let (av, bv) = (self.value(a).as_slice().expect("row-major"), self.value(b).as_slice().expect("row-major"));
+        let ys = y.as_slice_mut().expect("row-major");
         match lay {
-            Layout::Flat { rows } => {
-                let n = out_shape[out_shape.len() - 1];
-                let mut y2 = y.view_mut().into_shape_with_order((rows, n)).expect("2-D");
-                let bv = self.value(b).view().into_dimensionality::<Ix2>().expect("2-D");
-                gemm(view2(self.value(a), rows), bv, T::zero(), &mut y2);
-            }
+            Layout::Flat { rows } => gemm_rows(av, bv, ys, rows, av.len() / rows.max(1), n),
             Layout::Batched => {
-                let a3 = self.value(a).view().into_dimensionality::<Ix3>().expect("3-D");
-                let b3 = self.value(b).view().into_dimensionality::<Ix3>().expect("3-D");
-                let mut y3 = y.view_mut().into_dimensionality::<Ix3>().expect("3-D");
-                for i in 0..out_shape[0] {
-                    gemm(
-                        a3.index_axis(Axis(0), i),
-                        b3.index_axis(Axis(0), i),
-                        T::zero(),
-                        &mut y3.index_axis_mut(Axis(0), i),
-                    );
+                let (batch, m) = (out_shape[0], out_shape[1]);
+                let k = self.shape(a)[2];
+                for i in 0..batch {
+                    let (ai, bi) = (&av[i * m * k..(i + 1) * m * k], &bv[i * k * n..(i + 1) * k * n]);
+                    gemm_rows(ai, bi, &mut ys[i * m * n..(i + 1) * m * n], m, k, n);
                 }
             }
         }
