@@ -235,7 +235,10 @@ mod avx512 {
         #[inline(always)]
         fn tile<const R: usize, const W: usize>(a: &[f32], b: &[f32], c: Out<f32>, k: usize, j: usize) {
             let (n, vs) = (c.n, W / L);
-            assert!(W.is_multiple_of(L) && vs <= MAXV && a.len() >= R * k && b.len() >= (k - 1) * n + j + W, "tile bounds");
+            assert!(
+                W.is_multiple_of(L) && vs <= MAXV && a.len() >= R * k && b.len() >= (k - 1) * n + j + W,
+                "tile bounds"
+            );
             // SAFETY: the assert bounds every read of `a` and `b`; `c` is written inside the
             // tile its caller owns; the CPU has AVX-512F (see the type's docs).
             unsafe {

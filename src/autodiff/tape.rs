@@ -168,6 +168,24 @@ impl<T: Real> BufferPool<T> {
         }
     }
 
+    /// A buffer of `len` elements whose contents are unspecified: stale values of an earlier
+    /// step when one is recycled (zeros when freshly allocated). For outputs the caller
+    /// overwrites completely, it saves the zero-filling pass [`BufferPool::zeros`] makes. Unit
+    /// tests fill recycled buffers with NaN instead, so an op that leaves an element unwritten
+    /// fails its checks rather than reading stale data.
+    pub(crate) fn overwritten(&mut self, len: usize) -> Vec<T> {
+        match self.free.get_mut(&len).and_then(Vec::pop) {
+            #[cfg(test)]
+            Some(mut v) => {
+                v.iter_mut().for_each(|x| *x = T::nan());
+                v
+            }
+            #[cfg(not(test))]
+            Some(v) => v,
+            None => vec![T::zero(); len],
+        }
+    }
+
     /// Returns a buffer to the pool.
     pub(crate) fn recycle_vec(&mut self, v: Vec<T>) {
         if !v.is_empty() {
@@ -364,6 +382,13 @@ impl<T: Real> Tape<T> {
         self.array(shape, buf)
     }
 
+    /// An array of `shape` from the pool with unspecified contents, for an output the caller
+    /// writes completely (see [`BufferPool::overwritten`]).
+    pub(crate) fn overwritten(&mut self, shape: &[usize]) -> Tensor<T> {
+        let buf = self.pool.overwritten(shape.iter().product());
+        self.array(shape, buf)
+    }
+
     /// Appends an op's result. `inputs` decide whether it needs a gradient; on an inference tape
     /// (or when no input needs one) the op and its saved data are dropped right here.
     pub(crate) fn push(&mut self, value: Tensor<T>, inputs: &[Var], op: Op<T>) -> Var {
@@ -499,6 +524,13 @@ impl<T: Real> Grads<'_, T> {
     /// A zero array of `shape` from the pool.
     pub(crate) fn zeros(&mut self, shape: &[usize]) -> Tensor<T> {
         let buf = self.pool.zeros(shape.iter().product());
+        ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
+    }
+
+    /// An array of `shape` with unspecified contents, for a gradient the caller writes
+    /// completely (see [`BufferPool::overwritten`]).
+    pub(crate) fn overwritten(&mut self, shape: &[usize]) -> Tensor<T> {
+        let buf = self.pool.overwritten(shape.iter().product());
         ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
     }
 

@@ -215,7 +215,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: Bi
     // (a broadcast operand it does not read would be copied for nothing).
     let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
         if acc.wants(v) {
-            let mut d = acc.zeros(&out);
+            let mut d = acc.overwritten(&out);
             let (mut ba, mut bb) = (Vec::new(), Vec::new());
             let ea: &[T] = if uses.0 { expanded(acc.value(a), &out, &mut ba) } else { &[] };
             let eb: &[T] = if uses.1 { expanded(acc.value(b), &out, &mut bb) } else { &[] };
@@ -230,7 +230,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: Bi
             let sign = if kind == BinaryKind::Add { one } else { -one };
             for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
                 if acc.wants(v) {
-                    let mut d = acc.zeros(&out);
+                    let mut d = acc.overwritten(&out);
                     map1(gs, d.as_slice_mut().expect("row-major"), move |gv| gv * s);
                     acc.add(v, reduce_to_shape(d, shape));
                 }
@@ -266,7 +266,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: Bi
 impl<T: Real> Tape<T> {
     fn binary(&mut self, a: Var, b: Var, kind: BinaryKind) -> Result<Var> {
         let shape = broadcast_shape(kind.name(), self.shape(a), self.shape(b))?;
-        let mut y = self.zeros(&shape);
+        let mut y = self.overwritten(&shape);
         let (av, bv) = (self.value(a), self.value(b));
         match kind {
             BinaryKind::Add => forward_kernel(av, bv, &mut y, |p, q| p + q),

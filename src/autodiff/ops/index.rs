@@ -66,7 +66,7 @@ impl<T: Real> Tape<T> {
         check_indices("index_select", index, shape[0])?;
         let mut out_shape = shape.clone();
         out_shape[0] = index.len();
-        let mut y = self.zeros(&out_shape);
+        let mut y = self.overwritten(&out_shape);
         let rl = row_len(&shape);
         gather_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
         Ok(self.push(y, &[x], Op::IndexSelect { x, index: index.clone() }))

@@ -64,7 +64,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, g: &Tens
     let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
     let (lay, _) = layout(&sa, &sb).expect("checked in forward");
     if acc.wants(a) {
-        let mut da = acc.zeros(&sa);
+        let mut da = acc.overwritten(&sa);
         match lay {
             Layout::Flat { rows } => {
                 let mut d2 = da.view_mut().into_shape_with_order((rows, sa[sa.len() - 1])).expect("2-D");
@@ -84,7 +84,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, g: &Tens
         acc.add(a, da);
     }
     if acc.wants(b) {
-        let mut db = acc.zeros(&sb);
+        let mut db = acc.overwritten(&sb);
         match lay {
             Layout::Flat { rows } => {
                 let mut d2 = db.view_mut().into_dimensionality::<Ix2>().expect("2-D");
@@ -109,7 +109,7 @@ impl<T: Real> Tape<T> {
     /// Matrix product (see the module docs for the accepted shapes).
     pub fn matmul(&mut self, a: Var, b: Var) -> Result<Var> {
         let (lay, out_shape) = layout(self.shape(a), self.shape(b))?;
-        let mut y = self.zeros(&out_shape);
+        let mut y = self.overwritten(&out_shape);
         // The forward product runs on `rowgemm`, whose rows do not depend on how many rows the
         // product has (see there); the backward products keep the general strided GEMM.
         let n = out_shape[out_shape.len() - 1];

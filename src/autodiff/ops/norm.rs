@@ -73,8 +73,8 @@ impl<T: Real> Tape<T> {
             return Err(AutodiffError::Invalid { op: "layer_norm", reason: "last axis is empty".into() });
         }
         let rows = self.value(x).len() / d;
-        let mut xhat = self.zeros(&shape);
-        let mut y = self.zeros(&shape);
+        let mut xhat = self.overwritten(&shape);
+        let mut y = self.overwritten(&shape);
         let mut rstd = vec![T::zero(); rows];
         {
             let xs = self.value(x).as_slice().expect("row-major");

@@ -52,7 +52,7 @@ impl<T: Real> Tape<T> {
         }
         check_indices("segment_softmax", index, num)?;
         let rl = row_len(&shape);
-        let mut y = self.zeros(&shape);
+        let mut y = self.overwritten(&shape);
         {
             let xs = self.value(x).as_slice().expect("row-major");
             let ys = y.as_slice_mut().expect("row-major");

@@ -56,7 +56,7 @@ impl<T: Real> Tape<T> {
                 reason: "element counts differ".into(),
             });
         }
-        let mut y = self.zeros(shape);
+        let mut y = self.overwritten(shape);
         y.as_slice_mut().expect("row-major").copy_from_slice(self.value(x).as_slice().expect("row-major"));
         Ok(self.push(y, &[x], Op::Reshape { x }))
     }
@@ -76,7 +76,7 @@ impl<T: Real> Tape<T> {
             });
         }
         let out_shape: Vec<usize> = axes.iter().map(|&a| shape[a]).collect();
-        let mut y = self.zeros(&out_shape);
+        let mut y = self.overwritten(&out_shape);
         y.assign(&self.value(x).view().permuted_axes(IxDyn(axes)));
         Ok(self.push(y, &[x], Op::Permute { x, axes: axes.to_vec() }))
     }
@@ -119,7 +119,7 @@ impl<T: Real> Tape<T> {
         }
         let mut out_shape = s0;
         out_shape[axis] = total;
-        let mut y = self.zeros(&out_shape);
+        let mut y = self.overwritten(&out_shape);
         let mut start = 0;
         for &x in xs {
             let v = self.value(x);
@@ -144,7 +144,7 @@ impl<T: Real> Tape<T> {
         }
         let mut out_shape = shape;
         out_shape[axis] = end - start;
-        let mut y = self.zeros(&out_shape);
+        let mut y = self.overwritten(&out_shape);
         y.assign(&self.value(x).slice_axis(Axis(axis), Slice::from(start..end)));
         Ok(self.push(y, &[x], Op::Slice { x, axis, start }))
     }

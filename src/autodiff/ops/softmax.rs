@@ -29,7 +29,7 @@ impl<T: Real> Tape<T> {
         if axis >= shape.len() {
             return Err(AutodiffError::Axis { op: if log { "log_softmax" } else { "softmax" }, axis, shape });
         }
-        let mut y = self.zeros(&shape);
+        let mut y = self.overwritten(&shape);
         Zip::from(y.lanes_mut(Axis(axis))).and(self.value(x).lanes(Axis(axis))).for_each(|mut yl, xl| {
             let m = xl.iter().copied().fold(T::neg_infinity(), T::max);
             let den: T = xl.iter().map(|&v| (v - m).exp()).sum();

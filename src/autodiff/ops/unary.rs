@@ -103,7 +103,7 @@ fn backward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &[T], g: &[T], dx: &
 
 /// `dx += g * f'(x, y)`.
 pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, kind: &UnaryKind<T>, y: &Tensor<T>, g: &Tensor<T>) {
-    let mut dx = acc.zeros(g.shape());
+    let mut dx = acc.overwritten(g.shape());
     let xs = acc.value(x).as_slice().expect("row-major");
     let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
     backward_kernel(*kind, xs, ys, gs, dx.as_slice_mut().expect("row-major"));
@@ -112,7 +112,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, kind: &UnaryKind
 
 impl<T: Real> Tape<T> {
     fn unary(&mut self, x: Var, kind: UnaryKind<T>) -> Var {
-        let mut y = self.zeros(self.shape(x).to_vec().as_slice());
+        let mut y = self.overwritten(self.shape(x).to_vec().as_slice());
         forward_kernel(kind, self.value(x).as_slice().expect("row-major"), y.as_slice_mut().expect("row-major"));
         self.push(y, &[x], Op::Unary { x, kind })
     }
