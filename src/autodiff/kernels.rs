@@ -4,10 +4,33 @@
 //! cut into fixed-size chunks processed by rayon. An elementwise result does not depend on how
 //! the array is cut, so this never changes a bit. The closures are generic parameters, so each
 //! op gets its own monomorphised loop: the op kind is matched once per call, not once per element.
+//!
+//! Each loop runs inside [`wide`], which compiles it a second time for AVX-512 and picks that
+//! copy on CPUs that have it: the crate is built for baseline x86-64 (4-lane SSE2), and the
+//! same loop over 16 lanes is what makes a branch-free `exp` or `tanh` cheap. Vector width does
+//! not change results: Rust never contracts `a * b + c` into an FMA or reorders float
+//! arithmetic, so both copies compute every element with the same operations.
 
 use rayon::prelude::*;
 
 use super::scalar::Real;
+
+/// Runs `body`, compiled for AVX-512 when this CPU has it (see the module docs).
+#[inline(always)]
+pub fn wide<R>(body: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        unsafe fn avx512<R>(body: impl FnOnce() -> R) -> R {
+            body()
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has the features the copy was compiled for.
+            return unsafe { avx512(body) };
+        }
+    }
+    body()
+}
 
 /// Elements per parallel chunk: large enough to amortise scheduling, small enough to split the
 /// arrays of a batch-64 forward pass (10^5..10^6 elements) over two or more threads.
@@ -16,24 +39,26 @@ const CHUNK: usize = 1 << 15;
 /// `y[i] = f(x[i])`.
 pub fn map1<T: Real>(x: &[T], y: &mut [T], f: impl Fn(T) -> T + Sync) {
     debug_assert_eq!(x.len(), y.len());
+    let run = |yc: &mut [T], xc: &[T]| wide(|| yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = f(v)));
     if y.len() <= CHUNK {
-        y.iter_mut().zip(x).for_each(|(o, &v)| *o = f(v));
+        run(y, x);
     } else {
-        y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(yc, xc)| {
-            yc.iter_mut().zip(xc).for_each(|(o, &v)| *o = f(v));
-        });
+        y.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(yc, xc)| run(yc, xc));
     }
 }
 
 /// `y[i] = f(a[i], b[i])`.
 pub fn map2<T: Real>(a: &[T], b: &[T], y: &mut [T], f: impl Fn(T, T) -> T + Sync) {
     debug_assert!(a.len() == y.len() && b.len() == y.len());
+    let run = |yc: &mut [T], ac: &[T], bc: &[T]| {
+        wide(|| yc.iter_mut().zip(ac.iter().zip(bc)).for_each(|(o, (&p, &q))| *o = f(p, q)))
+    };
     if y.len() <= CHUNK {
-        y.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (&p, &q))| *o = f(p, q));
+        run(y, a, b);
     } else {
-        y.par_chunks_mut(CHUNK).zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK))).for_each(|(yc, (ac, bc))| {
-            yc.iter_mut().zip(ac.iter().zip(bc)).for_each(|(o, (&p, &q))| *o = f(p, q));
-        });
+        y.par_chunks_mut(CHUNK)
+            .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+            .for_each(|(yc, (ac, bc))| run(yc, ac, bc));
     }
 }
 
@@ -41,9 +66,11 @@ pub fn map2<T: Real>(a: &[T], b: &[T], y: &mut [T], f: impl Fn(T, T) -> T + Sync
 pub fn map3<T: Real>(a: &[T], b: &[T], c: &[T], y: &mut [T], f: impl Fn(T, T, T) -> T + Sync) {
     debug_assert!(a.len() == y.len() && b.len() == y.len() && c.len() == y.len());
     let run = |yc: &mut [T], ac: &[T], bc: &[T], cc: &[T]| {
-        for i in 0..yc.len() {
-            yc[i] = f(ac[i], bc[i], cc[i]);
-        }
+        wide(|| {
+            for i in 0..yc.len() {
+                yc[i] = f(ac[i], bc[i], cc[i]);
+            }
+        })
     };
     if y.len() <= CHUNK {
         run(y, a, b, c);
@@ -63,11 +90,13 @@ pub fn map2_cycle<T: Real>(a: &[T], b: &[T], y: &mut [T], f: impl Fn(T, T) -> T 
     // Chunks of whole repetitions, so each chunk starts at b[0].
     let chunk = (CHUNK / n).max(1) * n;
     let run = |yc: &mut [T], ac: &[T]| {
-        for (yr, ar) in yc.chunks_exact_mut(n).zip(ac.chunks_exact(n)) {
-            for i in 0..n {
-                yr[i] = f(ar[i], b[i]);
+        wide(|| {
+            for (yr, ar) in yc.chunks_exact_mut(n).zip(ac.chunks_exact(n)) {
+                for i in 0..n {
+                    yr[i] = f(ar[i], b[i]);
+                }
             }
-        }
+        })
     };
     if y.len() <= chunk {
         run(y, a);
@@ -82,11 +111,13 @@ pub fn map2_stretch<T: Real>(a: &[T], b: &[T], inner: usize, y: &mut [T], f: imp
     debug_assert!(inner > 0 && a.len() == b.len() * inner && a.len() == y.len());
     let rows = (CHUNK / inner).max(1);
     let run = |yc: &mut [T], ac: &[T], bc: &[T]| {
-        for ((yr, ar), &bv) in yc.chunks_exact_mut(inner).zip(ac.chunks_exact(inner)).zip(bc) {
-            for i in 0..inner {
-                yr[i] = f(ar[i], bv);
+        wide(|| {
+            for ((yr, ar), &bv) in yc.chunks_exact_mut(inner).zip(ac.chunks_exact(inner)).zip(bc) {
+                for i in 0..inner {
+                    yr[i] = f(ar[i], bv);
+                }
             }
-        }
+        })
     };
     if y.len() <= rows * inner {
         run(y, a, b);
@@ -103,13 +134,15 @@ pub fn map2_middle<T: Real>(a: &[T], b: &[T], mid: usize, inner: usize, y: &mut 
     let block = mid * inner;
     debug_assert!(inner > 0 && mid > 0 && a.len() == y.len() && a.len() == b.len() * mid);
     let run = |yc: &mut [T], ac: &[T], bc: &[T]| {
-        for ((yb, ab), bb) in yc.chunks_exact_mut(block).zip(ac.chunks_exact(block)).zip(bc.chunks_exact(inner)) {
-            for (yr, ar) in yb.chunks_exact_mut(inner).zip(ab.chunks_exact(inner)) {
-                for i in 0..inner {
-                    yr[i] = f(ar[i], bb[i]);
+        wide(|| {
+            for ((yb, ab), bb) in yc.chunks_exact_mut(block).zip(ac.chunks_exact(block)).zip(bc.chunks_exact(inner)) {
+                for (yr, ar) in yb.chunks_exact_mut(inner).zip(ab.chunks_exact(inner)) {
+                    for i in 0..inner {
+                        yr[i] = f(ar[i], bb[i]);
+                    }
                 }
             }
-        }
+        })
     };
     let blocks = (CHUNK / block).max(1);
     if y.len() <= blocks * block {
@@ -124,11 +157,10 @@ pub fn map2_middle<T: Real>(a: &[T], b: &[T], mid: usize, inner: usize, y: &mut 
 /// `a[i] += b[i]` (gradient accumulation).
 pub fn add_assign<T: Real>(a: &mut [T], b: &[T]) {
     debug_assert_eq!(a.len(), b.len());
+    let run = |ac: &mut [T], bc: &[T]| wide(|| ac.iter_mut().zip(bc).for_each(|(x, &y)| *x += y));
     if a.len() <= CHUNK {
-        a.iter_mut().zip(b).for_each(|(x, &y)| *x += y);
+        run(a, b);
     } else {
-        a.par_chunks_mut(CHUNK).zip(b.par_chunks(CHUNK)).for_each(|(ac, bc)| {
-            ac.iter_mut().zip(bc).for_each(|(x, &y)| *x += y);
-        });
+        a.par_chunks_mut(CHUNK).zip(b.par_chunks(CHUNK)).for_each(|(ac, bc)| run(ac, bc));
     }
 }

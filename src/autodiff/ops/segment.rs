@@ -66,7 +66,7 @@ impl<T: Real> Tape<T> {
             let mut den = vec![T::zero(); num * rl];
             for (e, &s) in index.iter().enumerate() {
                 for c in 0..rl {
-                    let v = (xs[e * rl + c] - max[s * rl + c]).exp();
+                    let v = (xs[e * rl + c] - max[s * rl + c]).exp_fast();
                     ys[e * rl + c] = v;
                     den[s * rl + c] += v;
                 }

@@ -14,7 +14,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, axis: usize, log
     Zip::from(dx.lanes_mut(Axis(axis))).and(y.lanes(Axis(axis))).and(g.lanes(Axis(axis))).for_each(|mut d, yl, gl| {
         if log {
             let gsum: T = gl.iter().copied().sum();
-            Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = gv - yv.exp() * gsum);
+            Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = gv - yv.exp_fast() * gsum);
         } else {
             let dot: T = yl.iter().zip(gl.iter()).map(|(&a, &b)| a * b).sum();
             Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = yv * (gv - dot));
@@ -32,12 +32,12 @@ impl<T: Real> Tape<T> {
         let mut y = self.overwritten(&shape);
         Zip::from(y.lanes_mut(Axis(axis))).and(self.value(x).lanes(Axis(axis))).for_each(|mut yl, xl| {
             let m = xl.iter().copied().fold(T::neg_infinity(), T::max);
-            let den: T = xl.iter().map(|&v| (v - m).exp()).sum();
+            let den: T = xl.iter().map(|&v| (v - m).exp_fast()).sum();
             if log {
                 let lse = m + den.ln();
                 Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = v - lse);
             } else {
-                Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = (v - m).exp() / den);
+                Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = (v - m).exp_fast() / den);
             }
         });
         Ok(self.push(y, &[x], Op::Softmax { x, axis, log }))

@@ -66,17 +66,25 @@ fn forward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &mut [T]) {
         UnaryKind::Neg => map1(x, y, |v| -v),
         UnaryKind::AddScalar(c) => map1(x, y, move |v| v + c),
         UnaryKind::MulScalar(c) => map1(x, y, move |v| v * c),
-        UnaryKind::Exp => map1(x, y, |v| v.exp()),
+        UnaryKind::Exp => map1(x, y, |v| v.exp_fast()),
         UnaryKind::Log => map1(x, y, |v| v.ln()),
         UnaryKind::Sqrt => map1(x, y, |v| v.sqrt()),
         UnaryKind::Square => map1(x, y, |v| v * v),
         UnaryKind::Tanh => map1(x, y, |v| v.tanh_fast()),
-        UnaryKind::Sigmoid => map1(x, y, |v| T::one() / (T::one() + (-v).exp())),
+        UnaryKind::Sigmoid => map1(x, y, |v| T::one() / (T::one() + (-v).exp_fast())),
         UnaryKind::Relu => map1(x, y, move |v| if v > zero { v } else { zero }),
         UnaryKind::LeakyRelu(s) => map1(x, y, move |v| if v > zero { v } else { s * v }),
         // exp(v) - 1 rather than exp_m1: several times faster, and its absolute error (~1 ulp of 1)
         // is far below f32 training noise.
-        UnaryKind::Elu(a) => map1(x, y, move |v| if v > zero { v } else { a * (v.exp() - T::one()) }),
+        // Both branches are computed and one selected, so the loop vectorises.
+        UnaryKind::Elu(a) => map1(x, y, move |v| {
+            let neg = a * (v.min(zero).exp_fast() - T::one());
+            if v > zero {
+                v
+            } else {
+                neg
+            }
+        }),
         UnaryKind::Clamp(lo, hi) => map1(x, y, move |v| v.max(lo).min(hi)),
     }
 }
