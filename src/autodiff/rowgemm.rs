@@ -57,26 +57,93 @@ impl Isa {
 /// `c = a b` with `a [m, k]`, `b [k, n]`, `c [m, n]`, all row-major and contiguous; `c` is
 /// overwritten. Splits across the current rayon pool when the product is large enough.
 pub fn gemm_rows<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
-    assert!(a.len() == m * k && b.len() == k * n && c.len() == m * n, "gemm_rows: slice lengths do not match shapes");
+    assert!(a.len() == m * k, "gemm_rows: a must hold m x k elements");
+    run(a, (k, 1), b, c, m, k, n, false);
+}
+
+/// `c += a b`, shapes as in [`gemm_rows`]: each element's chain starts from its old value of `c`
+/// instead of from zero.
+pub fn gemm_rows_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
+    assert!(a.len() == m * k, "gemm_rows_acc: a must hold m x k elements");
+    run(a, (k, 1), b, c, m, k, n, true);
+}
+
+/// `c = at^T b` (or `c += at^T b` when `accumulate`) with `at [k, m]` row-major: the product
+/// reads `at` by columns in place, so a weight gradient `x^T g` needs no transposed copy of `x`.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_rows_at<T: Real>(at: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize, accumulate: bool) {
+    assert!(at.len() == m * k, "gemm_rows_at: at must hold k x m elements");
+    run(at, (1, m), b, c, m, k, n, accumulate);
+}
+
+/// `dst [cols, rows] = src [rows, cols]^T`, in 16 x 16 blocks so both sides stay in cache.
+pub fn transpose<T: Real>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
+    assert!(src.len() == rows * cols && dst.len() == rows * cols, "transpose: lengths do not match");
+    const B: usize = 16;
+    for i0 in (0..rows).step_by(B) {
+        for j0 in (0..cols).step_by(B) {
+            for i in i0..(i0 + B).min(rows) {
+                for j in j0..(j0 + B).min(cols) {
+                    dst[j * rows + i] = src[i * cols + j];
+                }
+            }
+        }
+    }
+}
+
+/// `a` is read at `a[i rs + p cs]` for row `i`, step `p`.
+#[allow(clippy::too_many_arguments)]
+fn run<T: Real>(
+    a: &[T],
+    (rs, cs): (usize, usize),
+    b: &[T],
+    c: &mut [T],
+    m: usize,
+    k: usize,
+    n: usize,
+    accumulate: bool,
+) {
+    assert!(b.len() == k * n && c.len() == m * n, "gemm_rows: slice lengths do not match shapes");
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
-        c.iter_mut().for_each(|x| *x = T::zero());
+        if !accumulate {
+            c.iter_mut().for_each(|x| *x = T::zero());
+        }
         return;
     }
-    let isa = Isa::detect();
+    let job = Job { isa: Isa::detect(), k, rs, cs, accumulate };
     let out = Out { ptr: c.as_mut_ptr(), n };
     let threads = rayon::current_num_threads();
     if threads == 1 || m * n * k < MIN_PARALLEL_WORK {
-        serial(isa, a, b, out, m, k, 0, n);
+        serial(job, a, b, out, m, 0, n);
     } else {
-        // About four blocks per thread: enough for work stealing to even out, few enough that
-        // each block still streams a long run of rows through one panel of `b`.
-        let leaf = (m * n * k / (4 * threads)).max(MIN_PARALLEL_WORK);
-        split(isa, a, b, out, m, k, 0, n, leaf);
+        // One block per thread: tiles are uniform, and every extra block re-reads all of `b`
+        // (for a weight gradient, `b` is the whole batch's output gradient).
+        let leaf = (m * n * k).div_ceil(threads).max(MIN_PARALLEL_WORK);
+        split(job, a, b, out, m, 0, n, leaf);
     }
 }
+
+/// What every block of one product shares.
+#[derive(Clone, Copy)]
+struct Job {
+    isa: Isa,
+    /// The inner dimension.
+    k: usize,
+    /// Distance in `a` between rows of the product.
+    rs: usize,
+    /// Distance in `a` between steps of the inner dimension.
+    cs: usize,
+    /// Whether chains start from `c` (`c += a b`) rather than zero.
+    accumulate: bool,
+}
+
+/// The inner dimension is walked in blocks of this many steps, so the block of `b` that every
+/// row tile reads stays in cache. Chains continue across blocks from the stored partial sums,
+/// which is the same sequence of FMAs.
+const KC: usize = 256;
 
 /// Where results go: the first element of the rows being computed, and the row length `n`.
 /// A raw pointer because parallel halves of a column split write disjoint parts of the same
@@ -100,6 +167,13 @@ impl<T: Copy> Out<T> {
         Out { ptr: unsafe { self.ptr.add(i * self.n) }, n: self.n }
     }
 
+    /// Reads `vals.len()` elements at row `r`, column `j`.
+    #[inline(always)]
+    fn read(self, r: usize, j: usize, vals: &mut [T]) {
+        // SAFETY: as for `write`: inside this block's own rows and columns of `c`.
+        unsafe { std::ptr::copy_nonoverlapping(self.ptr.add(r * self.n + j), vals.as_mut_ptr(), vals.len()) }
+    }
+
     /// Writes `vals` at row `r`, column `j`.
     #[inline(always)]
     fn write(self, r: usize, j: usize, vals: &[T]) {
@@ -112,39 +186,37 @@ impl<T: Copy> Out<T> {
 /// Halves the block of rows (or, when there are few rows, of columns) of `c` until blocks are
 /// small, running the halves with `rayon::join`. Cuts fall on tile boundaries.
 #[allow(clippy::too_many_arguments)]
-fn split<T: Real>(isa: Isa, a: &[T], b: &[T], c: Out<T>, m: usize, k: usize, j0: usize, j1: usize, leaf: usize) {
+fn split<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize, leaf: usize) {
     let cols = j1 - j0;
-    if m * cols * k <= leaf || (m <= MR && cols <= NR) {
-        serial(isa, a, b, c, m, k, j0, j1);
+    if m * cols * job.k <= leaf || (m <= MR && cols <= NR) {
+        serial(job, a, b, c, m, j0, j1);
     } else if m > MR && (m >= cols || cols <= NR) {
         let mid = (m / 2).div_ceil(MR) * MR;
-        let (a1, a2) = a.split_at(mid * k);
-        let c2 = c.rows_from(mid);
-        rayon::join(|| split(isa, a1, b, c, mid, k, j0, j1, leaf), || split(isa, a2, b, c2, m - mid, k, j0, j1, leaf));
+        let (a2, c2) = (&a[mid * job.rs..], c.rows_from(mid));
+        rayon::join(|| split(job, a, b, c, mid, j0, j1, leaf), || split(job, a2, b, c2, m - mid, j0, j1, leaf));
     } else {
         let mid = j0 + (cols / 2).div_ceil(NR) * NR;
-        rayon::join(|| split(isa, a, b, c, m, k, j0, mid, leaf), || split(isa, a, b, c, m, k, mid, j1, leaf));
+        rayon::join(|| split(job, a, b, c, m, j0, mid, leaf), || split(job, a, b, c, m, mid, j1, leaf));
     }
 }
 
 /// Columns `j0..j1` of `m` rows of `c = a b` on this thread, with the chosen copy of the kernel.
-#[allow(clippy::too_many_arguments)]
-fn serial<T: Real>(isa: Isa, a: &[T], b: &[T], c: Out<T>, m: usize, k: usize, j0: usize, j1: usize) {
-    match isa {
+fn serial<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
+    match job.isa {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => {
             if let (Some(a), Some(b), Some(c)) = (as_f32(a), as_f32(b), Out::as_f32(c)) {
                 // SAFETY: `Isa::detect` found AVX-512F and FMA on this CPU.
-                unsafe { serial_avx512_f32(a, b, c, m, k, j0, j1) }
+                unsafe { serial_avx512_f32(job, a, b, c, m, j0, j1) }
             } else {
                 // SAFETY: as above.
-                unsafe { serial_avx512(a, b, c, m, k, j0, j1) }
+                unsafe { serial_avx512(job, a, b, c, m, j0, j1) }
             }
         }
         // SAFETY: `Isa::detect` found AVX2 and FMA on this CPU.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { serial_avx2(a, b, c, m, k, j0, j1) },
-        _ => blocks::<T, Chain>(a, b, c, m, k, j0, j1),
+        Isa::Avx2 => unsafe { serial_avx2(job, a, b, c, m, j0, j1) },
+        _ => blocks::<T, Chain>(job, a, b, c, m, j0, j1),
     }
 }
 
@@ -165,27 +237,37 @@ impl<T: Real> Out<T> {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn serial_avx512_f32(a: &[f32], b: &[f32], c: Out<f32>, m: usize, k: usize, j0: usize, j1: usize) {
-    blocks::<f32, avx512::F32>(a, b, c, m, k, j0, j1)
+unsafe fn serial_avx512_f32(job: Job, a: &[f32], b: &[f32], c: Out<f32>, m: usize, j0: usize, j1: usize) {
+    blocks::<f32, avx512::F32>(job, a, b, c, m, j0, j1)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn serial_avx512<T: Real>(a: &[T], b: &[T], c: Out<T>, m: usize, k: usize, j0: usize, j1: usize) {
-    blocks::<T, Chain>(a, b, c, m, k, j0, j1)
+unsafe fn serial_avx512<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
+    blocks::<T, Chain>(job, a, b, c, m, j0, j1)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn serial_avx2<T: Real>(a: &[T], b: &[T], c: Out<T>, m: usize, k: usize, j0: usize, j1: usize) {
-    blocks::<T, Chain>(a, b, c, m, k, j0, j1)
+unsafe fn serial_avx2<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
+    blocks::<T, Chain>(job, a, b, c, m, j0, j1)
 }
 
-/// A register-tile kernel: one `R x W` block of `c` at columns `j..j + W` (rows of `a` from its
-/// start), every element the in-order FMA chain over `k`.
+/// A register-tile kernel: one `R x W` block of `c` at columns `j..j + W`, over `kc` steps of
+/// the inner dimension. Element `(r, p)` of `a` is `a[r rs + p cs]`, row `p` of `b` is
+/// `b[p n + j..p n + j + W]` (`n = c.n`). Chains start from zero, or from `c` when `load`.
 trait Tiles<T> {
     /// Computes and writes the tile.
-    fn tile<const R: usize, const W: usize>(a: &[T], b: &[T], c: Out<T>, k: usize, j: usize);
+    #[allow(clippy::too_many_arguments)]
+    fn tile<const R: usize, const W: usize>(
+        a: &[T],
+        st: (usize, usize),
+        b: &[T],
+        c: Out<T>,
+        kc: usize,
+        j: usize,
+        load: bool,
+    );
 }
 
 /// The portable kernel: fixed-size arrays and `mul_add`, which the compiler vectorises for
@@ -194,14 +276,26 @@ struct Chain;
 
 impl<T: Real> Tiles<T> for Chain {
     #[inline(always)]
-    fn tile<const R: usize, const W: usize>(a: &[T], b: &[T], c: Out<T>, k: usize, j: usize) {
+    fn tile<const R: usize, const W: usize>(
+        a: &[T],
+        (rs, cs): (usize, usize),
+        b: &[T],
+        c: Out<T>,
+        kc: usize,
+        j: usize,
+        load: bool,
+    ) {
         let n = c.n;
-        let rows: [&[T]; R] = std::array::from_fn(|r| &a[r * k..(r + 1) * k]);
         let mut acc = [[T::zero(); W]; R];
-        for p in 0..k {
+        if load {
+            for (r, row) in acc.iter_mut().enumerate() {
+                c.read(r, j, row);
+            }
+        }
+        for p in 0..kc {
             let bp: &[T; W] = b[p * n + j..p * n + j + W].try_into().expect("a full panel row");
             for r in 0..R {
-                let av = rows[r][p];
+                let av = a[r * rs + p * cs];
                 for q in 0..W {
                     acc[r][q] = av.mul_add(bp[q], acc[r][q]);
                 }
@@ -233,25 +327,43 @@ mod avx512 {
 
     impl Tiles<f32> for F32 {
         #[inline(always)]
-        fn tile<const R: usize, const W: usize>(a: &[f32], b: &[f32], c: Out<f32>, k: usize, j: usize) {
+        fn tile<const R: usize, const W: usize>(
+            a: &[f32],
+            (rs, cs): (usize, usize),
+            b: &[f32],
+            c: Out<f32>,
+            kc: usize,
+            j: usize,
+            load: bool,
+        ) {
             let (n, vs) = (c.n, W / L);
             assert!(
-                W.is_multiple_of(L) && vs <= MAXV && a.len() >= R * k && b.len() >= (k - 1) * n + j + W,
+                W.is_multiple_of(L)
+                    && vs <= MAXV
+                    && a.len() > (R - 1) * rs + (kc - 1) * cs
+                    && b.len() >= (kc - 1) * n + j + W,
                 "tile bounds"
             );
             // SAFETY: the assert bounds every read of `a` and `b`; `c` is written inside the
             // tile its caller owns; the CPU has AVX-512F (see the type's docs).
             unsafe {
                 let mut acc: [[__m512; MAXV]; R] = [[_mm512_setzero_ps(); MAXV]; R];
+                if load {
+                    for (r, accr) in acc.iter_mut().enumerate() {
+                        for (v, x) in accr.iter_mut().enumerate().take(vs) {
+                            *x = _mm512_loadu_ps(c.ptr.add(r * n + j + v * L));
+                        }
+                    }
+                }
                 let (ap, bp) = (a.as_ptr(), b.as_ptr().add(j));
-                for p in 0..k {
+                for p in 0..kc {
                     let brow = bp.add(p * n);
                     let mut bv: [__m512; MAXV] = [_mm512_setzero_ps(); MAXV];
                     for (v, x) in bv.iter_mut().enumerate().take(vs) {
                         *x = _mm512_loadu_ps(brow.add(v * L));
                     }
                     for (r, accr) in acc.iter_mut().enumerate() {
-                        let av = _mm512_set1_ps(*ap.add(r * k + p));
+                        let av = _mm512_set1_ps(*ap.add(r * rs + p * cs));
                         for v in 0..vs {
                             accr[v] = _mm512_fmadd_ps(av, bv[v], accr[v]);
                         }
@@ -271,103 +383,120 @@ mod avx512 {
 /// of `b` is reused by every row tile while it is in cache. Columns left over after the full
 /// panels (fewer than `NR`) go to [`narrow`].
 #[inline(always)]
-fn blocks<T: Real, K: Tiles<T>>(a: &[T], b: &[T], c: Out<T>, m: usize, k: usize, j0: usize, j1: usize) {
-    let mut j = j0;
-    while j1 - j >= NR {
-        // One or two rows keep too few accumulators busy in a 32-column tile to hide the FMA
-        // latency, so they take four panels at a time.
-        if m <= 2 && j1 - j >= WIDE {
-            for i in 0..m {
-                K::tile::<1, WIDE>(&a[i * k..(i + 1) * k], b, c.rows_from(i), k, j);
+fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
+    let (k, st) = (job.k, (job.rs, job.cs));
+    let mut kb = 0;
+    while kb < k {
+        let kc = KC.min(k - kb);
+        let load = job.accumulate || kb > 0;
+        let (ak, bk) = (&a[kb * job.cs..], &b[kb * c.n..]);
+        let mut j = j0;
+        while j1 - j >= NR {
+            // One or two rows keep too few accumulators busy in a 32-column tile to hide the
+            // FMA latency, so they take four panels at a time.
+            if m <= 2 && j1 - j >= WIDE {
+                for i in 0..m {
+                    K::tile::<1, WIDE>(&ak[i * job.rs..], st, bk, c.rows_from(i), kc, j, load);
+                }
+                j += WIDE;
+                continue;
             }
-            j += WIDE;
-            continue;
-        }
-        let mut i = 0;
-        while i < m {
-            let r = MR.min(m - i);
-            let (ai, ci) = (&a[i * k..(i + r) * k], c.rows_from(i));
-            match r {
-                8 => K::tile::<8, NR>(ai, b, ci, k, j),
-                7 => K::tile::<7, NR>(ai, b, ci, k, j),
-                6 => K::tile::<6, NR>(ai, b, ci, k, j),
-                5 => K::tile::<5, NR>(ai, b, ci, k, j),
-                4 => K::tile::<4, NR>(ai, b, ci, k, j),
-                3 => K::tile::<3, NR>(ai, b, ci, k, j),
-                2 => K::tile::<2, NR>(ai, b, ci, k, j),
-                _ => K::tile::<1, NR>(ai, b, ci, k, j),
+            let mut i = 0;
+            while i < m {
+                let r = MR.min(m - i);
+                let (ai, ci) = (&ak[i * job.rs..], c.rows_from(i));
+                match r {
+                    8 => K::tile::<8, NR>(ai, st, bk, ci, kc, j, load),
+                    7 => K::tile::<7, NR>(ai, st, bk, ci, kc, j, load),
+                    6 => K::tile::<6, NR>(ai, st, bk, ci, kc, j, load),
+                    5 => K::tile::<5, NR>(ai, st, bk, ci, kc, j, load),
+                    4 => K::tile::<4, NR>(ai, st, bk, ci, kc, j, load),
+                    3 => K::tile::<3, NR>(ai, st, bk, ci, kc, j, load),
+                    2 => K::tile::<2, NR>(ai, st, bk, ci, kc, j, load),
+                    _ => K::tile::<1, NR>(ai, st, bk, ci, kc, j, load),
+                }
+                i += r;
             }
-            i += r;
+            j += NR;
         }
-        j += NR;
-    }
-    if j < j1 {
-        narrow(a, b, c, m, k, j, j1 - j);
+        if j < j1 {
+            narrow::<T, K>(ak, st, bk, c, m, kc, j, j1 - j, load);
+        }
+        kb += kc;
     }
 }
 
 /// Columns of the one-row tile.
 const WIDE: usize = 4 * NR;
 
-/// Rows per block of [`narrow`]: one 16-lane vector of `f32`.
-const LANES: usize = 16;
-/// Output columns [`narrow`] accumulates at once.
-const NARROW_COLS: usize = 8;
-
-/// The last `w < NR` columns, from column `j`: too few to fill a vector, so the vectors run
-/// down rows instead. A block of `LANES` rows of `a` is transposed into `at[p][lane]`, and
-/// each output column accumulates `at[p] * b[p, q]` over `p` in order: the same chain per
-/// element as the tiles.
+/// The last `w < NR` columns, from column `j`: those columns of `b` are copied into a
+/// zero-padded block one vector (or two) wide, the ordinary tiles run on it into a small
+/// buffer, and the first `w` columns of each row are copied out. Padding adds lanes, not
+/// steps, so every element is still the same in-order chain.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn narrow<T: Real>(a: &[T], b: &[T], c: Out<T>, m: usize, k: usize, j: usize, w: usize) {
-    let mut at = vec![[T::zero(); LANES]; k];
-    let mut i = 0;
-    while i < m {
-        let r = LANES.min(m - i);
-        for (l, row) in a[i * k..(i + r) * k].chunks_exact(k).enumerate() {
-            for (p, &v) in row.iter().enumerate() {
-                at[p][l] = v;
-            }
-        }
-        let mut q = 0;
-        while q < w {
-            let qw = NARROW_COLS.min(w - q);
-            let ci = c.rows_from(i);
-            match qw {
-                8 => narrow_block::<T, 8>(&at, b, ci, r, j + q),
-                7 => narrow_block::<T, 7>(&at, b, ci, r, j + q),
-                6 => narrow_block::<T, 6>(&at, b, ci, r, j + q),
-                5 => narrow_block::<T, 5>(&at, b, ci, r, j + q),
-                4 => narrow_block::<T, 4>(&at, b, ci, r, j + q),
-                3 => narrow_block::<T, 3>(&at, b, ci, r, j + q),
-                2 => narrow_block::<T, 2>(&at, b, ci, r, j + q),
-                _ => narrow_block::<T, 1>(&at, b, ci, r, j + q),
-            }
-            q += qw;
-        }
-        i += r;
+fn narrow<T: Real, K: Tiles<T>>(
+    a: &[T],
+    st: (usize, usize),
+    b: &[T],
+    c: Out<T>,
+    m: usize,
+    kc: usize,
+    j: usize,
+    w: usize,
+    load: bool,
+) {
+    if w <= NR / 2 {
+        narrow_padded::<T, K, { NR / 2 }>(a, st, b, c, m, kc, j, w, load);
+    } else {
+        narrow_padded::<T, K, NR>(a, st, b, c, m, kc, j, w, load);
     }
 }
 
-/// `Q` output columns from column `j` for the first `r` of a block of transposed rows `at`
-/// (`Q` is a constant so the accumulators stay in registers).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn narrow_block<T: Real, const Q: usize>(at: &[[T; LANES]], b: &[T], c: Out<T>, r: usize, j: usize) {
+fn narrow_padded<T: Real, K: Tiles<T>, const W: usize>(
+    a: &[T],
+    (rs, cs): (usize, usize),
+    b: &[T],
+    c: Out<T>,
+    m: usize,
+    kc: usize,
+    j: usize,
+    w: usize,
+    load: bool,
+) {
     let n = c.n;
-    let mut acc = [[T::zero(); LANES]; Q];
-    for (p, ap) in at.iter().enumerate() {
-        let bp: &[T; Q] = b[p * n + j..p * n + j + Q].try_into().expect("Q columns");
-        for q in 0..Q {
-            for l in 0..LANES {
-                acc[q][l] = ap[l].mul_add(bp[q], acc[q][l]);
+    let mut bp = vec![T::zero(); kc * W];
+    for (p, row) in bp.chunks_exact_mut(W).enumerate() {
+        row[..w].copy_from_slice(&b[p * n + j..p * n + j + w]);
+    }
+    let mut tmp = [[T::zero(); W]; MR];
+    let mut i = 0;
+    while i < m {
+        let r = MR.min(m - i);
+        let ci = c.rows_from(i);
+        if load {
+            for (l, row) in tmp.iter_mut().enumerate().take(r) {
+                ci.read(l, j, &mut row[..w]);
             }
         }
-    }
-    // `l` picks a lane across all `Q` accumulators, so there is no single slice to iterate.
-    #[allow(clippy::needless_range_loop)]
-    for l in 0..r {
-        let vals: [T; Q] = std::array::from_fn(|q| acc[q][l]);
-        c.write(l, j, &vals);
+        let t = Out { ptr: tmp.as_mut_ptr().cast::<T>(), n: W };
+        let ai = &a[i * rs..];
+        match r {
+            8 => K::tile::<8, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            7 => K::tile::<7, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            6 => K::tile::<6, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            5 => K::tile::<5, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            4 => K::tile::<4, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            3 => K::tile::<3, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            2 => K::tile::<2, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            _ => K::tile::<1, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+        }
+        for (l, row) in tmp.iter().enumerate().take(r) {
+            ci.write(l, j, &row[..w]);
+        }
+        i += r;
     }
 }
 
@@ -386,12 +515,13 @@ mod tests {
     fn run(isa: Isa, a: &[f32], b: &[f32], m: usize, k: usize, n: usize, threads: usize) -> Vec<f32> {
         let mut c = vec![f32::NAN; m * n];
         let out = Out { ptr: c.as_mut_ptr(), n };
+        let job = Job { isa, k, rs: k, cs: 1, accumulate: false };
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
             if threads == 1 {
-                serial(isa, a, b, out, m, k, 0, n)
+                serial(job, a, b, out, m, 0, n)
             } else {
-                split(isa, a, b, out, m, k, 0, n, 1 << 12)
+                split(job, a, b, out, m, 0, n, 1 << 12)
             }
         });
         c
@@ -428,6 +558,45 @@ mod tests {
                     assert_eq!(run(isa, &a, &b, m, k, n, threads), want, "{m}x{k}x{n} {isa:?} {threads} threads");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn accumulating_continues_each_chain_from_the_old_value() {
+        // k = 600 crosses two inner blocks; n = 45 has a full panel and a narrow tail.
+        for (m, k, n) in [(21, 600, 45), (2, 40, 300)] {
+            let (a, b) = data(m, k, n, 9);
+            let c0: Vec<f32> = (0..m * n).map(|i| (i % 7) as f32 - 3.0).collect();
+            let mut want = c0.clone();
+            for i in 0..m {
+                for j in 0..n {
+                    want[i * n + j] = (0..k).fold(c0[i * n + j], |acc, p| a[i * k + p].mul_add(b[p * n + j], acc));
+                }
+            }
+            let mut c = c0.clone();
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap()
+                .install(|| gemm_rows_acc(&a, &b, &mut c, m, k, n));
+            assert_eq!(c, want, "{m}x{k}x{n}");
+        }
+    }
+
+    #[test]
+    fn the_transposed_left_operand_is_read_in_place() {
+        // a^T [m, k] from a [k, m]; m = 21 and n = 45 give ragged tiles, k = 300 two inner blocks.
+        for (m, k, n) in [(21, 300, 45), (64, 50, 16), (1, 7, 40)] {
+            let ((at, _), (b, _)) = (data(k, m, 1, 3), data(k, n, 1, 4));
+            let a: Vec<f32> = (0..m * k).map(|x| at[(x % k) * m + x / k]).collect();
+            let want = chain(&a, &b, m, k, n);
+            let mut c = vec![f32::NAN; m * n];
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap()
+                .install(|| gemm_rows_at(&at, &b, &mut c, m, k, n, false));
+            assert_eq!(c, want, "{m}x{k}x{n}");
         }
     }
 

@@ -534,6 +534,11 @@ impl<T: Real> Grads<'_, T> {
         ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
     }
 
+    /// Returns a scratch array to the pool.
+    pub(crate) fn recycle(&mut self, t: Tensor<T>) {
+        self.pool.recycle(t);
+    }
+
     /// `grad[v] += g` (takes `g`'s buffer when `v` has no gradient yet).
     pub(crate) fn add(&mut self, v: Var, g: Tensor<T>) {
         if !self.nodes[v.0].requires_grad {

@@ -22,6 +22,7 @@ use rayon::prelude::*;
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm;
+use crate::autodiff::kernels::wide;
 use crate::autodiff::rowgemm::gemm_rows;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
@@ -218,7 +219,7 @@ pub(crate) fn backward<T: Real>(
             || vec![T::zero(); kk * np],
             |dcols, (dxb, gb)| {
                 gemm_rows(&wt, gb, dcols, kk, o, np);
-                geom.col2im(dcols, dxb);
+                wide(|| geom.col2im(dcols, dxb));
             },
         );
     }
@@ -250,7 +251,7 @@ impl<T: Real> Tape<T> {
             let bv = bias.map(|b| self.value(b).as_slice().expect("1-D"));
             let img = geom.c_in * geom.h * geom.w;
             let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
-                geom.im2col(xb, cb);
+                wide(|| geom.im2col(xb, cb));
                 gemm_rows(ws, cb, yb, o, kk, np);
                 if let Some(bv) = bv {
                     for (row, &bo) in yb.chunks_exact_mut(np).zip(bv) {

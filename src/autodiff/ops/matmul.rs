@@ -1,17 +1,19 @@
 //! Matrix products, the engine's main arithmetic. `C = A B` gives `dA += G B^T` and
-//! `dB += A^T G`; transposes are strided views, so no copy is made before the GEMM
-//! ([`crate::autodiff::gemm`], thread-parallel over `matrixmultiply`'s packed kernels).
+//! `dB += A^T G`. The forward product runs on the engine's row kernel
+//! ([`crate::autodiff::rowgemm`]), as does `dB` when it has at least one full tile of columns
+//! (`A^T` read in place by columns); `dA` and narrow `dB` use the general strided GEMM
+//! ([`crate::autodiff::gemm`]), which reads transposes as views.
 //!
 //! Supported shapes:
 //! - `[m, k] x [k, n] -> [m, n]`
 //! - `[b, m, k] x [b, k, n] -> [b, m, n]` (one product per batch entry)
 //! - `[b, m, k] x [k, n] -> [b, m, n]` (a shared right matrix: computed as one `[b m, k]` GEMM)
 
-use ndarray::{ArrayView2, ArrayViewMut2, Axis, Ix2, Ix3};
-
 use crate::autodiff::error::{AutodiffError, Result};
+use ndarray::{ArrayView2, ArrayViewMut2};
+
 use crate::autodiff::gemm::gemm as par_gemm;
-use crate::autodiff::rowgemm::gemm_rows;
+use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -49,61 +51,72 @@ fn layout(a: &[usize], b: &[usize]) -> Result<(Layout, Vec<usize>)> {
     }
 }
 
-/// `c = beta c + a b` on 2-D views.
-#[inline]
-fn gemm<T: Real>(a: ArrayView2<'_, T>, b: ArrayView2<'_, T>, beta: T, c: &mut ArrayViewMut2<'_, T>) {
-    par_gemm(a, b, beta, c.view_mut());
-}
-
-fn view2<T: Real>(t: &Tensor<T>, rows: usize) -> ArrayView2<'_, T> {
-    let cols = t.len().checked_div(rows).unwrap_or(0);
-    t.view().into_shape_with_order((rows, cols)).expect("row-major value reshapes to 2-D")
-}
-
 pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, g: &Tensor<T>) {
     let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
     let (lay, _) = layout(&sa, &sb).expect("checked in forward");
+    // Per product: (batch entries, rows m, inner k, columns n) of `[m, k] x [k, n]`.
+    let (batch, m, k, n) = match lay {
+        Layout::Flat { rows } => (1, rows, sb[0], sb[1]),
+        Layout::Batched => (sa[0], sa[1], sa[2], sb[2]),
+    };
+    let gs = g.as_slice().expect("row-major");
+    let batched = matches!(lay, Layout::Batched);
     if acc.wants(a) {
+        // dA = G B^T. With many rows, B^T is formed once and the row kernel runs; with few, the
+        // transposed copy of a large weight would cost more than the product, so the general
+        // GEMM reads B^T as a strided view.
         let mut da = acc.overwritten(&sa);
-        match lay {
-            Layout::Flat { rows } => {
-                let mut d2 = da.view_mut().into_shape_with_order((rows, sa[sa.len() - 1])).expect("2-D");
-                let bv = acc.value(b).view().into_dimensionality::<Ix2>().expect("2-D");
-                gemm(view2(g, rows), bv.t(), T::zero(), &mut d2);
-            }
-            Layout::Batched => {
-                let g3 = g.view().into_dimensionality::<Ix3>().expect("3-D");
-                let b3 = acc.value(b).view().into_dimensionality::<Ix3>().expect("3-D");
-                let mut d3 = da.view_mut().into_dimensionality::<Ix3>().expect("3-D");
-                for i in 0..sa[0] {
-                    let bi = b3.index_axis(Axis(0), i);
-                    gemm(g3.index_axis(Axis(0), i), bi.t(), T::zero(), &mut d3.index_axis_mut(Axis(0), i));
+        let mut bt = if m >= ROW_KERNEL_MIN_ROWS { acc.overwritten(&[k * n]) } else { acc.overwritten(&[0]) };
+        {
+            let bs = acc.value(b).as_slice().expect("row-major");
+            let das = da.as_slice_mut().expect("row-major");
+            for i in 0..batch {
+                let bi = if batched { &bs[i * k * n..(i + 1) * k * n] } else { bs };
+                let (gi, di) = (&gs[i * m * n..(i + 1) * m * n], &mut das[i * m * k..(i + 1) * m * k]);
+                if m >= ROW_KERNEL_MIN_ROWS {
+                    let bts = bt.as_slice_mut().expect("1-D");
+                    transpose(bi, k, n, bts);
+                    gemm_rows(gi, bts, di, m, n, k);
+                } else {
+                    let bv = ArrayView2::from_shape((k, n), bi).expect("k x n");
+                    let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
+                    par_gemm(gv, bv.t(), T::zero(), ArrayViewMut2::from_shape((m, k), di).expect("m x k"));
                 }
             }
         }
+        acc.recycle(bt);
         acc.add(a, da);
     }
     if acc.wants(b) {
+        // dB = A^T G. With at least one full tile of columns the row kernel reads A by columns
+        // in place and is faster; narrower products stay on the general GEMM.
         let mut db = acc.overwritten(&sb);
-        match lay {
-            Layout::Flat { rows } => {
-                let mut d2 = db.view_mut().into_dimensionality::<Ix2>().expect("2-D");
-                let a2 = view2(acc.value(a), rows);
-                gemm(a2.t(), view2(g, rows), T::zero(), &mut d2);
-            }
-            Layout::Batched => {
-                let g3 = g.view().into_dimensionality::<Ix3>().expect("3-D");
-                let a3 = acc.value(a).view().into_dimensionality::<Ix3>().expect("3-D");
-                let mut d3 = db.view_mut().into_dimensionality::<Ix3>().expect("3-D");
-                for i in 0..sb[0] {
-                    let ai = a3.index_axis(Axis(0), i);
-                    gemm(ai.t(), g3.index_axis(Axis(0), i), T::zero(), &mut d3.index_axis_mut(Axis(0), i));
+        {
+            let as_ = acc.value(a).as_slice().expect("row-major");
+            let dbs = db.as_slice_mut().expect("row-major");
+            for i in 0..batch {
+                let ai = &as_[i * m * k..(i + 1) * m * k];
+                let gi = &gs[i * m * n..(i + 1) * m * n];
+                let di = if batched { &mut dbs[i * k * n..(i + 1) * k * n] } else { &mut dbs[..] };
+                if n >= ROW_KERNEL_MIN_COLS {
+                    gemm_rows_at(ai, gi, di, k, m, n, false);
+                } else {
+                    let av = ArrayView2::from_shape((m, k), ai).expect("m x k");
+                    let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
+                    par_gemm(av.t(), gv, T::zero(), ArrayViewMut2::from_shape((k, n), di).expect("k x n"));
                 }
             }
         }
         acc.add(b, db);
     }
 }
+
+/// Output columns from which a weight gradient runs on the row kernel (one full tile).
+const ROW_KERNEL_MIN_COLS: usize = 32;
+
+/// Rows from which an input gradient runs on the row kernel, paying for a transposed copy of
+/// the right operand (`k n` elements against the product's `m k n` multiply-adds).
+const ROW_KERNEL_MIN_ROWS: usize = 256;
 
 impl<T: Real> Tape<T> {
     /// Matrix product (see the module docs for the accepted shapes).
@@ -134,6 +147,7 @@ impl<T: Real> Tape<T> {
 mod tests {
     use super::*;
     use crate::autodiff::checks::Gen;
+    use ndarray::Axis;
 
     fn naive(a: &Tensor<f64>, b: &Tensor<f64>) -> Vec<f64> {
         let (m, k, n) = (a.shape()[0], a.shape()[1], b.shape()[1]);
