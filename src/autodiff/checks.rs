@@ -67,6 +67,7 @@ pub const OPS: &[&str] = &[
     "log_softmax",
     "conv2d",
     "layer_norm",
+    "edge_attention",
     "custom",
 ];
 
@@ -330,6 +331,47 @@ fn segment_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
     ));
 }
 
+/// Fused edge attention on 5 nodes and 11 edges, listed out of `dst` order: node 0 receives
+/// four edges (two of them both `2 -> 0`), node 2 three (two `1 -> 2`), node 4 a self-loop and
+/// one more, node 3 nothing. Every `z` stays at least 0.05 from LeakyReLU's kink: `zi` has
+/// magnitude in `[0.8, 1.6)` and `|zj + e we| <= 0.3 + De 1.0 0.15 <= 0.75` for `De <= 3`.
+/// Both branches are taken, since `zi`'s signs are random.
+fn edge_attention_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
+    let src: Indices = Arc::from(vec![2, 0, 1, 4, 2, 3, 1, 3, 4, 1, 0]);
+    let dst: Indices = Arc::from(vec![0, 1, 0, 4, 0, 0, 2, 4, 1, 2, 2]);
+    let (n, edges) = (5, src.len());
+    for (heads, dh, de, slope) in [(3, 2, 3, 0.2), (2, 3, 2, 0.1), (1, 9, 1, 0.2)] {
+        let d = heads * dh;
+        let inputs = vec![
+            g.signed(&[n, d], 0.8, 1.6),
+            g.uniform(&[n, d], -0.3, 0.3),
+            g.uniform(&[edges, de], -1.0, 1.0),
+            g.uniform(&[de, d], -0.15, 0.15),
+            g.signed(&[heads, dh], 0.3, 1.5),
+        ];
+        let (s, t) = (src.clone(), dst.clone());
+        out.push(check(
+            format!("edge_attention {heads} heads x {dh}, De {de}, repeated+empty"),
+            "edge_attention",
+            inputs,
+            Box::new(move |tp, v| Ok(tp.edge_attention(v[0], v[1], v[2], v[3], v[4], &s, &t, n, slope)?.0)),
+        ));
+    }
+    // One input as both zi and zj: the two gradients accumulate in one slot. Column signs are
+    // shared by all rows, so |zi[dst] + zi[src]| >= 1.0 keeps z clear of the kink.
+    let sign = g.signed(&[4], 1.0, 1.0001).mapv(f64::signum);
+    let z = g.uniform(&[n, 4], 0.5, 1.0) * &sign;
+    let inputs =
+        vec![z, g.uniform(&[edges, 3], -1.0, 1.0), g.uniform(&[3, 4], -0.15, 0.15), g.signed(&[2, 2], 0.3, 1.5)];
+    let (s, t) = (src.clone(), dst.clone());
+    out.push(check(
+        "edge_attention zi = zj (one input twice)",
+        "edge_attention",
+        inputs,
+        Box::new(move |tp, v| Ok(tp.edge_attention(v[0], v[0], v[1], v[2], v[3], &s, &t, n, 0.2)?.0)),
+    ));
+}
+
 fn conv_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
     // (batch, c_in, h, w, c_out, k, stride, pad)
     let geoms = [
@@ -395,6 +437,8 @@ pub fn suite() -> Vec<OpCheck> {
     segment_checks(&mut g, &mut out);
     conv_checks(&mut g, &mut out);
     reuse_checks(&mut g, &mut out);
+    // Last, so the checks before it keep the inputs they always had.
+    edge_attention_checks(&mut g, &mut out);
     out
 }
 

@@ -84,6 +84,9 @@ pub(crate) enum Op<T: Real> {
     Conv2d { x: Var, w: Var, b: Option<Var>, geom: ops::conv::ConvGeom, cols: Vec<T> },
     /// Layer normalisation over the last axis, with saved normalised input and 1/std.
     LayerNorm { x: Var, gamma: Var, beta: Var, xhat: Tensor<T>, rstd: Vec<T> },
+    /// Fused edge attention (`zi, zj, e, we, a`), with the edge grouping and the attention
+    /// weights saved for backward.
+    EdgeAttention { inputs: [Var; 5], saved: Box<ops::edge_attention::Saved<T>> },
     /// An op defined outside the crate by its forward value and a backward closure.
     Custom { inputs: Vec<Var>, backward: CustomBackward<T> },
 }
@@ -108,6 +111,7 @@ impl<T: Real> Op<T> {
             Op::Softmax { log: true, .. } => "log_softmax",
             Op::Conv2d { .. } => "conv2d",
             Op::LayerNorm { .. } => "layer_norm",
+            Op::EdgeAttention { .. } => "edge_attention",
             Op::Custom { .. } => "custom",
         }
     }
@@ -129,6 +133,7 @@ impl<T: Real> Op<T> {
             Op::Concat { xs, .. } => xs.clone(),
             Op::Conv2d { x, w, b, .. } => [Some(*x), Some(*w), *b].into_iter().flatten().collect(),
             Op::LayerNorm { x, gamma, beta, .. } => vec![*x, *gamma, *beta],
+            Op::EdgeAttention { inputs, .. } => inputs.to_vec(),
             Op::Custom { inputs, .. } => inputs.clone(),
         }
     }
@@ -274,6 +279,7 @@ impl<T: Real> Tape<T> {
         match node.op {
             Op::LayerNorm { xhat, .. } => self.pool.recycle(xhat),
             Op::Conv2d { cols, .. } => self.pool.recycle_vec(cols),
+            Op::EdgeAttention { saved, .. } => self.pool.recycle_vec(saved.into_alpha()),
             _ => {}
         }
     }
@@ -466,6 +472,7 @@ impl<T: Real> Tape<T> {
             Op::LayerNorm { x, gamma, beta, xhat, rstd } => {
                 ops::norm::layer_norm_backward(&mut acc, *x, *gamma, *beta, xhat, rstd, g)
             }
+            Op::EdgeAttention { inputs, saved } => ops::edge_attention::backward(&mut acc, *inputs, saved, y, g),
             Op::Custom { inputs, backward } => {
                 let values: Vec<&Tensor<T>> = inputs.iter().map(|v| acc.value(*v)).collect();
                 let gs = backward(g, &values, y);
@@ -485,9 +492,10 @@ pub(crate) struct Grads<'a, T: Real> {
     pool: &'a mut BufferPool<T>,
 }
 
-impl<T: Real> Grads<'_, T> {
-    /// The forward value of `v`.
-    pub(crate) fn value(&self, v: Var) -> &Tensor<T> {
+impl<'a, T: Real> Grads<'a, T> {
+    /// The forward value of `v` (borrowed from the tape, not from `self`, so it can be held
+    /// while gradient slots are written).
+    pub(crate) fn value(&self, v: Var) -> &'a Tensor<T> {
         &self.nodes[v.0].value
     }
 
@@ -500,6 +508,17 @@ impl<T: Real> Grads<'_, T> {
     pub(crate) fn zeros(&mut self, shape: &[usize]) -> Tensor<T> {
         let buf = self.pool.zeros(shape.iter().product());
         ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
+    }
+
+    /// A zero-filled scratch buffer of `len` elements from the pool (give it back with
+    /// [`Grads::recycle_vec`]).
+    pub(crate) fn buffer(&mut self, len: usize) -> Vec<T> {
+        self.pool.zeros(len)
+    }
+
+    /// Returns a scratch buffer to the pool.
+    pub(crate) fn recycle_vec(&mut self, v: Vec<T>) {
+        self.pool.recycle_vec(v);
     }
 
     /// `grad[v] += g` (takes `g`'s buffer when `v` has no gradient yet).

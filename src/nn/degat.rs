@@ -11,12 +11,14 @@
 //! ```
 //!
 //! `W` is one `[2 d_in + d_edge, heads dh]` parameter, exactly the map of the concatenation.
-//! Where the concatenation is narrower than the output (the first layer) it is formed and
-//! multiplied as written; otherwise `W` is applied block by block,
-//! `z = (h W_i + b)[dst] + (h W_j)[src] + e W_e`, the same sum, but each node's features are
-//! multiplied once instead of once per edge (a batch has about three times as many edges as
-//! nodes). Edge counts per graph are free: softmax and sum
-//! run over whatever edges point at a node, and a node with only its self-loop attends to itself.
+//! It is applied block by block, `z_ij = (h W_i + b)[i] + (h W_j)[j] + e_ij W_e` (the same sum):
+//! each node's features are multiplied once per layer instead of once per edge (a batch has
+//! about three times as many edges as nodes). The two node products are ordinary tape ops;
+//! everything per edge (forming `z`, the scores, the softmax over a node's incoming edges and
+//! the weighted sum) is one fused op, [`Tape::edge_attention`](crate::autodiff::Tape::edge_attention),
+//! which never materialises an `[E, heads dh]` tensor. Edge counts per graph are free: softmax
+//! and sum run over whatever edges point at a node, and a node with only its self-loop attends
+//! to itself.
 //!
 //! Initialisation: `W` orthogonal with gain sqrt 2 (the layer is followed by ELU), `b` zeros,
 //! and the attention vectors `a ~ N(0, 0.1^2)` as in the PyTorch reference: they are vectors,
@@ -45,7 +47,8 @@ pub struct Edges<'a> {
 pub struct DegatOutput {
     /// New node embeddings `[n, heads dh]`.
     pub h: Var,
-    /// Attention weights `[E, heads]` (each node's incoming weights sum to 1 per head).
+    /// Attention weights `[E, heads]` (each node's incoming weights sum to 1 per head), a
+    /// constant of the tape: no gradient flows through them.
     pub alpha: Var,
 }
 
@@ -92,61 +95,19 @@ impl DegatLayer {
         self.heads * self.dh
     }
 
-    /// `z = [h_i || h_j || e_ij || 1] [W; b]`: the concatenation itself, with the bias as a
-    /// last row (cheaper when the concatenation is narrower than the output, as in the first
-    /// layer, 2 x 8 + 3 = 19 < 64).
-    fn z_per_edge<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<Var> {
-        let hi = tape.index_select(h, g.dst)?;
-        let hj = tape.index_select(h, g.src)?;
-        let ones = tape.constant(crate::autodiff::Tensor::from_elem(vec![g.src.len(), 1], T::one()));
-        let cat = tape.concat(&[hi, hj, e, ones], 1)?;
-        let b_row = tape.reshape(p.var(self.b), &[1, self.d_out()])?;
-        let w_b = tape.concat(&[p.var(self.w), b_row], 0)?;
-        Ok(tape.matmul(cat, w_b)?)
-    }
-
-    /// `z = (h W_i + b)[dst] + (h W_j)[src] + e W_e`: each node's features are multiplied
-    /// once, not once per edge (cheaper when the input is wide, as in the second layer).
-    fn z_per_node<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<Var> {
+    /// Runs the layer on node embeddings `h [n, d_in]` and edge features `e [E, d_edge]`.
+    /// The returned attention weights are a constant of the tape (no gradient through them).
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<DegatOutput> {
         let d_in = self.d_in;
+        // W's row blocks: h_i (receiver), h_j (sender), e_ij.
         let w = p.var(self.w);
         let w_i = tape.slice(w, 0, 0, d_in)?;
         let w_j = tape.slice(w, 0, d_in, 2 * d_in)?;
         let w_e = tape.slice(w, 0, 2 * d_in, 2 * d_in + self.d_edge)?;
-        let hi = tape.matmul(h, w_i)?;
-        let hi = tape.add(hi, p.var(self.b))?;
-        let hj = tape.matmul(h, w_j)?;
-        let zi = tape.index_select(hi, g.dst)?;
-        let zj = tape.index_select(hj, g.src)?;
-        let ze = tape.matmul(e, w_e)?;
-        let z = tape.add(zi, zj)?;
-        Ok(tape.add(z, ze)?)
-    }
-
-    /// Runs the layer on node embeddings `h [n, d_in]` and edge features `e [E, d_edge]`.
-    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, e: Var, g: Edges<'_>) -> Result<DegatOutput> {
-        let (d_in, d_out, heads) = (self.d_in, self.d_out(), self.heads);
-        let z = if 2 * d_in + self.d_edge < d_out {
-            self.z_per_edge(tape, p, h, e, g)?
-        } else {
-            self.z_per_node(tape, p, h, e, g)?
-        };
-        // Per-head sums as products with 0/1 block matrices: `[E, d] x [d, heads]` for the
-        // scores (with `a` in the blocks) and `[E, heads] x [heads, d]` to spread each head's
-        // weight over its columns, instead of reshaped broadcasts.
-        let head_of = |c: usize, h: usize| if c / self.dh == h { T::one() } else { T::zero() };
-        let mask: Vec<T> = (0..d_out * heads).map(|i| head_of(i / heads, i % heads)).collect();
-        let mask = tape.constant_from(&[d_out, heads], &mask)?;
-        let spread: Vec<T> = (0..heads * d_out).map(|i| head_of(i % d_out, i / d_out)).collect();
-        let spread = tape.constant_from(&[heads, d_out], &spread)?;
-        let a_col = tape.reshape(p.var(self.a), &[d_out, 1])?;
-        let a_blocks = tape.mul(a_col, mask)?;
-        let act = tape.leaky_relu(z, T::c(0.2));
-        let score = tape.matmul(act, a_blocks)?;
-        let alpha = tape.segment_softmax(score, g.dst, g.num_nodes)?;
-        let alpha_cols = tape.matmul(alpha, spread)?;
-        let msg = tape.mul(z, alpha_cols)?;
-        let agg = tape.scatter_add(msg, g.dst, g.num_nodes)?;
+        let zi = tape.matmul(h, w_i)?;
+        let zi = tape.add(zi, p.var(self.b))?;
+        let zj = tape.matmul(h, w_j)?;
+        let (agg, alpha) = tape.edge_attention(zi, zj, e, w_e, p.var(self.a), g.src, g.dst, g.num_nodes, T::c(0.2))?;
         Ok(DegatOutput { h: tape.elu(agg, T::one()), alpha })
     }
 }
@@ -192,8 +153,9 @@ mod tests {
         DegatLayer::new(store, &mut Init::new(7), "g", d_in, 3, 4, 2).unwrap()
     }
 
-    /// (d_in, d_out): the first forms z block by block (2 x 3 + 3 > 4), the second from the
-    /// concatenation (2 x 1 + 3 < 8).
+    /// (d_in, d_out): a concatenation wider than the output (2 x 3 + 3 > 4), as in the second
+    /// layer, and one narrower (2 x 1 + 3 < 8), as in the first. There is one code path since
+    /// the fused attention op; both shapes stay covered.
     const PATHS: [(usize, usize); 2] = [(3, 4), (1, 8)];
 
     #[test]

@@ -3,6 +3,7 @@
 
 pub mod binary;
 pub mod conv;
+pub mod edge_attention;
 pub mod index;
 pub mod matmul;
 pub mod norm;

@@ -1,0 +1,805 @@
+//! Fused GATv2-style edge attention: per-edge projection, LeakyReLU scores, a softmax over each
+//! node's incoming edges and the attention-weighted sum, in one op (the core of a DEGAT layer,
+//! eq. 23).
+//!
+//! Inputs: `zi, zj [N, D]` (a node's projections as a receiver and as a sender), edge features
+//! `e [E, De]`, the edge projection `we [De, D]`, attention vectors `a [H, dh]` with `H dh = D`,
+//! and edges `src_k -> dst_k`. Head `h` owns columns `h dh .. (h + 1) dh`; `c` below is a column,
+//! `h(c)` its head. For edge `k` into node `i = dst_k`:
+//!
+//! ```text
+//! z_k        = zi[i] + zj[src_k] + e_k we                                  [D]
+//! s_k,h      = sum_{c in h} a[c] LReLU(z_k[c])                  (LReLU(x) = x if x > 0 else slope x)
+//! alpha_k,h  = exp(s_k,h - m_i,h) / sum_{k' -> i} exp(s_k',h - m_i,h)   (m_i,h: max over k' -> i)
+//! y_i[c]     = sum_{k -> i} alpha_k,h(c) z_k[c]                 (0 for a node without incoming edges)
+//! ```
+//!
+//! Backward, with `G = dL/dy` and `y` the op's output (`G_i,h . y_i,h` is the dot product over
+//! head `h`'s columns; softmax's Jacobian reduces to that one number per node and head):
+//!
+//! ```text
+//! ds_k,h   = alpha_k,h (G_i,h . z_k,h - G_i,h . y_i,h)
+//! dz_k[c]  = alpha_k,h(c) G_i[c] + ds_k,h(c) a[c] LReLU'(z_k[c])
+//! dzi[i]  += sum_{k -> i} dz_k        dzj[src_k] += dz_k        de_k = dz_k we^T
+//! dwe     += sum_k e_k^T dz_k         da[c] += sum_k ds_k,h(c) LReLU(z_k[c])
+//! ```
+//!
+//! The op returns `alpha [E, H]` as a second output, a *constant*: no gradient flows through it
+//! (the layers return it for inspection; training losses never read it).
+//!
+//! Layout and cost. Edges are grouped by receiving node into a CSR with a stable counting sort
+//! (edge order kept within a node). Forward walks the receiving nodes in fixed chunks of
+//! [`NODE_CHUNK`] nodes, chunks in parallel: per node it forms `z_k` of its incoming edges in a
+//! small scratch buffer, scores, normalises and sums them, so no `[E, D]` tensor is ever
+//! materialised. Only `alpha` (in CSR order, `[E, H]`) and the CSR are saved; backward
+//! recomputes `z_k` (cheaper than saving and re-reading `E D` values). Backward walks the same
+//! chunks: `dzi` rows, `de` and the per-chunk partial sums of `dwe` and `da` come out of that
+//! pass; `dz` is kept in an `[E, D]` pool buffer only when `zj` wants a gradient, and `dzj` is
+//! then summed per sending node over a second, stable grouping by `src`. Partial sums are
+//! combined in chunk order and the chunks never depend on the thread count, so every bit of
+//! every result is the same for any number of threads.
+
+use rayon::prelude::*;
+
+use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::ops::index::check_indices;
+use crate::autodiff::scalar::Real;
+use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
+
+/// Receiving nodes per parallel chunk. A constant (never derived from the thread count) so
+/// chunk boundaries, and with them the order of every partial sum, are the same on any machine.
+/// At about three edges per node, 64 nodes are ~200 edges: enough work to amortise a task.
+pub const NODE_CHUNK: usize = 64;
+
+/// Edges grouped by a key (a node id): the edges of key `i` are
+/// `order[offsets[i]..offsets[i + 1]]`, in their original order.
+#[derive(Debug, Clone)]
+pub(crate) struct Csr {
+    offsets: Vec<usize>,
+    order: Vec<usize>,
+}
+
+impl Csr {
+    /// Stable counting sort of `0..keys.len()` by `keys` (each `< num`).
+    fn group(keys: impl Iterator<Item = usize> + Clone, num: usize) -> Csr {
+        let mut offsets = vec![0usize; num + 1];
+        for k in keys.clone() {
+            offsets[k + 1] += 1;
+        }
+        for i in 0..num {
+            offsets[i + 1] += offsets[i];
+        }
+        let mut next = offsets[..num].to_vec();
+        let mut order = vec![0usize; offsets[num]];
+        for (p, k) in keys.enumerate() {
+            order[next[k]] = p;
+            next[k] += 1;
+        }
+        Csr { offsets, order }
+    }
+
+    /// The CSR positions of the edges of keys `lo..hi`.
+    fn span(&self, lo: usize, hi: usize) -> std::ops::Range<usize> {
+        self.offsets[lo]..self.offsets[hi]
+    }
+}
+
+/// What backward needs, saved on the op by a recording tape.
+pub(crate) struct Saved<T> {
+    src: Indices,
+    by_dst: Csr,
+    /// Attention weights `[E, H]` in CSR order (row `p` is edge `by_dst.order[p]`).
+    alpha: Vec<T>,
+    heads: usize,
+    slope: T,
+}
+
+impl<T> Saved<T> {
+    /// The saved attention buffer, for the tape's pool.
+    pub(crate) fn into_alpha(self) -> Vec<T> {
+        self.alpha
+    }
+}
+
+/// The sizes of one call, validated.
+#[derive(Debug, Clone, Copy)]
+struct Dims {
+    n: usize,
+    d: usize,
+    de: usize,
+    heads: usize,
+    dh: usize,
+}
+
+/// The inputs' values as flat row-major slices.
+struct Inputs<'a, T> {
+    zi: &'a [T],
+    zj: &'a [T],
+    e: &'a [T],
+    we: &'a [T],
+    a: &'a [T],
+    src: &'a [usize],
+    dims: Dims,
+    slope: T,
+}
+
+impl<T: Real> Inputs<'_, T> {
+    /// `z = zi[i] + zj[src_k] + e_k we` into `z` (`D` values). Forward and backward both call
+    /// this, so backward's recomputed `z` has the forward's bits.
+    #[inline(always)]
+    fn edge_z(&self, z: &mut [T], i: usize, k: usize) {
+        let Dims { d, de, .. } = self.dims;
+        let zi = &self.zi[i * d..][..d];
+        let zj = &self.zj[self.src[k] * d..][..d];
+        let (e, we) = (&self.e[k * de..][..de], self.we);
+        // One fused pass for the usual narrow edge features (3 in the model) instead of one
+        // pass per row of `we`; every branch sums in the same order.
+        match de {
+            1 => project::<T, 1>(z, zi, zj, e, we),
+            2 => project::<T, 2>(z, zi, zj, e, we),
+            3 => project::<T, 3>(z, zi, zj, e, we),
+            4 => project::<T, 4>(z, zi, zj, e, we),
+            _ => {
+                project::<T, 0>(z, zi, zj, e, we);
+                for (r, &ev) in e.iter().enumerate() {
+                    z.iter_mut().zip(&we[r * d..][..d]).for_each(|(o, &w)| *o += ev * w);
+                }
+            }
+        }
+    }
+}
+
+/// `z = (zi + zj) + e[0] we[0] + ... + e[R-1] we[R-1]` in one pass (`R` a constant, so the
+/// rows are unrolled and the column loop vectorises).
+#[inline(always)]
+fn project<T: Real, const R: usize>(z: &mut [T], zi: &[T], zj: &[T], e: &[T], we: &[T]) {
+    let d = z.len();
+    let ev: [T; R] = std::array::from_fn(|r| e[r]);
+    let rows: [&[T]; R] = std::array::from_fn(|r| &we[r * d..][..d]);
+    let (zi, zj) = (&zi[..d], &zj[..d]);
+    for c in 0..d {
+        let mut v = zi[c] + zj[c];
+        for r in 0..R {
+            v += ev[r] * rows[r][c];
+        }
+        z[c] = v;
+    }
+}
+
+/// LeakyReLU.
+#[inline(always)]
+fn lrelu<T: Real>(x: T, slope: T) -> T {
+    if x > T::zero() {
+        x
+    } else {
+        slope * x
+    }
+}
+
+/// `sum_i f(x[i], y[i])` over the common length, with four independent accumulators (one
+/// SSE register of f32; measured faster here than eight), so the adds do not form a single
+/// chain of dependent operations. The order depends on the length alone, so the result is
+/// deterministic.
+#[inline(always)]
+fn sum_pairs<T: Real>(x: &[T], y: &[T], f: impl Fn(T, T) -> T) -> T {
+    let n = x.len().min(y.len());
+    let full = n - n % 4;
+    let mut acc = [T::zero(); 4];
+    for (p, q) in x[..full].chunks_exact(4).zip(y[..full].chunks_exact(4)) {
+        for j in 0..4 {
+            acc[j] += f(p[j], q[j]);
+        }
+    }
+    let mut tail = T::zero();
+    for c in full..n {
+        tail += f(x[c], y[c]);
+    }
+    ((acc[0] + acc[2]) + (acc[1] + acc[3])) + tail
+}
+
+/// `sum x[i] y[i]`.
+#[inline(always)]
+fn dot<T: Real>(x: &[T], y: &[T]) -> T {
+    sum_pairs(x, y, |p, q| p * q)
+}
+
+/// Cuts `buf` into consecutive pieces of the given lengths (which must sum to its length).
+fn split_by<T>(mut buf: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
+    let mut out = Vec::new();
+    for len in lens {
+        let (head, rest) = std::mem::take(&mut buf).split_at_mut(len);
+        out.push(head);
+        buf = rest;
+    }
+    debug_assert!(buf.is_empty(), "the pieces cover the buffer");
+    out
+}
+
+/// The node range `lo..hi` of chunk `c` of `n` nodes.
+fn chunk_nodes(c: usize, n: usize) -> (usize, usize) {
+    (c * NODE_CHUNK, ((c + 1) * NODE_CHUNK).min(n))
+}
+
+/// Forward of the receiving nodes `lo..hi`: their output rows `agg` (zero on entry) and the
+/// attention of their edges, `alpha` (CSR order, from position `csr.offsets[lo]`).
+fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, agg: &mut [T], alpha: &mut [T]) {
+    let Dims { d, heads, dh, .. } = x.dims;
+    let base = csr.offsets[lo];
+    // z of the current node's incoming edges, one row per edge: the scores need all of them
+    // before the weights (and so the sum) are known.
+    let mut z: Vec<T> = Vec::new();
+    for i in lo..hi {
+        let edges = &csr.order[csr.offsets[i]..csr.offsets[i + 1]];
+        let p0 = csr.offsets[i] - base;
+        let w = &mut alpha[p0 * heads..(p0 + edges.len()) * heads];
+        z.resize(edges.len() * d, T::zero());
+        for (j, &k) in edges.iter().enumerate() {
+            let zk = &mut z[j * d..(j + 1) * d];
+            x.edge_z(zk, i, k);
+            for h in 0..heads {
+                let (ah, zh) = (&x.a[h * dh..][..dh], &zk[h * dh..][..dh]);
+                w[j * heads + h] = sum_pairs(ah, zh, |av, zv| av * lrelu(zv, x.slope));
+            }
+        }
+        // Softmax per head over this node's edges, max-subtracted so exp never overflows.
+        for h in 0..heads {
+            let mut m = T::neg_infinity();
+            for j in 0..edges.len() {
+                let v = w[j * heads + h];
+                m = if v > m { v } else { m };
+            }
+            let mut den = T::zero();
+            for j in 0..edges.len() {
+                let v = (w[j * heads + h] - m).exp();
+                w[j * heads + h] = v;
+                den += v;
+            }
+            let inv = T::one() / den;
+            for j in 0..edges.len() {
+                w[j * heads + h] *= inv;
+            }
+        }
+        let out = &mut agg[(i - lo) * d..(i - lo + 1) * d];
+        for j in 0..edges.len() {
+            let zk = &z[j * d..(j + 1) * d];
+            for ((o, zh), &al) in out.chunks_exact_mut(dh).zip(zk.chunks_exact(dh)).zip(&w[j * heads..]) {
+                o.iter_mut().zip(zh).for_each(|(o, &v)| *o += al * v);
+            }
+        }
+    }
+}
+
+/// Which inputs want a gradient.
+#[derive(Debug, Clone, Copy)]
+struct Wants {
+    zi: bool,
+    zj: bool,
+    e: bool,
+    we: bool,
+    a: bool,
+}
+
+/// One backward chunk's slices of the per-row results (each empty when not wanted).
+struct ChunkOut<'s, T> {
+    /// The `dzi` rows of the chunk's nodes (accumulated into: they are the gradient slot).
+    dzi: &'s mut [T],
+    /// `dz` of the chunk's edges in CSR order, for `dzj`.
+    dz: &'s mut [T],
+    /// `de` of the chunk's edges in CSR order.
+    de: &'s mut [T],
+}
+
+/// Backward of the receiving nodes `lo..hi` (the equations of the module docs). Returns the
+/// chunk's partial sums of `dwe` (`[De, D]`) and `da` (`[D]`), each empty unless wanted.
+#[allow(clippy::too_many_arguments)]
+fn backward_chunk<T: Real>(
+    x: &Inputs<'_, T>,
+    s: &Saved<T>,
+    want: Wants,
+    g: &[T],
+    y: &[T],
+    lo: usize,
+    hi: usize,
+    out: ChunkOut<'_, T>,
+) -> (Vec<T>, Vec<T>) {
+    let Dims { d, de, heads, dh, .. } = x.dims;
+    let (csr, slope) = (&s.by_dst, s.slope);
+    let base = csr.offsets[lo];
+    let mut dwe = vec![T::zero(); if want.we { de * d } else { 0 }];
+    let mut da = vec![T::zero(); if want.a { d } else { 0 }];
+    let (mut z, mut dz) = (vec![T::zero(); d], vec![T::zero(); d]);
+    let (mut gy, mut ds) = (vec![T::zero(); heads], vec![T::zero(); heads]);
+    for i in lo..hi {
+        let (gi, yi) = (&g[i * d..][..d], &y[i * d..][..d]);
+        for h in 0..heads {
+            gy[h] = dot(&gi[h * dh..][..dh], &yi[h * dh..][..dh]);
+        }
+        for p in csr.offsets[i]..csr.offsets[i + 1] {
+            let k = csr.order[p];
+            // Recomputed with the forward's code, so with its bits.
+            x.edge_z(&mut z, i, k);
+            let al = &s.alpha[p * heads..][..heads];
+            for h in 0..heads {
+                ds[h] = al[h] * (dot(&gi[h * dh..][..dh], &z[h * dh..][..dh]) - gy[h]);
+            }
+            for h in 0..heads {
+                let (alh, dsh) = (al[h], ds[h]);
+                let (gh, zh, ah) = (&gi[h * dh..][..dh], &z[h * dh..][..dh], &x.a[h * dh..][..dh]);
+                let dzh = &mut dz[h * dh..][..dh];
+                for c in 0..dh {
+                    let d_act = if zh[c] > T::zero() { T::one() } else { slope };
+                    dzh[c] = alh * gh[c] + dsh * ah[c] * d_act;
+                }
+                if want.a {
+                    let dah = &mut da[h * dh..][..dh];
+                    for c in 0..dh {
+                        dah[c] += dsh * lrelu(zh[c], slope);
+                    }
+                }
+            }
+            if want.zi {
+                let row = &mut out.dzi[(i - lo) * d..][..d];
+                row.iter_mut().zip(&dz).for_each(|(o, &v)| *o += v);
+            }
+            let q = p - base;
+            if want.zj {
+                out.dz[q * d..][..d].copy_from_slice(&dz);
+            }
+            if want.e {
+                for r in 0..de {
+                    out.de[q * de + r] = dot(&dz, &x.we[r * d..][..d]);
+                }
+            }
+            if want.we {
+                for (r, &ev) in x.e[k * de..][..de].iter().enumerate() {
+                    dwe[r * d..][..d].iter_mut().zip(&dz).for_each(|(o, &v)| *o += ev * v);
+                }
+            }
+        }
+    }
+    (dwe, da)
+}
+
+/// Adds the chunks' partial sums, in chunk order, to `slot` (so the bits do not depend on which
+/// thread ran which chunk).
+fn add_partials<T: Real>(slot: &mut [T], partials: impl Iterator<Item = Vec<T>>, total: &mut [T]) {
+    for part in partials {
+        total.iter_mut().zip(&part).for_each(|(t, &v)| *t += v);
+    }
+    slot.iter_mut().zip(total.iter()).for_each(|(o, &v)| *o += v);
+}
+
+/// Accumulates the gradients of `inputs = [zi, zj, e, we, a]` (those that want one) from the
+/// output gradient `g` and the output `y` (the equations of the module docs).
+pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Saved<T>, y: &Tensor<T>, g: &Tensor<T>) {
+    let [zi, zj, e, we, a] = inputs;
+    let want = Wants { zi: acc.wants(zi), zj: acc.wants(zj), e: acc.wants(e), we: acc.wants(we), a: acc.wants(a) };
+    let (n, d) = (acc.value(zi).shape()[0], acc.value(zi).shape()[1]);
+    let de = acc.value(e).shape()[1];
+    let flat = |v: Var| acc.value(v).as_slice().expect("row-major");
+    let x = Inputs {
+        zi: flat(zi),
+        zj: flat(zj),
+        e: flat(e),
+        we: flat(we),
+        a: flat(a),
+        src: &s.src,
+        dims: Dims { n, d, de, heads: s.heads, dh: d / s.heads },
+        slope: s.slope,
+    };
+    let (gs, ys) = (g.as_slice().expect("row-major"), y.as_slice().expect("row-major"));
+    let csr = &s.by_dst;
+    let num_edges = csr.order.len();
+    let chunks = n.div_ceil(NODE_CHUNK);
+    let nodes_of = |c: usize| {
+        let (lo, hi) = chunk_nodes(c, n);
+        hi - lo
+    };
+    let edges_of = |c: usize| {
+        let (lo, hi) = chunk_nodes(c, n);
+        csr.offsets[hi] - csr.offsets[lo]
+    };
+
+    // The pass over receiving nodes: dzi in place, dz and de into CSR-ordered buffers.
+    let mut dz_buf = acc.buffer(if want.zj { num_edges * d } else { 0 });
+    let mut de_buf = acc.buffer(if want.e { num_edges * de } else { 0 });
+    let partials: Vec<(Vec<T>, Vec<T>)> = {
+        let dzi_all: &mut [T] = if want.zi { acc.slot(zi).as_slice_mut().expect("row-major") } else { &mut [] };
+        let width = |w: bool, k: usize| if w { k } else { 0 };
+        let dzi = split_by(dzi_all, (0..chunks).map(|c| width(want.zi, nodes_of(c) * d)));
+        let dz = split_by(&mut dz_buf, (0..chunks).map(|c| width(want.zj, edges_of(c) * d)));
+        let dee = split_by(&mut de_buf, (0..chunks).map(|c| width(want.e, edges_of(c) * de)));
+        let tasks: Vec<_> = dzi.into_iter().zip(dz).zip(dee).enumerate().collect();
+        tasks
+            .into_par_iter()
+            .map(|(c, ((dzi, dz), de))| {
+                let (lo, hi) = chunk_nodes(c, n);
+                backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de })
+            })
+            .collect()
+    };
+
+    // dzj[j] = sum of dz over the edges leaving j: CSR positions grouped by sender (stably, so
+    // each row sums its edges in one fixed order), rows in parallel chunks.
+    if want.zj {
+        let by_src = Csr::group(csr.order.iter().map(|&k| s.src[k]), n);
+        let dzj = acc.slot(zj).as_slice_mut().expect("row-major");
+        dzj.par_chunks_mut(NODE_CHUNK * d).enumerate().for_each(|(c, rows)| {
+            let (lo, hi) = chunk_nodes(c, n);
+            for j in lo..hi {
+                let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
+                for &p in &by_src.order[by_src.span(j, j + 1)] {
+                    row.iter_mut().zip(&dz_buf[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
+                }
+            }
+        });
+    }
+    // de: back from CSR order to edge order (one row per edge, no sums across edges).
+    if want.e {
+        let dst_e = acc.slot(e).as_slice_mut().expect("row-major");
+        for (p, &k) in csr.order.iter().enumerate() {
+            dst_e[k * de..(k + 1) * de].iter_mut().zip(&de_buf[p * de..(p + 1) * de]).for_each(|(o, &v)| *o += v);
+        }
+    }
+    acc.recycle_vec(dz_buf);
+    acc.recycle_vec(de_buf);
+    let (dwe_parts, da_parts): (Vec<Vec<T>>, Vec<Vec<T>>) = partials.into_iter().unzip();
+    if want.we {
+        let mut total = acc.buffer(de * d);
+        add_partials(acc.slot(we).as_slice_mut().expect("row-major"), dwe_parts.into_iter(), &mut total);
+        acc.recycle_vec(total);
+    }
+    if want.a {
+        let mut total = acc.buffer(d);
+        add_partials(acc.slot(a).as_slice_mut().expect("row-major"), da_parts.into_iter(), &mut total);
+        acc.recycle_vec(total);
+    }
+}
+
+impl<T: Real> Tape<T> {
+    /// Checks the operands of [`Tape::edge_attention`] and returns their sizes.
+    #[allow(clippy::too_many_arguments)]
+    fn edge_attention_dims(
+        &self,
+        zi: Var,
+        zj: Var,
+        e: Var,
+        we: Var,
+        a: Var,
+        src: &Indices,
+        dst: &Indices,
+        num_nodes: usize,
+    ) -> Result<Dims> {
+        let op = "edge_attention";
+        let shape = |v: Var| self.shape(v).to_vec();
+        let bad = |lhs: Vec<usize>, rhs: Vec<usize>, reason: &str| AutodiffError::Shape {
+            op,
+            lhs,
+            rhs,
+            reason: reason.into(),
+        };
+        let (szi, se, swe, sa) = (shape(zi), shape(e), shape(we), shape(a));
+        if szi.len() != 2 || szi[0] != num_nodes {
+            return Err(bad(szi, vec![num_nodes], "zi must be [num_nodes, D]"));
+        }
+        if shape(zj) != szi {
+            return Err(bad(szi, shape(zj), "zi and zj must have the same shape [N, D]"));
+        }
+        if src.len() != dst.len() {
+            return Err(bad(vec![src.len()], vec![dst.len()], "src and dst must have one entry per edge"));
+        }
+        if se.len() != 2 || se[0] != src.len() {
+            return Err(bad(se, vec![src.len()], "e must be [E, De] with one row per edge"));
+        }
+        let d = szi[1];
+        if swe != [se[1], d] {
+            return Err(bad(swe, vec![se[1], d], "we must be [De, D]"));
+        }
+        if sa.len() != 2 || sa[0] == 0 || sa[1] == 0 || sa[0] * sa[1] != d {
+            return Err(bad(sa, vec![d], "a must be [H, dh] with H, dh >= 1 and H dh = D"));
+        }
+        check_indices(op, src, num_nodes)?;
+        check_indices(op, dst, num_nodes)?;
+        Ok(Dims { n: num_nodes, d, de: se[1], heads: sa[0], dh: sa[1] })
+    }
+
+    /// Fused GATv2-style edge attention (the equations are in the module docs): for each edge
+    /// `src_k -> dst_k`, `z_k = zi[dst_k] + zj[src_k] + e_k we`; per head, LeakyReLU(`slope`)
+    /// scores against `a`, a softmax over each node's incoming edges, and the weighted sum of
+    /// `z`. Shapes: `zi, zj [N, D]` with `N = num_nodes`, `e [E, De]`, `we [De, D]`,
+    /// `a [H, dh]` with `H dh = D`; `src` and `dst` have `E` entries `< N`.
+    ///
+    /// Returns `(agg [N, D], alpha [E, H])`. `agg` is differentiable with respect to all five
+    /// inputs (a node without incoming edges gets a zero row). `alpha` is recorded as a
+    /// constant: no gradient flows back through it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn edge_attention(
+        &mut self,
+        zi: Var,
+        zj: Var,
+        e: Var,
+        we: Var,
+        a: Var,
+        src: &Indices,
+        dst: &Indices,
+        num_nodes: usize,
+        slope: T,
+    ) -> Result<(Var, Var)> {
+        let dims = self.edge_attention_dims(zi, zj, e, we, a, src, dst, num_nodes)?;
+        let Dims { n, d, heads, .. } = dims;
+        let num_edges = src.len();
+        let by_dst = Csr::group(dst.iter().copied(), n);
+        let mut agg = self.zeros(&[n, d]);
+        let mut alpha_csr = self.pool.zeros(num_edges * heads);
+        {
+            let flat = |v: Var| self.value(v).as_slice().expect("row-major");
+            let x = Inputs { zi: flat(zi), zj: flat(zj), e: flat(e), we: flat(we), a: flat(a), src, dims, slope };
+            let chunks = n.div_ceil(NODE_CHUNK);
+            let lens = (0..chunks).map(|c| {
+                let (lo, hi) = chunk_nodes(c, n);
+                (by_dst.offsets[hi] - by_dst.offsets[lo]) * heads
+            });
+            let alpha_parts = split_by(&mut alpha_csr, lens);
+            agg.as_slice_mut()
+                .expect("row-major")
+                .par_chunks_mut(NODE_CHUNK * d)
+                .zip(alpha_parts)
+                .enumerate()
+                .for_each(|(c, (rows, alpha))| {
+                    let (lo, hi) = chunk_nodes(c, n);
+                    forward_chunk(&x, &by_dst, lo, hi, rows, alpha);
+                });
+        }
+        let mut alpha = self.zeros(&[num_edges, heads]);
+        {
+            let out = alpha.as_slice_mut().expect("row-major");
+            for (p, &k) in by_dst.order.iter().enumerate() {
+                out[k * heads..(k + 1) * heads].copy_from_slice(&alpha_csr[p * heads..(p + 1) * heads]);
+            }
+        }
+        let inputs = [zi, zj, e, we, a];
+        // Keep the CSR-ordered weights only where backward will read them (a recording tape and
+        // an input that wants a gradient); `push` drops the op otherwise.
+        let needs_grad = self.is_recording() && inputs.iter().any(|&v| self.requires_grad(v));
+        let alpha_saved = if needs_grad {
+            alpha_csr
+        } else {
+            self.pool.recycle_vec(alpha_csr);
+            Vec::new()
+        };
+        let saved = Box::new(Saved { src: src.clone(), by_dst, alpha: alpha_saved, heads, slope });
+        let out = self.push(agg, &inputs, Op::EdgeAttention { inputs, saved });
+        let alpha = self.constant(alpha);
+        Ok((out, alpha))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+    use std::sync::Arc;
+
+    /// A random graph of `n` nodes and `edges` edges where the last `empty` nodes receive
+    /// nothing (they still send), and the five inputs for it.
+    struct Case {
+        src: Indices,
+        dst: Indices,
+        n: usize,
+        inputs: Vec<Tensor<f64>>,
+    }
+
+    fn case(seed: u64, n: usize, edges: usize, empty: usize, heads: usize, dh: usize, de: usize) -> Case {
+        let mut g = Gen::new(seed);
+        let (src, dst) = (g.indices(edges, n), g.indices(edges, n - empty));
+        let d = heads * dh;
+        let inputs = vec![
+            g.uniform(&[n, d], -1.0, 1.0),
+            g.uniform(&[n, d], -1.0, 1.0),
+            g.uniform(&[edges, de], -1.0, 1.0),
+            g.uniform(&[de, d], -0.5, 0.5),
+            g.uniform(&[heads, dh], -1.5, 1.5),
+        ];
+        Case { src, dst, n, inputs }
+    }
+
+    /// The same computation from the separate tape ops the DEGAT layer used before this op
+    /// existed: gathers, a sum, LeakyReLU, per-head scores as a product with a block matrix,
+    /// segment softmax, the weights spread back over each head's columns, and a segment sum.
+    fn composed<T: Real>(t: &mut Tape<T>, v: &[Var], src: &Indices, dst: &Indices, n: usize) -> Result<(Var, Var)> {
+        let (heads, dh) = (t.shape(v[4])[0], t.shape(v[4])[1]);
+        let d = heads * dh;
+        let zd = t.index_select(v[0], dst)?;
+        let zs = t.index_select(v[1], src)?;
+        let ze = t.matmul(v[2], v[3])?;
+        let z = t.add(zd, zs)?;
+        let z = t.add(z, ze)?;
+        let block = |c: usize, h: usize| if c / dh == h { T::one() } else { T::zero() };
+        let mask: Vec<T> = (0..d * heads).map(|i| block(i / heads, i % heads)).collect();
+        let mask = t.constant_from(&[d, heads], &mask)?;
+        let spread: Vec<T> = (0..heads * d).map(|i| block(i % d, i / d)).collect();
+        let spread = t.constant_from(&[heads, d], &spread)?;
+        let a_col = t.reshape(v[4], &[d, 1])?;
+        let a_blocks = t.mul(a_col, mask)?;
+        let act = t.leaky_relu(z, T::c(0.2));
+        let score = t.matmul(act, a_blocks)?;
+        let alpha = t.segment_softmax(score, dst, n)?;
+        let cols = t.matmul(alpha, spread)?;
+        let msg = t.mul(z, cols)?;
+        Ok((t.scatter_add(msg, dst, n)?, alpha))
+    }
+
+    fn fused<T: Real>(t: &mut Tape<T>, v: &[Var], src: &Indices, dst: &Indices, n: usize) -> Result<(Var, Var)> {
+        t.edge_attention(v[0], v[1], v[2], v[3], v[4], src, dst, n, T::c(0.2))
+    }
+
+    type Run<T> = (Tensor<T>, Tensor<T>, Vec<Option<Tensor<T>>>);
+    type Recipe<T> = fn(&mut Tape<T>, &[Var], &Indices, &Indices, usize) -> Result<(Var, Var)>;
+
+    /// Values of (agg, alpha) and the gradients of `sum(agg * seed)` for the inputs marked in
+    /// `params` (the others are constants).
+    fn run<T: Real>(c: &Case, f: Recipe<T>, params: [bool; 5], seed: &Tensor<T>) -> Run<T> {
+        let mut t = Tape::<T>::new();
+        let vars: Vec<Var> = c
+            .inputs
+            .iter()
+            .zip(params)
+            .map(|(x, p)| {
+                let x = x.mapv(T::c);
+                if p {
+                    t.param(x)
+                } else {
+                    t.constant(x)
+                }
+            })
+            .collect();
+        let (agg, alpha) = f(&mut t, &vars, &c.src, &c.dst, c.n).unwrap();
+        t.backward_with(agg, seed.clone()).unwrap();
+        let grads = vars.iter().map(|&v| t.grad(v).cloned()).collect();
+        (t.value(agg).clone(), t.value(alpha).clone(), grads)
+    }
+
+    fn max_diff(a: &Tensor<f64>, b: &Tensor<f64>) -> f64 {
+        assert_eq!(a.shape(), b.shape());
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn matches_the_composed_ops_in_values_and_every_gradient() {
+        // 150 nodes: three chunks, and the last 12 nodes have no incoming edge.
+        for (seed, heads, dh, de) in [(1, 4, 4, 3), (2, 2, 9, 1), (3, 1, 5, 4)] {
+            let c = case(seed, 150, 480, 12, heads, dh, de);
+            let g = Gen::new(seed + 10).uniform(&[150, heads * dh], -1.0, 1.0);
+            let (va, aa, ga) = run(&c, fused::<f64>, [true; 5], &g);
+            let (vb, ab, gb) = run(&c, composed::<f64>, [true; 5], &g);
+            assert!(max_diff(&va, &vb) < 1e-12, "agg: {}", max_diff(&va, &vb));
+            assert!(max_diff(&aa, &ab) < 1e-12, "alpha: {}", max_diff(&aa, &ab));
+            for (i, (x, y)) in ga.iter().zip(&gb).enumerate() {
+                let (x, y) = (x.as_ref().unwrap(), y.as_ref().unwrap());
+                assert!(max_diff(x, y) < 1e-12, "input {i}: {}", max_diff(x, y));
+                assert!(x.iter().any(|v| v.abs() > 1e-3), "input {i}: a non-trivial gradient");
+            }
+            // Nodes without incoming edges: zero output, no gradient through their zi row.
+            let gzi = ga[0].as_ref().unwrap();
+            for i in 138..150 {
+                let zero = |t: &Tensor<f64>| t.index_axis(ndarray::Axis(0), i).iter().all(|&v| v == 0.0);
+                assert!(zero(&va) && zero(gzi), "node {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn only_wanted_gradients_are_computed_and_each_has_the_same_bits() {
+        let c = case(4, 90, 300, 5, 2, 4, 3);
+        let g = Gen::new(5).uniform(&[90, 8], -1.0, 1.0);
+        let (_, _, all) = run(&c, fused::<f64>, [true; 5], &g);
+        for i in 0..5 {
+            let mut params = [false; 5];
+            params[i] = true;
+            let (_, _, one) = run(&c, fused::<f64>, params, &g);
+            for (j, gj) in one.iter().enumerate() {
+                if j == i {
+                    assert_eq!(gj, &all[i], "input {i}");
+                } else {
+                    assert!(gj.is_none(), "input {j} is a constant");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gradients_accumulate_into_an_input_used_twice() {
+        // zi = zj: the two contributions land in one slot, as the composed ops' do.
+        let c = case(6, 40, 120, 3, 2, 3, 2);
+        let same: Recipe<f64> = |t, v, src, dst, n| t.edge_attention(v[0], v[0], v[2], v[3], v[4], src, dst, n, 0.2);
+        let same_composed: Recipe<f64> = |t, v, src, dst, n| {
+            let w = [v[0], v[0], v[2], v[3], v[4]];
+            composed(t, &w, src, dst, n)
+        };
+        let g = Gen::new(7).uniform(&[40, 6], -1.0, 1.0);
+        let (va, _, ga) = run(&c, same, [true; 5], &g);
+        let (vb, _, gb) = run(&c, same_composed, [true; 5], &g);
+        assert!(max_diff(&va, &vb) < 1e-12);
+        let (x, y) = (ga[0].as_ref().unwrap(), gb[0].as_ref().unwrap());
+        assert!(max_diff(x, y) < 1e-12, "{}", max_diff(x, y));
+    }
+
+    /// The same bits for 1, 2 and 3 threads: the chunks and the order of every sum are fixed.
+    #[test]
+    fn results_are_bit_identical_for_any_thread_count() {
+        // 2,000 nodes (32 chunks) and 6,000 edges at the model's width: the parallel paths run.
+        let c = case(8, 2000, 6000, 20, 4, 16, 3);
+        let seed = Gen::new(9).uniform(&[2000, 64], -1.0, 1.0).mapv(|v| v as f32);
+        let bits = |r: &Run<f32>| -> Vec<u32> {
+            let grads = r.2.iter().flat_map(|g| g.as_ref().unwrap().iter().copied());
+            r.0.iter().chain(r.1.iter()).copied().chain(grads).map(f32::to_bits).collect()
+        };
+        let at = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| bits(&run(&c, fused::<f32>, [true; 5], &seed)))
+        };
+        let one = at(1);
+        for threads in [2, 3] {
+            assert!(one == at(threads), "{threads} threads differ from 1");
+        }
+    }
+
+    #[test]
+    fn attention_sums_to_one_per_node_and_head_and_inference_keeps_no_op() {
+        let c = case(10, 30, 90, 4, 3, 2, 2);
+        let mut t = Tape::<f64>::inference();
+        let v: Vec<Var> = c.inputs.iter().map(|x| t.param(x.clone())).collect();
+        let (agg, alpha) = fused(&mut t, &v, &c.src, &c.dst, c.n).unwrap();
+        assert!(!t.requires_grad(agg) && !t.requires_grad(alpha));
+        let alpha = t.value(alpha);
+        assert_eq!(alpha.shape(), &[90, 3]);
+        for i in 0..26 {
+            for h in 0..3 {
+                let s: f64 = (0..90).filter(|&k| c.dst[k] == i).map(|k| alpha[[k, h]]).sum();
+                let has = c.dst.contains(&i);
+                assert!(if has { (s - 1.0).abs() < 1e-12 } else { s == 0.0 }, "node {i} head {h}: {s}");
+            }
+        }
+        // Recording, alpha is a constant even though every input wants a gradient.
+        let mut t = Tape::<f64>::new();
+        let v: Vec<Var> = c.inputs.iter().map(|x| t.param(x.clone())).collect();
+        let (agg, alpha) = fused(&mut t, &v, &c.src, &c.dst, c.n).unwrap();
+        assert!(t.requires_grad(agg) && !t.requires_grad(alpha));
+    }
+
+    #[test]
+    fn a_graph_without_edges_gives_zeros_and_zero_gradients() {
+        let c =
+            Case { src: Arc::from(vec![]), dst: Arc::from(vec![]), n: 3, inputs: case(11, 3, 0, 0, 2, 2, 1).inputs };
+        let (agg, alpha, grads) = run(&c, fused::<f64>, [true; 5], &Tensor::ones(vec![3, 4]));
+        assert!(agg.iter().all(|&v| v == 0.0) && alpha.shape() == [0, 2]);
+        for g in grads.iter().flatten() {
+            assert!(g.iter().all(|&v| v == 0.0));
+        }
+    }
+
+    #[test]
+    fn bad_shapes_and_indices_are_typed_errors() {
+        let mut t = Tape::<f64>::new();
+        let z = t.constant(Tensor::zeros(vec![4, 6]));
+        let z5 = t.constant(Tensor::zeros(vec![5, 6]));
+        let e = t.constant(Tensor::zeros(vec![3, 2]));
+        let we = t.constant(Tensor::zeros(vec![2, 6]));
+        let we_bad = t.constant(Tensor::zeros(vec![3, 6]));
+        let a = t.constant(Tensor::zeros(vec![3, 2]));
+        let a_bad = t.constant(Tensor::zeros(vec![4, 2]));
+        let idx = |v: Vec<usize>| -> Indices { Arc::from(v) };
+        let (src, dst) = (idx(vec![0, 1, 2]), idx(vec![1, 1, 3]));
+        assert!(t.edge_attention(z, z, e, we, a, &src, &dst, 4, 0.2).is_ok());
+        let shape_err = |r: Result<(Var, Var)>| matches!(r, Err(AutodiffError::Shape { op: "edge_attention", .. }));
+        assert!(shape_err(t.edge_attention(z, z, e, we, a, &src, &dst, 5, 0.2)), "num_nodes != rows of zi");
+        assert!(shape_err(t.edge_attention(z, z5, e, we, a, &src, &dst, 4, 0.2)), "zj shape");
+        assert!(shape_err(t.edge_attention(z, z, e, we_bad, a, &src, &dst, 4, 0.2)), "we rows");
+        assert!(shape_err(t.edge_attention(z, z, e, we, a_bad, &src, &dst, 4, 0.2)), "H dh != D");
+        assert!(shape_err(t.edge_attention(z, z, e, we, a, &idx(vec![0, 1]), &idx(vec![0, 1]), 4, 0.2)), "E");
+        assert!(shape_err(t.edge_attention(z, z, e, we, a, &src, &idx(vec![0, 1]), 4, 0.2)), "dst length");
+        let err = t.edge_attention(z, z, e, we, a, &src, &idx(vec![1, 4, 0]), 4, 0.2).unwrap_err();
+        assert_eq!(err, AutodiffError::Index { op: "edge_attention", index: 4, position: 1, bound: 4 });
+        assert!(t.edge_attention(z, z, e, we, a, &idx(vec![0, 9, 0]), &dst, 4, 0.2).is_err(), "src bound");
+    }
+}
