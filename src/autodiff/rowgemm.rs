@@ -24,8 +24,10 @@ use super::scalar::Real;
 const NR: usize = 32;
 /// Rows of a register tile.
 const MR: usize = 8;
-/// Below this many multiply-adds a product runs on the calling thread.
-const MIN_PARALLEL_WORK: usize = 1 << 17;
+/// Below this many multiply-adds (about 10 us of work) a product runs on the calling thread:
+/// waking a sleeping rayon worker costs that much, and a batch-1 forward pass is made of such
+/// products.
+const MIN_PARALLEL_WORK: usize = 1 << 21;
 
 /// Which compiled copy of the kernel runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -113,7 +113,8 @@ impl ConvGeom {
         (lo.min(hi), hi)
     }
 
-    /// Unrolls one image `x_b` (`[C, H, W]`) into `cols` (`[C KH KW, OH OW]`, pre-zeroed).
+    /// Unrolls one image `x_b` (`[C, H, W]`) into `cols` (`[C KH KW, OH OW]`), writing every
+    /// element (zeros where a patch hangs over the padding), so `cols` may hold anything before.
     fn im2col<T: Real>(&self, x: &[T], cols: &mut [T]) {
         let (np, s) = (self.pixels(), self.stride);
         for c in 0..self.c_in {
@@ -122,13 +123,18 @@ impl ConvGeom {
                 for kj in 0..self.kw {
                     let (ow0, ow1) = self.valid(kj, self.w, self.ow);
                     let row = &mut cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
-                    for oh in oh0..oh1 {
+                    for (oh, dst) in row.chunks_exact_mut(self.ow).enumerate() {
+                        if !(oh0..oh1).contains(&oh) {
+                            dst.fill(T::zero());
+                            continue;
+                        }
                         let ih = oh * s + ki - self.pad;
                         let src = &x[(c * self.h + ih) * self.w..][..self.w];
-                        let dst = &mut row[oh * self.ow..][..self.ow];
+                        dst[..ow0].fill(T::zero());
                         for ow in ow0..ow1 {
                             dst[ow] = src[ow * s + kj - self.pad];
                         }
+                        dst[ow1..].fill(T::zero());
                     }
                 }
             }
@@ -242,9 +248,10 @@ impl<T: Real> Tape<T> {
         let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
         let inputs: Vec<Var> = [Some(x), Some(w), bias].into_iter().flatten().collect();
         let keep = self.is_recording() && inputs.iter().any(|&v| self.requires_grad(v));
-        let mut y = self.zeros(&[geom.batch, o, geom.oh, geom.ow]);
-        // Saved im2col matrices (recording), or one scratch matrix per thread (inference).
-        let mut cols = if keep { self.pool.zeros(geom.batch * kk * np) } else { Vec::new() };
+        let mut y = self.overwritten(&[geom.batch, o, geom.oh, geom.ow]);
+        // The im2col matrices of the whole batch, from the pool: saved for backward when
+        // recording, returned to the pool right away otherwise.
+        let mut cols = self.pool.overwritten(geom.batch * kk * np);
         {
             let xs = self.value(x).as_slice().expect("row-major");
             let ws = self.value(w).as_slice().expect("row-major");
@@ -260,20 +267,13 @@ impl<T: Real> Tape<T> {
                 }
             };
             let ys = y.as_slice_mut().expect("row-major");
-            if keep {
-                xs.par_chunks(img)
-                    .zip(ys.par_chunks_mut(o * np))
-                    .zip(cols.par_chunks_mut(kk * np))
-                    .for_each(|((xb, yb), cb)| one_image(xb, yb, cb));
-            } else {
-                xs.par_chunks(img).zip(ys.par_chunks_mut(o * np)).for_each_init(
-                    || vec![T::zero(); kk * np],
-                    |cb, (xb, yb)| {
-                        cb.iter_mut().for_each(|v| *v = T::zero());
-                        one_image(xb, yb, cb)
-                    },
-                );
-            }
+            xs.par_chunks(img)
+                .zip(ys.par_chunks_mut(o * np))
+                .zip(cols.par_chunks_mut(kk * np))
+                .for_each(|((xb, yb), cb)| one_image(xb, yb, cb));
+        }
+        if !keep {
+            self.pool.recycle_vec(std::mem::take(&mut cols));
         }
         Ok(self.push(y, &inputs, Op::Conv2d { x, w, b: bias, geom, cols }))
     }

@@ -42,6 +42,7 @@
 use rayon::prelude::*;
 
 use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::kernels::wide;
 use crate::autodiff::ops::index::check_indices;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
@@ -250,7 +251,7 @@ fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, ag
             }
             let mut den = T::zero();
             for j in 0..edges.len() {
-                let v = (w[j * heads + h] - m).exp();
+                let v = (w[j * heads + h] - m).exp_fast();
                 w[j * heads + h] = v;
                 den += v;
             }
@@ -414,7 +415,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Sa
             .into_par_iter()
             .map(|(c, ((dzi, dz), de))| {
                 let (lo, hi) = chunk_nodes(c, n);
-                backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de })
+                wide(|| backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de }))
             })
             .collect()
     };
@@ -426,12 +427,14 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Sa
         let dzj = acc.slot(zj).as_slice_mut().expect("row-major");
         dzj.par_chunks_mut(NODE_CHUNK * d).enumerate().for_each(|(c, rows)| {
             let (lo, hi) = chunk_nodes(c, n);
-            for j in lo..hi {
-                let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
-                for &p in &by_src.order[by_src.span(j, j + 1)] {
-                    row.iter_mut().zip(&dz_buf[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
+            wide(|| {
+                for j in lo..hi {
+                    let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
+                    for &p in &by_src.order[by_src.span(j, j + 1)] {
+                        row.iter_mut().zip(&dz_buf[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
+                    }
                 }
-            }
+            })
         });
     }
     // de: back from CSR order to edge order (one row per edge, no sums across edges).
@@ -547,7 +550,7 @@ impl<T: Real> Tape<T> {
                 .enumerate()
                 .for_each(|(c, (rows, alpha))| {
                     let (lo, hi) = chunk_nodes(c, n);
-                    forward_chunk(&x, &by_dst, lo, hi, rows, alpha);
+                    wide(|| forward_chunk(&x, &by_dst, lo, hi, rows, alpha));
                 });
         }
         let mut alpha = self.zeros(&[num_edges, heads]);
