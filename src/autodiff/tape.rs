@@ -156,14 +156,20 @@ struct Node<T: Real> {
 
 /// Recycled buffers, keyed by exact length. Training steps repeat the same shapes, so an exact
 /// match is the common case and keeps the pool trivially simple.
+///
+/// The pool keeps no more buffers of a length than the last step drew: values that came from
+/// outside (a fresh `constant` each step) would otherwise pile up, one more per step.
 #[derive(Default)]
 pub(crate) struct BufferPool<T> {
     free: HashMap<usize, Vec<Vec<T>>>,
+    /// Buffers of each length drawn since the last [`BufferPool::trim`].
+    demand: HashMap<usize, usize>,
 }
 
 impl<T: Real> BufferPool<T> {
     /// A zero-filled buffer of `len` elements, recycled when one is available.
     pub(crate) fn zeros(&mut self, len: usize) -> Vec<T> {
+        *self.demand.entry(len).or_default() += 1;
         match self.free.get_mut(&len).and_then(Vec::pop) {
             Some(mut v) => {
                 v.iter_mut().for_each(|x| *x = T::zero());
@@ -179,6 +185,7 @@ impl<T: Real> BufferPool<T> {
     /// tests fill recycled buffers with NaN instead, so an op that leaves an element unwritten
     /// fails its checks rather than reading stale data.
     pub(crate) fn overwritten(&mut self, len: usize) -> Vec<T> {
+        *self.demand.entry(len).or_default() += 1;
         match self.free.get_mut(&len).and_then(Vec::pop) {
             #[cfg(test)]
             Some(mut v) => {
@@ -189,6 +196,22 @@ impl<T: Real> BufferPool<T> {
             Some(v) => v,
             None => vec![T::zero(); len],
         }
+    }
+
+    /// Drops the free buffers beyond what was drawn since the last trim (per length), and
+    /// starts counting again.
+    pub(crate) fn trim(&mut self) {
+        let demand = std::mem::take(&mut self.demand);
+        self.free.retain(|len, list| {
+            list.truncate(demand.get(len).copied().unwrap_or(0));
+            !list.is_empty()
+        });
+    }
+
+    /// Buffers held for reuse (for tests).
+    #[cfg(test)]
+    pub(crate) fn held(&self) -> usize {
+        self.free.values().map(Vec::len).sum()
     }
 
     /// Returns a buffer to the pool.
@@ -290,6 +313,7 @@ impl<T: Real> Tape<T> {
         for g in self.grads.drain(..).flatten() {
             self.pool.recycle(g);
         }
+        self.pool.trim();
     }
 
     fn recycle_node(&mut self, node: Node<T>) {
@@ -667,6 +691,24 @@ mod tests {
         tape.reset();
         assert!(tape.is_empty());
         assert!(tape.pool.free.get(&128).is_some_and(|v| !v.is_empty()), "buffers of reset values are pooled");
+    }
+
+    #[test]
+    fn the_pool_does_not_grow_when_each_step_brings_fresh_inputs() {
+        let mut tape = Tape::<f64>::new();
+        let mut held = Vec::new();
+        for _ in 0..6 {
+            tape.reset();
+            // Two fresh external inputs per step: recycled at the next reset, never drawn.
+            let a = tape.param(Tensor::from_elem(vec![3, 5], 0.5));
+            let b = tape.constant(Tensor::from_elem(vec![5, 2], 2.0));
+            let y = tape.matmul(a, b).unwrap();
+            let s = tape.sum_all(y);
+            tape.backward(s).unwrap();
+            held.push(tape.pool.held());
+        }
+        assert!(held.windows(2).skip(1).all(|w| w[0] == w[1]), "pool size settles: {held:?}");
+        assert!(held[5] <= 8, "only what a step draws is kept: {held:?}");
     }
 
     #[test]
