@@ -10,7 +10,11 @@
 //!   inference mode and allocation reuse.
 //! - [`ops`]: every op, its forward and backward side by side.
 //! - [`profile`]: an op-level profiler (time per op and input shapes, forward and backward).
-//! - [`gemm`]: the thread-parallel matrix product every op's arithmetic runs on.
+//! - [`rowgemm`]: the engine's own matrix kernel for the forward products (each output element an
+//!   in-order FMA chain, so a row's bits never depend on how many rows the product has).
+//! - [`kernels`]: the elementwise loops, also compiled for AVX-512 and picked at run time.
+//! - [`gemm`]: the general strided matrix product (over `matrixmultiply`) for the backward products
+//!   the row kernel does not take.
 //! - [`gradcheck`]: the finite-difference checker every op is tested with, and [`checks`]: the
 //!   suite of named op checks run by the tests and by `mmdegat gradcheck`.
 //!

@@ -6,9 +6,11 @@
 //!
 //! ```text
 //! y_b = W cols_b + bias            [O, OH OW]   (the row kernel, `rowgemm`)
-//! dW += g_b cols_b^T               (summed over the batch in index order)
+//! dW += g_b cols_b^T               (as dW^T += cols_b g_b^T on the row kernel, summed over the
+//!                                   batch in index order)
 //! dbias += sum_{pixels} g_b
-//! dcols_b = W^T g_b (row kernel, with W^T formed once), then col2im scatters dcols_b back onto dx_b (the adjoint of im2col)
+//! dcols_b = W^T g_b (row kernel, with W^T formed once), then col2im scatters dcols_b back
+//!                                   onto dx_b (the adjoint of im2col)
 //! ```
 //!
 //! Shapes: `x [B, C, H, W]`, `w [O, C, KH, KW]`, `bias [O]`, `y [B, O, OH, OW]` with
@@ -17,13 +19,11 @@
 //! threads; `dW` is summed over fixed-size groups of images in index order, so the result has the
 //! same bits for any thread count.
 
-use ndarray::{ArrayView2, ArrayViewMut2};
 use rayon::prelude::*;
 
 use crate::autodiff::error::{AutodiffError, Result};
-use crate::autodiff::gemm::gemm;
 use crate::autodiff::kernels::wide;
-use crate::autodiff::rowgemm::gemm_rows;
+use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
 
@@ -164,14 +164,6 @@ impl ConvGeom {
     }
 }
 
-fn mat<T>(s: &[T], rows: usize, cols: usize) -> ArrayView2<'_, T> {
-    ArrayView2::from_shape((rows, cols), s).expect("slice holds rows x cols")
-}
-
-fn mat_mut<T>(s: &mut [T], rows: usize, cols: usize) -> ArrayViewMut2<'_, T> {
-    ArrayViewMut2::from_shape((rows, cols), s).expect("slice holds rows x cols")
-}
-
 pub(crate) fn backward<T: Real>(
     acc: &mut Grads<'_, T>,
     x: Var,
@@ -194,25 +186,29 @@ pub(crate) fn backward<T: Real>(
         acc.add(b, db);
     }
     if acc.wants(w) {
-        // Per-group partial sums in parallel, then combined in group order (fixed bits).
+        // dW^T [kk, o] = sum_b cols_b g_b^T on the row kernel (g_b^T is the small transpose, o x np
+        // against cols' kk x np). Per-group partial sums in parallel, then combined in group
+        // order (fixed bits).
         let partials: Vec<Vec<T>> = gs
             .par_chunks(DW_GROUP * o * np)
             .zip(cols.par_chunks(DW_GROUP * kk * np))
             .map(|(gg, cg)| {
-                let mut part = vec![T::zero(); o * kk];
-                let mut pv = mat_mut(&mut part, o, kk);
+                let mut part = vec![T::zero(); kk * o];
+                let mut gt = vec![T::zero(); np * o];
                 for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
-                    gemm(mat(gb, o, np), mat(cb, kk, np).t(), T::one(), pv.view_mut());
+                    transpose(gb, o, np, &mut gt);
+                    gemm_rows_acc(cb, &gt, &mut part, kk, np, o);
                 }
                 part
             })
             .collect();
-        let wshape = acc.value(w).shape().to_vec();
-        let mut dw = acc.zeros(&wshape);
-        let d = dw.as_slice_mut().expect("row-major");
+        let mut dwt = vec![T::zero(); kk * o];
         for part in partials {
-            d.iter_mut().zip(part).for_each(|(d, p)| *d += p);
+            dwt.iter_mut().zip(part).for_each(|(d, p)| *d += p);
         }
+        let wshape = acc.value(w).shape().to_vec();
+        let mut dw = acc.overwritten(&wshape);
+        transpose(&dwt, kk, o, dw.as_slice_mut().expect("row-major"));
         acc.add(w, dw);
     }
     if acc.wants(x) {

@@ -251,7 +251,8 @@ fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, ag
             }
             let mut den = T::zero();
             for j in 0..edges.len() {
-                let v = (w[j * heads + h] - m).exp_fast();
+                // libm's exp: a strided scalar loop, where one call beats the polynomial.
+                let v = (w[j * heads + h] - m).exp();
                 w[j * heads + h] = v;
                 den += v;
             }

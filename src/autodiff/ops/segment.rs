@@ -66,7 +66,9 @@ impl<T: Real> Tape<T> {
             let mut den = vec![T::zero(); num * rl];
             for (e, &s) in index.iter().enumerate() {
                 for c in 0..rl {
-                    let v = (xs[e * rl + c] - max[s * rl + c]).exp_fast();
+                    // libm's exp: this indexed loop does not vectorise, and one scalar call
+                    // beats the scalar polynomial.
+                    let v = (xs[e * rl + c] - max[s * rl + c]).exp();
                     ys[e * rl + c] = v;
                     den[s * rl + c] += v;
                 }
