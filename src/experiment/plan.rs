@@ -32,18 +32,18 @@ pub const SBATCH: &str = "job.sbatch";
 pub const RUNS: &str = "runs";
 
 /// Measured training seconds per environment step (every actor's step counted, rollout and
-/// update together) on 2 shared cores of the development machine, K = 4, N = 100: the small
+/// update together, measured with `mmdegat train`) on the 2-core development machine, K = 4, N = 100: the small
 /// network on 16x16 images (quick preset settings) and the spec network on 64x64 images.
 fn train_seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
     match (kind, tiny) {
-        (ModelKind::MmDegat, true) => 0.0012,
-        (ModelKind::CnnPpo, true) => 0.0001,
-        (ModelKind::DegatPpo, true) => 0.0007,
-        (ModelKind::GcnPpo, true) => 0.00025,
-        (ModelKind::MmDegat, false) => 0.0138,
-        (ModelKind::CnnPpo, false) => 0.0034,
-        (ModelKind::DegatPpo, false) => 0.0032,
-        (ModelKind::GcnPpo, false) => 0.0011,
+        (ModelKind::MmDegat, true) => 0.000_23,
+        (ModelKind::CnnPpo, true) => 0.000_05,
+        (ModelKind::DegatPpo, true) => 0.000_21,
+        (ModelKind::GcnPpo, true) => 0.000_15,
+        (ModelKind::MmDegat, false) => 0.001_3,
+        (ModelKind::CnnPpo, false) => 0.000_7,
+        (ModelKind::DegatPpo, false) => 0.000_7,
+        (ModelKind::GcnPpo, false) => 0.000_5,
     }
 }
 
@@ -56,9 +56,9 @@ fn size_factor(scenario: &ScenarioConfig) -> f64 {
 /// Measured evaluation seconds per step: a network's inference and the env (`None`: Greedy).
 fn eval_seconds_per_step(learned: Option<ModelKind>, tiny: bool) -> f64 {
     match (learned, tiny) {
-        (None, _) => 0.00004,
-        (Some(_), true) => 0.0002,
-        (Some(_), false) => 0.003,
+        (None, _) => 0.000_02,
+        (Some(_), true) => 0.000_05,
+        (Some(_), false) => 0.000_4,
     }
 }
 
