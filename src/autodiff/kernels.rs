@@ -164,3 +164,36 @@ pub fn add_assign<T: Real>(a: &mut [T], b: &[T]) {
         a.par_chunks_mut(CHUNK).zip(b.par_chunks(CHUNK)).for_each(|(ac, bc)| run(ac, bc));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+
+    /// The loops run through `wide` (the AVX-512 copy on this CPU, when it has one); each
+    /// element must equal the same function applied one element at a time outside it.
+    #[test]
+    fn the_wide_copy_computes_every_element_exactly_as_the_scalar_code() {
+        let x: Vec<f32> = Gen::new(8).uniform(&[100_003], -40.0, 40.0).iter().map(|&v| v as f32).collect();
+        let z: Vec<f32> = x.iter().rev().copied().collect();
+        type Unary = fn(f32) -> f32;
+        let unary: [(&str, Unary); 4] = [
+            ("exp", |v| v.exp_fast()),
+            ("tanh", |v| v.tanh_fast()),
+            ("elu", |v| if v > 0.0 { v } else { v.min(0.0).exp_fast() - 1.0 }),
+            ("sqrt-div", |v| v.abs().sqrt() / (1.0 + v * v)),
+        ];
+        for (name, f) in unary {
+            let mut y = vec![0.0f32; x.len()];
+            map1(&x, &mut y, f);
+            let want: Vec<u32> = x.iter().map(|&v| f(v).to_bits()).collect();
+            assert!(y.iter().map(|v| v.to_bits()).eq(want), "{name}");
+        }
+        let mut y = vec![0.0f32; x.len()];
+        map2(&x, &z, &mut y, |p, q| p * q + p / (q.abs() + 1.0));
+        assert!(y
+            .iter()
+            .zip(x.iter().zip(&z))
+            .all(|(o, (&p, &q))| o.to_bits() == (p * q + p / (q.abs() + 1.0)).to_bits()));
+    }
+}

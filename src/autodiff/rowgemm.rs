@@ -255,21 +255,29 @@ unsafe fn serial_avx2<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, 
     blocks::<T, Chain>(job, a, b, c, m, j0, j1)
 }
 
+/// The left operand as a tile sees it: element `(r, p)` (row `r`, inner step `p`) is
+/// `a[r rs + p cs]`, so a row-major `A` (`rs = k`, `cs = 1`) and a transposed one read in place
+/// (`rs = 1`, `cs = m`) share every kernel.
+#[derive(Clone, Copy)]
+struct Lhs<'a, T> {
+    a: &'a [T],
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a, T> Lhs<'a, T> {
+    /// The operand from row `i` and inner step `p` on.
+    fn from(self, i: usize, p: usize) -> Lhs<'a, T> {
+        Lhs { a: &self.a[i * self.rs + p * self.cs..], ..self }
+    }
+}
+
 /// A register-tile kernel: one `R x W` block of `c` at columns `j..j + W`, over `kc` steps of
-/// the inner dimension. Element `(r, p)` of `a` is `a[r rs + p cs]`, row `p` of `b` is
-/// `b[p n + j..p n + j + W]` (`n = c.n`). Chains start from zero, or from `c` when `load`.
+/// the inner dimension, from the start of `a`; row `p` of `b` is `b[p n + j..p n + j + W]`
+/// (`n = c.n`). Chains start from zero, or from `c` when `load`.
 trait Tiles<T> {
     /// Computes and writes the tile.
-    #[allow(clippy::too_many_arguments)]
-    fn tile<const R: usize, const W: usize>(
-        a: &[T],
-        st: (usize, usize),
-        b: &[T],
-        c: Out<T>,
-        kc: usize,
-        j: usize,
-        load: bool,
-    );
+    fn tile<const R: usize, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, kc: usize, j: usize, load: bool);
 }
 
 /// The portable kernel: fixed-size arrays and `mul_add`, which the compiler vectorises for
@@ -278,15 +286,7 @@ struct Chain;
 
 impl<T: Real> Tiles<T> for Chain {
     #[inline(always)]
-    fn tile<const R: usize, const W: usize>(
-        a: &[T],
-        (rs, cs): (usize, usize),
-        b: &[T],
-        c: Out<T>,
-        kc: usize,
-        j: usize,
-        load: bool,
-    ) {
+    fn tile<const R: usize, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, kc: usize, j: usize, load: bool) {
         let n = c.n;
         let mut acc = [[T::zero(); W]; R];
         if load {
@@ -296,10 +296,10 @@ impl<T: Real> Tiles<T> for Chain {
         }
         for p in 0..kc {
             let bp: &[T; W] = b[p * n + j..p * n + j + W].try_into().expect("a full panel row");
-            for r in 0..R {
-                let av = a[r * rs + p * cs];
+            for (r, accr) in acc.iter_mut().enumerate() {
+                let av = a.a[r * a.rs + p * a.cs];
                 for q in 0..W {
-                    acc[r][q] = av.mul_add(bp[q], acc[r][q]);
+                    accr[q] = av.mul_add(bp[q], accr[q]);
                 }
             }
         }
@@ -314,7 +314,7 @@ impl<T: Real> Tiles<T> for Chain {
 /// speed. Same arithmetic, element by element (`_mm512_fmadd_ps` is a fused multiply-add).
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Out, Tiles};
+    use super::{Lhs, Out, Tiles};
     use std::arch::x86_64::{
         __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
@@ -330,8 +330,7 @@ mod avx512 {
     impl Tiles<f32> for F32 {
         #[inline(always)]
         fn tile<const R: usize, const W: usize>(
-            a: &[f32],
-            (rs, cs): (usize, usize),
+            a: Lhs<'_, f32>,
             b: &[f32],
             c: Out<f32>,
             kc: usize,
@@ -342,7 +341,7 @@ mod avx512 {
             assert!(
                 W.is_multiple_of(L)
                     && vs <= MAXV
-                    && a.len() > (R - 1) * rs + (kc - 1) * cs
+                    && a.a.len() > (R - 1) * a.rs + (kc - 1) * a.cs
                     && b.len() >= (kc - 1) * n + j + W,
                 "tile bounds"
             );
@@ -357,7 +356,7 @@ mod avx512 {
                         }
                     }
                 }
-                let (ap, bp) = (a.as_ptr(), b.as_ptr().add(j));
+                let (ap, bp) = (a.a.as_ptr(), b.as_ptr().add(j));
                 for p in 0..kc {
                     let brow = bp.add(p * n);
                     let mut bv: [__m512; MAXV] = [_mm512_setzero_ps(); MAXV];
@@ -365,7 +364,7 @@ mod avx512 {
                         *x = _mm512_loadu_ps(brow.add(v * L));
                     }
                     for (r, accr) in acc.iter_mut().enumerate() {
-                        let av = _mm512_set1_ps(*ap.add(r * rs + p * cs));
+                        let av = _mm512_set1_ps(*ap.add(r * a.rs + p * a.cs));
                         for v in 0..vs {
                             accr[v] = _mm512_fmadd_ps(av, bv[v], accr[v]);
                         }
@@ -386,19 +385,19 @@ mod avx512 {
 /// panels (fewer than `NR`) go to [`narrow`].
 #[inline(always)]
 fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
-    let (k, st) = (job.k, (job.rs, job.cs));
+    let (k, lhs) = (job.k, Lhs { a, rs: job.rs, cs: job.cs });
     let mut kb = 0;
     while kb < k {
         let kc = KC.min(k - kb);
         let load = job.accumulate || kb > 0;
-        let (ak, bk) = (&a[kb * job.cs..], &b[kb * c.n..]);
+        let bk = &b[kb * c.n..];
         let mut j = j0;
         while j1 - j >= NR {
             // One or two rows keep too few accumulators busy in a 32-column tile to hide the
             // FMA latency, so they take four panels at a time.
             if m <= 2 && j1 - j >= WIDE {
                 for i in 0..m {
-                    K::tile::<1, WIDE>(&ak[i * job.rs..], st, bk, c.rows_from(i), kc, j, load);
+                    K::tile::<1, WIDE>(lhs.from(i, kb), bk, c.rows_from(i), kc, j, load);
                 }
                 j += WIDE;
                 continue;
@@ -406,23 +405,28 @@ fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize,
             let mut i = 0;
             while i < m {
                 let r = MR.min(m - i);
-                let (ai, ci) = (&ak[i * job.rs..], c.rows_from(i));
+                let (ai, ci) = (lhs.from(i, kb), c.rows_from(i));
                 match r {
-                    8 => K::tile::<8, NR>(ai, st, bk, ci, kc, j, load),
-                    7 => K::tile::<7, NR>(ai, st, bk, ci, kc, j, load),
-                    6 => K::tile::<6, NR>(ai, st, bk, ci, kc, j, load),
-                    5 => K::tile::<5, NR>(ai, st, bk, ci, kc, j, load),
-                    4 => K::tile::<4, NR>(ai, st, bk, ci, kc, j, load),
-                    3 => K::tile::<3, NR>(ai, st, bk, ci, kc, j, load),
-                    2 => K::tile::<2, NR>(ai, st, bk, ci, kc, j, load),
-                    _ => K::tile::<1, NR>(ai, st, bk, ci, kc, j, load),
+                    8 => K::tile::<8, NR>(ai, bk, ci, kc, j, load),
+                    7 => K::tile::<7, NR>(ai, bk, ci, kc, j, load),
+                    6 => K::tile::<6, NR>(ai, bk, ci, kc, j, load),
+                    5 => K::tile::<5, NR>(ai, bk, ci, kc, j, load),
+                    4 => K::tile::<4, NR>(ai, bk, ci, kc, j, load),
+                    3 => K::tile::<3, NR>(ai, bk, ci, kc, j, load),
+                    2 => K::tile::<2, NR>(ai, bk, ci, kc, j, load),
+                    _ => K::tile::<1, NR>(ai, bk, ci, kc, j, load),
                 }
                 i += r;
             }
             j += NR;
         }
         if j < j1 {
-            narrow::<T, K>(ak, st, bk, c, m, kc, j, j1 - j, load);
+            let (a0, w) = (lhs.from(0, kb), j1 - j);
+            if w <= NR / 2 {
+                narrow::<T, K, { NR / 2 }>(a0, bk, c, m, kc, j, w, load);
+            } else {
+                narrow::<T, K, NR>(a0, bk, c, m, kc, j, w, load);
+            }
         }
         kb += kc;
     }
@@ -432,34 +436,13 @@ fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize,
 const WIDE: usize = 4 * NR;
 
 /// The last `w < NR` columns, from column `j`: those columns of `b` are copied into a
-/// zero-padded block one vector (or two) wide, the ordinary tiles run on it into a small
+/// zero-padded block `W` wide (one or two vectors), the ordinary tiles run on it into a small
 /// buffer, and the first `w` columns of each row are copied out. Padding adds lanes, not
 /// steps, so every element is still the same in-order chain.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn narrow<T: Real, K: Tiles<T>>(
-    a: &[T],
-    st: (usize, usize),
-    b: &[T],
-    c: Out<T>,
-    m: usize,
-    kc: usize,
-    j: usize,
-    w: usize,
-    load: bool,
-) {
-    if w <= NR / 2 {
-        narrow_padded::<T, K, { NR / 2 }>(a, st, b, c, m, kc, j, w, load);
-    } else {
-        narrow_padded::<T, K, NR>(a, st, b, c, m, kc, j, w, load);
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn narrow_padded<T: Real, K: Tiles<T>, const W: usize>(
-    a: &[T],
-    (rs, cs): (usize, usize),
+fn narrow<T: Real, K: Tiles<T>, const W: usize>(
+    a: Lhs<'_, T>,
     b: &[T],
     c: Out<T>,
     m: usize,
@@ -484,16 +467,16 @@ fn narrow_padded<T: Real, K: Tiles<T>, const W: usize>(
             }
         }
         let t = Out { ptr: tmp.as_mut_ptr().cast::<T>(), n: W };
-        let ai = &a[i * rs..];
+        let ai = a.from(i, 0);
         match r {
-            8 => K::tile::<8, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            7 => K::tile::<7, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            6 => K::tile::<6, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            5 => K::tile::<5, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            4 => K::tile::<4, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            3 => K::tile::<3, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            2 => K::tile::<2, W>(ai, (rs, cs), &bp, t, kc, 0, load),
-            _ => K::tile::<1, W>(ai, (rs, cs), &bp, t, kc, 0, load),
+            8 => K::tile::<8, W>(ai, &bp, t, kc, 0, load),
+            7 => K::tile::<7, W>(ai, &bp, t, kc, 0, load),
+            6 => K::tile::<6, W>(ai, &bp, t, kc, 0, load),
+            5 => K::tile::<5, W>(ai, &bp, t, kc, 0, load),
+            4 => K::tile::<4, W>(ai, &bp, t, kc, 0, load),
+            3 => K::tile::<3, W>(ai, &bp, t, kc, 0, load),
+            2 => K::tile::<2, W>(ai, &bp, t, kc, 0, load),
+            _ => K::tile::<1, W>(ai, &bp, t, kc, 0, load),
         }
         for (l, row) in tmp.iter().enumerate().take(r) {
             ci.write(l, j, &row[..w]);

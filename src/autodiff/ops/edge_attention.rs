@@ -461,17 +461,13 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Sa
 }
 
 impl<T: Real> Tape<T> {
-    /// Checks the operands of [`Tape::edge_attention`] and returns their sizes.
-    #[allow(clippy::too_many_arguments)]
+    /// Checks the operands `[zi, zj, e, we, a]` of [`Tape::edge_attention`] and returns their
+    /// sizes.
     fn edge_attention_dims(
         &self,
-        zi: Var,
-        zj: Var,
-        e: Var,
-        we: Var,
-        a: Var,
-        src: &Indices,
-        dst: &Indices,
+        [zi, zj, e, we, a]: [Var; 5],
+        src: &[usize],
+        dst: &[usize],
         num_nodes: usize,
     ) -> Result<Dims> {
         let op = "edge_attention";
@@ -529,7 +525,7 @@ impl<T: Real> Tape<T> {
         num_nodes: usize,
         slope: T,
     ) -> Result<(Var, Var)> {
-        let dims = self.edge_attention_dims(zi, zj, e, we, a, src, dst, num_nodes)?;
+        let dims = self.edge_attention_dims([zi, zj, e, we, a], src, dst, num_nodes)?;
         let Dims { n, d, heads, .. } = dims;
         let num_edges = src.len();
         let by_dst = Csr::group(dst.iter().copied(), n);
