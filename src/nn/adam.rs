@@ -2,7 +2,7 @@
 //! gradient-norm clipping (as `torch.nn.utils.clip_grad_norm_`).
 //!
 //! ```text
-//! clip:  n = sqrt(sum over all parameters of |g|^2)   (in f64, parameters in store order)
+//! clip:  n = sqrt(sum over all parameters of |g|^2)   (in f64, in a fixed order, see grad_norm)
 //!        if n > max: g *= max / (n + 1e-6)
 //! Adam:  t += 1;  m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
 //!        p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
@@ -10,7 +10,14 @@
 //!
 //! Gradients are a `Vec<Tensor>` in store order ([`crate::nn::Bound::grads`]), so several
 //! actors' gradients can be averaged in a fixed order before one step.
+//!
+//! Both run over flat slices in fixed-size blocks, in parallel for large parameters. The Adam
+//! update and the clipping scale are elementwise, so blocking changes no bit; the norm's sum is
+//! blocked the same way on any thread count, so it is deterministic too.
 
+use rayon::prelude::*;
+
+use crate::autodiff::kernels::wide;
 use crate::autodiff::{Real, Tensor};
 
 use super::error::{NnError, Result};
@@ -66,20 +73,75 @@ impl<T: Real> Adam<T> {
         let bc2 = T::c((1.0 - self.beta2.powi(t)).sqrt());
         let eps = T::c(self.eps);
         let one = T::one();
+        let update = |p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]| {
+            wide(|| {
+                for i in 0..p.len() {
+                    m[i] = b1 * m[i] + (one - b1) * g[i];
+                    v[i] = b2 * v[i] + (one - b2) * g[i] * g[i];
+                    p[i] -= step * m[i] / (v[i].sqrt() / bc2 + eps);
+                }
+            })
+        };
         for (((p, g), m), v) in store.values_mut().iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
-            ndarray::Zip::from(p).and(g).and(m).and(v).for_each(|p, &g, m, v| {
-                *m = b1 * *m + (one - b1) * g;
-                *v = b2 * *v + (one - b2) * g * g;
-                *p -= step * *m / (v.sqrt() / bc2 + eps);
-            });
+            let (p, g, m, v) = (flat_mut(p), flat(g), flat_mut(m), flat_mut(v));
+            if p.len() <= BLOCK {
+                update(p, g, m, v);
+            } else {
+                p.par_chunks_mut(BLOCK)
+                    .zip(g.par_chunks(BLOCK))
+                    .zip(m.par_chunks_mut(BLOCK).zip(v.par_chunks_mut(BLOCK)))
+                    .for_each(|((p, g), (m, v))| update(p, g, m, v));
+            }
         }
         Ok(())
     }
 }
 
-/// The global L2 norm of all gradients (f64, store order).
+/// Elements per block of the parallel loops (a constant, so the norm's summation order never
+/// depends on the thread count).
+const BLOCK: usize = 1 << 14;
+
+/// A parameter-shaped array's elements (always row-major here: the store, the tape's
+/// gradients and the moments all are).
+fn flat<T: Real>(t: &Tensor<T>) -> &[T] {
+    t.as_slice().expect("parameters, gradients and moments are row-major")
+}
+
+fn flat_mut<T: Real>(t: &mut Tensor<T>) -> &mut [T] {
+    t.as_slice_mut().expect("parameters, gradients and moments are row-major")
+}
+
+/// `sum x^2` of one block in f64, with eight interleaved partial sums (so the adds do not form
+/// one chain of dependent operations) combined in a fixed order.
+fn block_sum_squares<T: Real>(x: &[T]) -> f64 {
+    wide(|| {
+        let mut acc = [0.0f64; 8];
+        let mut lanes = x.chunks_exact(8);
+        for c in &mut lanes {
+            for l in 0..8 {
+                acc[l] += c[l].f64() * c[l].f64();
+            }
+        }
+        let tail: f64 = lanes.remainder().iter().map(|&v| v.f64() * v.f64()).sum();
+        (((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))) + tail
+    })
+}
+
+/// The global L2 norm of all gradients, in f64: each gradient is cut into blocks of `BLOCK`
+/// elements, each block summed by [`block_sum_squares`] (blocks in parallel), and the block sums
+/// added in store and block order.
 pub fn grad_norm<T: Real>(grads: &[Tensor<T>]) -> f64 {
-    grads.iter().flat_map(|g| g.iter()).map(|&x| x.f64() * x.f64()).sum::<f64>().sqrt()
+    let mut total = 0.0;
+    for g in grads {
+        let g = flat(g);
+        if g.len() <= BLOCK {
+            total += block_sum_squares(g);
+        } else {
+            let blocks: Vec<f64> = g.par_chunks(BLOCK).map(block_sum_squares).collect();
+            total += blocks.iter().sum::<f64>();
+        }
+    }
+    total.sqrt()
 }
 
 /// Scales all gradients so their global norm is at most `max_norm`; returns the norm before
@@ -89,7 +151,9 @@ pub fn clip_grad_norm<T: Real>(grads: &mut [Tensor<T>], max_norm: f64) -> f64 {
     let coef = max_norm / (total + 1e-6);
     if coef < 1.0 {
         let c = T::c(coef);
-        grads.iter_mut().for_each(|g| g.mapv_inplace(|x| x * c));
+        for g in grads.iter_mut() {
+            flat_mut(g).par_chunks_mut(BLOCK).for_each(|b| wide(|| b.iter_mut().for_each(|x| *x *= c)));
+        }
     }
     total
 }

@@ -163,7 +163,10 @@ impl Bound {
                     reason: format!("bound with shape {:?}, store has {:?}", leaf.shape(), value.shape()),
                 });
             }
-            leaf.assign(value);
+            match (leaf.as_slice_mut(), value.as_slice()) {
+                (Some(dst), Some(src)) => dst.copy_from_slice(src),
+                _ => leaf.assign(value),
+            }
         }
         Ok(())
     }

@@ -52,6 +52,20 @@ use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
 /// At about three edges per node, 64 nodes are ~200 edges: enough work to amortise a task.
 pub const NODE_CHUNK: usize = 64;
 
+/// Below this many edges the chunks run one after another on the calling thread: waking a
+/// rayon worker costs more than a small graph's whole pass. The chunks and their order are the
+/// same either way, so this changes no bit.
+const MIN_PARALLEL_EDGES: usize = 4096;
+
+/// The least number of chunks per rayon task: all of them (so no split) for small graphs.
+fn min_chunks_per_task(num_edges: usize, chunks: usize) -> usize {
+    if num_edges < MIN_PARALLEL_EDGES {
+        chunks.max(1)
+    } else {
+        1
+    }
+}
+
 /// Edges grouped by a key (a node id): the edges of key `i` are
 /// `order[offsets[i]..offsets[i + 1]]`, in their original order.
 #[derive(Debug, Clone)]
@@ -414,6 +428,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Sa
         let tasks: Vec<_> = dzi.into_iter().zip(dz).zip(dee).enumerate().collect();
         tasks
             .into_par_iter()
+            .with_min_len(min_chunks_per_task(num_edges, chunks))
             .map(|(c, ((dzi, dz), de))| {
                 let (lo, hi) = chunk_nodes(c, n);
                 wide(|| backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de }))
@@ -426,7 +441,8 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Sa
     if want.zj {
         let by_src = Csr::group(csr.order.iter().map(|&k| s.src[k]), n);
         let dzj = acc.slot(zj).as_slice_mut().expect("row-major");
-        dzj.par_chunks_mut(NODE_CHUNK * d).enumerate().for_each(|(c, rows)| {
+        let min_len = min_chunks_per_task(num_edges, chunks);
+        dzj.par_chunks_mut(NODE_CHUNK * d).with_min_len(min_len).enumerate().for_each(|(c, rows)| {
             let (lo, hi) = chunk_nodes(c, n);
             wide(|| {
                 for j in lo..hi {
@@ -543,6 +559,7 @@ impl<T: Real> Tape<T> {
             agg.as_slice_mut()
                 .expect("row-major")
                 .par_chunks_mut(NODE_CHUNK * d)
+                .with_min_len(min_chunks_per_task(num_edges, chunks))
                 .zip(alpha_parts)
                 .enumerate()
                 .for_each(|(c, (rows, alpha))| {
