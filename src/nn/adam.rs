@@ -219,4 +219,20 @@ mod tests {
         assert!((grad_norm(&g) - 1.0).abs() < 1e-6);
         assert!((g[0][0] / g[1][0] - 0.75f64).abs() < 1e-12, "direction kept");
     }
+
+    #[test]
+    fn the_blocked_norm_is_the_norm_and_the_same_on_any_thread_count() {
+        let big: Vec<f32> = (0..50_001).map(|i| ((i * 37 % 101) as f32 - 50.0) * 1e-3).collect();
+        let grads = vec![
+            Tensor::from_shape_vec(vec![3], vec![3.0f32, -4.0, 0.5]).unwrap(),
+            Tensor::from_shape_vec(vec![big.len()], big.clone()).unwrap(),
+        ];
+        let want = (big.iter().chain(&[3.0, -4.0, 0.5]).map(|&x| x as f64 * x as f64).sum::<f64>()).sqrt();
+        let on = |threads| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| grad_norm(&grads))
+        };
+        let (one, two) = (on(1), on(2));
+        assert!((one - want).abs() < 1e-12 * want, "{one} vs {want}");
+        assert_eq!(one.to_bits(), two.to_bits());
+    }
 }
