@@ -127,9 +127,9 @@ fn block_sum_squares<T: Real>(x: &[T]) -> f64 {
     })
 }
 
-/// The global L2 norm of all gradients, in f64: each gradient is cut into blocks of `BLOCK`
-/// elements, each block summed by [`block_sum_squares`] (blocks in parallel), and the block sums
-/// added in store and block order.
+/// The global L2 norm of all gradients, in f64: each gradient is cut into blocks of 16,384
+/// elements, each block is summed with eight interleaved partial sums (blocks in parallel), and
+/// the block sums are added in store and block order.
 pub fn grad_norm<T: Real>(grads: &[Tensor<T>]) -> f64 {
     let mut total = 0.0;
     for g in grads {
