@@ -15,7 +15,8 @@
 //!
 //! [`Tape::reset`] empties a tape for the next step while keeping its allocations: the node
 //! `Vec`'s capacity and every value and gradient buffer, which go to a buffer pool that later
-//! ops draw from, so a training loop stops paying for fresh page-faulting allocations.
+//! ops draw from, so a training loop stops paying for fresh page-faulting allocations. The pool
+//! keeps as many buffers of each size as the last step drew, so it cannot grow step after step.
 
 use std::collections::HashMap;
 use std::sync::Arc;
