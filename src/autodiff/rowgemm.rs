@@ -1,5 +1,6 @@
-//! The forward matrix product of the engine's own: `C = A B` for row-major `A [m, k]`,
-//! `B [k, n]`, `C [m, n]`, with every output element summed the same way whatever the shapes.
+//! The engine's own matrix kernel: `C = A B` (or `C += A B`) for row-major `B [k, n]` and
+//! `C [m, n]`, with `A [m, k]` row-major or read as the transpose of a row-major `[k, m]`, and
+//! every output element summed the same way whatever the shapes.
 //!
 //! Each `C[i, j]` is one fused multiply-add chain over `k` in order,
 //! `c = fma(A[i, k-1], B[k-1, j], ... fma(A[i, 1], B[1, j], A[i, 0] B[0, j]))`, never split or
@@ -9,14 +10,22 @@
 //! exactly the same numbers for the same state (the first update's probability ratio is exactly
 //! 1), while a batch-1 product skips the repacking a general GEMM library does for every call.
 //!
-//! Arithmetic is tiled: an `MR x NR` block of `C` (8 rows by 32 columns, two AVX-512 vectors of
-//! `f32`) stays in registers while the loop walks `k`, loading one row slice of `B` and
-//! broadcasting one element of each `A` row per step. `B` is read in place, not packed: the
-//! engine's right operands are weights of at most a few MiB, and a tile's 32 columns of `B`
-//! stay in cache across all row tiles. The kernel is plain Rust over fixed-size arrays and
-//! `mul_add`, compiled three times: for AVX-512, for AVX2 + FMA, and portably (where `mul_add`
-//! is a correctly rounded software FMA, so even that path gives the same bits). Threads split
-//! `C` into blocks of whole tiles ([`gemm_rows`]), which changes no element's sum.
+//! Data flow of one product: [`gemm_rows`] (or `_acc`, `_at`) -> `split` (halves of whole tiles
+//! across rayon threads, one block per thread) -> `serial` (picks the compiled copy for this
+//! CPU) -> `blocks` (inner dimension in blocks of `KC` steps, then column panels, then row
+//! tiles) -> one register tile. A tile is an `MR x NR` block of `C` (8 rows by 32 columns, two
+//! AVX-512 vectors of `f32`; one or two rows take 128 columns) that stays in registers while the
+//! loop walks `k`, loading one row slice of `B` and broadcasting one element of each `A` row per
+//! step. Between inner blocks the partial sums are stored and reloaded, which continues the same
+//! chain. `B` is read in place, not packed: the right operands are weights or gradients whose
+//! block of `KC` rows stays in cache across all row tiles. Columns left over after the full
+//! panels run the same tiles on a zero-padded copy of those columns of `B`.
+//!
+//! The tiles exist twice: plain Rust over fixed-size arrays and `mul_add` (`Chain`), compiled
+//! for AVX-512, for AVX2 + FMA and portably; and explicit AVX-512 intrinsics for `f32`
+//! (`avx512::F32`), because the compiled portable loop re-reads `B` in every FMA. Both compute
+//! the same chain. Portably `mul_add` may be a correctly rounded software FMA: the same bits, but
+//! slow on an x86 CPU without FMA (from before about 2013).
 
 use super::scalar::Real;
 
