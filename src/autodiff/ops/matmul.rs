@@ -9,9 +9,9 @@
 //! - `[b, m, k] x [b, k, n] -> [b, m, n]` (one product per batch entry)
 //! - `[b, m, k] x [k, n] -> [b, m, n]` (a shared right matrix: computed as one `[b m, k]` GEMM)
 
-use crate::autodiff::error::{AutodiffError, Result};
 use ndarray::{ArrayView2, ArrayViewMut2};
 
+use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm as par_gemm;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
 use crate::autodiff::scalar::Real;
@@ -66,7 +66,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, g: &Tens
         // transposed copy of a large weight would cost more than the product, so the general
         // GEMM reads B^T as a strided view.
         let mut da = acc.overwritten(&sa);
-        let mut bt = if m >= ROW_KERNEL_MIN_ROWS { acc.overwritten(&[k * n]) } else { acc.overwritten(&[0]) };
+        let mut bt = acc.overwritten(&[if m >= ROW_KERNEL_MIN_ROWS { k * n } else { 0 }]);
         {
             let bs = acc.value(b).as_slice().expect("row-major");
             let das = da.as_slice_mut().expect("row-major");
