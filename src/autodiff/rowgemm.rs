@@ -67,6 +67,10 @@ impl Isa {
 
 /// `c = a b` with `a [m, k]`, `b [k, n]`, `c [m, n]`, all row-major and contiguous; `c` is
 /// overwritten. Splits across the current rayon pool when the product is large enough.
+///
+/// # Panics
+/// If a slice's length is not the product of its shape (a programming error, as for slice
+/// indexing; the tape's ops check shapes before they get here).
 pub fn gemm_rows<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
     assert!(a.len() == m * k, "gemm_rows: a must hold m x k elements");
     run(a, (k, 1), b, c, m, k, n, false);
@@ -74,6 +78,9 @@ pub fn gemm_rows<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: 
 
 /// `c += a b`, shapes as in [`gemm_rows`]: each element's chain starts from its old value of `c`
 /// instead of from zero.
+///
+/// # Panics
+/// As [`gemm_rows`].
 pub fn gemm_rows_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
     assert!(a.len() == m * k, "gemm_rows_acc: a must hold m x k elements");
     run(a, (k, 1), b, c, m, k, n, true);
@@ -81,6 +88,9 @@ pub fn gemm_rows_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 
 /// `c = at^T b` (or `c += at^T b` when `accumulate`) with `at [k, m]` row-major: the product
 /// reads `at` by columns in place, so a weight gradient `x^T g` needs no transposed copy of `x`.
+///
+/// # Panics
+/// As [`gemm_rows`].
 #[allow(clippy::too_many_arguments)]
 pub fn gemm_rows_at<T: Real>(at: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize, accumulate: bool) {
     assert!(at.len() == m * k, "gemm_rows_at: at must hold k x m elements");
@@ -88,6 +98,9 @@ pub fn gemm_rows_at<T: Real>(at: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 }
 
 /// `dst [cols, rows] = src [rows, cols]^T`, in 16 x 16 blocks so both sides stay in cache.
+///
+/// # Panics
+/// If either slice does not hold `rows x cols` elements.
 pub fn transpose<T: Real>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
     assert!(src.len() == rows * cols && dst.len() == rows * cols, "transpose: lengths do not match");
     const B: usize = 16;
