@@ -183,20 +183,23 @@ impl<T: Real> BufferPool<T> {
     /// A buffer of `len` elements whose contents are unspecified: stale values of an earlier
     /// step when one is recycled (zeros when freshly allocated). For outputs the caller
     /// overwrites completely, it saves the zero-filling pass [`BufferPool::zeros`] makes. Unit
-    /// tests fill recycled buffers with NaN instead, so an op that leaves an element unwritten
-    /// fails its checks rather than reading stale data.
+    /// tests get NaN-filled buffers instead (recycled or fresh), so an op that leaves an element
+    /// unwritten fails its checks rather than reading stale data.
     pub(crate) fn overwritten(&mut self, len: usize) -> Vec<T> {
         *self.demand.entry(len).or_default() += 1;
-        match self.free.get_mut(&len).and_then(Vec::pop) {
-            #[cfg(test)]
+        let recycled = self.free.get_mut(&len).and_then(Vec::pop);
+        // Unit tests hand out NaNs, recycled or fresh, so an op that leaves an element unwritten
+        // fails its checks on first use too.
+        #[cfg(test)]
+        return match recycled {
             Some(mut v) => {
                 v.iter_mut().for_each(|x| *x = T::nan());
                 v
             }
-            #[cfg(not(test))]
-            Some(v) => v,
-            None => vec![T::zero(); len],
-        }
+            None => vec![T::nan(); len],
+        };
+        #[cfg(not(test))]
+        recycled.unwrap_or_else(|| vec![T::zero(); len])
     }
 
     /// Drops the free buffers beyond what was drawn since the last trim (per length), and
