@@ -3,7 +3,7 @@
 
 use mmdegat::env::ScenarioConfig;
 use mmdegat::nn::conv::CnnConfig;
-use mmdegat::nn::{ModelConfig, ModelKind};
+use mmdegat::nn::{ActorHeadKind, ModelConfig, ModelKind};
 use mmdegat::rl::{DistMode, PpoConfig, TrainConfig, Trainer, UpdateReport};
 
 /// A small network of `kind` for `uavs` UAVs on 16x16 images.
@@ -19,6 +19,8 @@ fn small_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         attn_heads: 2,
         head_hidden: 16,
         cnn: CnnConfig { in_channels: 2, image_size: 16, channels: [4, 4, 4], out_dim: 16 },
+        actor_head: ActorHeadKind::PerUav,
+        bounded_mean: true,
     }
 }
 

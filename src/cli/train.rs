@@ -7,7 +7,7 @@ use crate::env::ScenarioConfig;
 use crate::experiment::presets::{model_config, parse_model, parse_scenario, ReproPreset, TINY_IMAGE};
 use crate::experiment::run::{self, TrainJob};
 use crate::experiment::{read_text, ExpError};
-use crate::rl::{DistMode, PpoConfig, TrainConfig};
+use crate::rl::{DistMode, TrainConfig};
 
 use super::CliError;
 
@@ -128,7 +128,7 @@ pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
                 _ => spec.scenario(parse_scenario(args.scenario.as_deref().unwrap_or("k4n100"))?),
             };
             let model = model_config(kind, scenario.num_uavs, spec.tiny);
-            let ppo = PpoConfig { actors: spec.actors, learning_rate: spec.learning_rate, ..PpoConfig::default() };
+            let ppo = spec.ppo_config(spec.actors);
             TrainConfig { scenario, model, ppo, seed: 1, episodes: spec.episodes, fixed_scenario_seed: None }
         }
     };

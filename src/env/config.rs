@@ -41,6 +41,22 @@ pub enum ConfigError {
 /// Largest accepted image side, cells: bounds the observation's memory (2 x 1024^2 floats).
 pub const MAX_IMAGE_CELLS: usize = 1024;
 
+/// The reward's fairness term r_F(t), the paper's "instantaneous (per-timeslot) version" of
+/// Jain's index (Section III-E), which it does not define further.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FairnessReward {
+    /// `r_F(t) = T_max (J_t - J_{t-1})` with `J_0 = 0`: the slot's change of the index, scaled by
+    /// the episode length. Its episode sum is `T_max J_T`, so the return tracks the reported
+    /// fairness at the end of the episode (the KPI of Tables III-IV), on the same per-slot scale as
+    /// r_E. The default: with it the critic fits and the learned agents beat random (README).
+    #[default]
+    Increment,
+    /// `r_F(t) = J_t`, the running index after slot t: the literal reading. Its sum rewards being
+    /// fair early and often rather than at the end, and it is kept for the ablation.
+    Running,
+}
+
 /// All constants of one scenario. Field names carry their unit; each doc comment names its source.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -77,6 +93,9 @@ pub struct ScenarioConfig {
     pub weight_efficiency: f64,
     /// Penalty weight w_p per constraint violation (negative). PARAMETERS.md: -0.1.
     pub penalty_weight: f64,
+    /// Which "instantaneous version" of Jain's index the reward's r_F is: `increment` (default,
+    /// our reading) or `running` (the literal one). See [`FairnessReward`].
+    pub fairness_reward: FairnessReward,
     /// Blade profile power P0 of eq. (8), W. Zeng et al. 2019: 79.86 W.
     pub blade_profile_power_w: f64,
     /// Induced power in hover P_I of eq. (8), W. Zeng et al. 2019: 88.63 W.
@@ -158,6 +177,7 @@ impl Default for ScenarioConfig {
             weight_fairness: 0.5,
             weight_efficiency: 0.5,
             penalty_weight: -0.1,
+            fairness_reward: FairnessReward::Increment,
             blade_profile_power_w: 79.86,
             induced_power_w: 88.63,
             rotor_tip_speed_mps: 120.0,

@@ -75,7 +75,9 @@ impl Kpis {
 pub struct RewardParts {
     /// r_E: the slot's bits over the slot's propulsion energy, over eps_max (0 if no energy spent).
     pub efficiency: f64,
-    /// r_F: Jain's index of the accumulated throughput after the slot.
+    /// r_F: with [`FairnessReward::Increment`](super::config::FairnessReward) (default)
+    /// `T_max (J_t - J_{t-1})`, with `Running` Jain's index J_t of the accumulated throughput
+    /// after the slot.
     pub fairness: f64,
     /// r_p: the number of constraint violations in the slot (a count, >= 0; weighted by w_p < 0).
     pub penalty: f64,

@@ -31,7 +31,7 @@ pub mod trace;
 #[cfg(test)]
 mod tests;
 
-pub use config::{ConfigError, Preset, ScenarioConfig};
+pub use config::{ConfigError, FairnessReward, Preset, ScenarioConfig};
 pub use observation::{Graph, Image, Observation};
 pub use policy::{Greedy, Policy, RandomPolicy};
 pub use sim::{Env, EnvError, StepInfo, StepResult};

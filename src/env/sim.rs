@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::association::{Associator, Link};
 use super::channel::Channel;
-use super::config::{ConfigError, ScenarioConfig};
+use super::config::{ConfigError, FairnessReward, ScenarioConfig};
 use super::energy::{update_battery, Charger, Propulsion};
 use super::kpi::{efficiency, jain_index, max_efficiency, Kpis, RewardParts};
 use super::observation::{ObsState, Observation, ObservationBuilder};
@@ -113,6 +113,8 @@ pub struct Env {
     charging: Vec<bool>,
     grounded: Vec<bool>,
     throughput_bits: Vec<f64>,
+    /// Jain's index after the previous slot (J_{t-1}; 0 before the first), for r_F's increment.
+    last_jain: f64,
     slot: usize,
     total_bits: f64,
     total_energy_j: f64,
@@ -142,6 +144,7 @@ impl Env {
             charging: Vec::new(),
             grounded: Vec::new(),
             throughput_bits: Vec::new(),
+            last_jain: 0.0,
             slot: 0,
             total_bits: 0.0,
             total_energy_j: 0.0,
@@ -164,6 +167,7 @@ impl Env {
         self.charging = vec![false; k];
         self.grounded = vec![false; k];
         self.throughput_bits = vec![0.0; self.config.num_users];
+        self.last_jain = 0.0;
         self.slot = 0;
         self.total_bits = 0.0;
         self.total_energy_j = 0.0;
@@ -270,9 +274,15 @@ impl Env {
             boundary: clipped.iter().filter(|&&c| c).count(),
             grounded: self.grounded.iter().filter(|&&g| g).count(),
         };
+        let jain = jain_index(&self.throughput_bits);
+        let fairness = match self.config.fairness_reward {
+            FairnessReward::Running => jain,
+            FairnessReward::Increment => self.config.episode_slots as f64 * (jain - self.last_jain),
+        };
+        self.last_jain = jain;
         let parts = RewardParts {
             efficiency: efficiency(slot_bits, slot_energy_j) / self.eps_max,
-            fairness: jain_index(&self.throughput_bits),
+            fairness,
             penalty: violations.total() as f64,
         };
         let info = StepInfo {

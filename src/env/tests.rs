@@ -2,7 +2,7 @@
 
 use proptest::prelude::*;
 
-use super::config::ScenarioConfig;
+use super::config::{FairnessReward, ScenarioConfig};
 use super::energy::Propulsion;
 use super::policy::{Greedy, Policy, RandomPolicy};
 use super::sim::{Env, EnvError};
@@ -90,15 +90,29 @@ proptest! {
 
     #[test]
     fn reward_is_the_weighted_sum_of_its_parts(seed in any::<u64>(), acts in actions(4, 10)) {
-        let mut env = Env::new(ScenarioConfig::default()).unwrap();
-        env.reset(seed);
-        for a in &acts {
-            let r = env.step(a).unwrap();
-            let want = 0.5 * r.parts.efficiency + 0.5 * r.parts.fairness - 0.1 * r.parts.penalty;
-            prop_assert!((r.reward - want).abs() < 1e-12);
-            prop_assert_eq!(r.parts.penalty, r.info.violations.total() as f64);
-            prop_assert!(r.parts.efficiency >= 0.0 && r.parts.efficiency <= 1.0 + 1e-9);
-            prop_assert_eq!(r.parts.fairness, r.info.kpis.fairness);
+        for variant in [FairnessReward::Increment, FairnessReward::Running] {
+            let config = ScenarioConfig { fairness_reward: variant, episode_slots: 10, ..Default::default() };
+            let mut env = Env::new(config).unwrap();
+            env.reset(seed);
+            let (mut fairness_sum, mut last) = (0.0, 0.0);
+            for a in &acts {
+                let r = env.step(a).unwrap();
+                let want = 0.5 * r.parts.efficiency + 0.5 * r.parts.fairness - 0.1 * r.parts.penalty;
+                prop_assert!((r.reward - want).abs() < 1e-12);
+                prop_assert_eq!(r.parts.penalty, r.info.violations.total() as f64);
+                prop_assert!(r.parts.efficiency >= 0.0 && r.parts.efficiency <= 1.0 + 1e-9);
+                let j = r.info.kpis.fairness;
+                match variant {
+                    FairnessReward::Running => prop_assert_eq!(r.parts.fairness, j),
+                    FairnessReward::Increment => prop_assert!((r.parts.fairness - 10.0 * (j - last)).abs() < 1e-12),
+                }
+                fairness_sum += r.parts.fairness;
+                last = j;
+            }
+            if variant == FairnessReward::Increment {
+                // The sum telescopes: T_max times the final index, the fairness the tables report.
+                prop_assert!((fairness_sum - 10.0 * env.kpis().fairness).abs() < 1e-9);
+            }
         }
     }
 }

@@ -1,25 +1,29 @@
 //! The reproduction presets (`quick`, `study`, `paper`), the five compared methods, and how one
 //! run's [`TrainConfig`] is built from a preset, a method, a scenario and a seed.
 //!
-//! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores:
+//! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores and use
+//! PPO settings that optimise within that budget ([`learning_ppo`]: lr 3e-4, 10 epochs,
+//! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
+//! normalisation, 50-step rollout segments), in the style of CleanRL's continuous-action PPO:
 //!
-//! | preset | scenarios | seeds | actors | episodes | T_max | network | learning rate |
+//! | preset | scenarios | seeds | actors | episodes | T_max | network | PPO |
 //! |---|---|---|---|---|---|---|---|
-//! | quick | k4n100 | 2 | 4 | 120 | 50 | small, 16x16 image | 3e-3 |
-//! | study | all four | 3 | 4 | 50 | 500 | spec | 3e-4 |
-//! | paper | all four | 10 | 15 | 2500 | 500 | spec | 1e-4 |
-//! | smoke | k3n100 | 2 | 2 | 2 | 2 | small, 16x16 image | 1e-3 |
+//! | quick | k4n100 | 3 | 4 | see [`ReproPreset::spec`] | 50 | small, 16x16 image | learning |
+//! | study | all four | 3 | 4 | see [`ReproPreset::spec`] | 500 | small, 16x16 image | learning |
+//! | paper | all four | 10 | 15 | 2500 | 500 | spec | Table II |
+//! | smoke | k3n100 | 2 | 2 | 2 | 2 | small, 16x16 image | Table II, lr 1e-3 |
 //!
 //! (`smoke` takes seconds and exists for the tests of the local and planned paths.)
 //!
-//! Every deviation is a field of [`PresetSpec`] and ends up in each run's `config.json`.
+//! Every deviation is a field of [`PresetSpec`] (the PPO settings as a whole [`PpoConfig`]) and
+//! ends up in each run's `config.json`.
 
 use std::fmt;
 use std::str::FromStr;
 
 use crate::env::{Preset, ScenarioConfig};
 use crate::nn::conv::CnnConfig;
-use crate::nn::{ModelConfig, ModelKind};
+use crate::nn::{ActorHeadKind, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
 
 use super::ExpError;
@@ -146,24 +150,24 @@ impl ReproPreset {
             ReproPreset::Quick => PresetSpec {
                 preset: self,
                 scenarios: vec![Preset::K4N100],
-                seeds: vec![1, 2],
-                episodes: 120,
+                seeds: vec![1, 2, 3],
+                episodes: 250,
                 actors: 4,
                 episode_slots: Some(50),
                 tiny: true,
-                learning_rate: 3e-3,
+                ppo: learning_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
             },
             ReproPreset::Study => PresetSpec {
                 preset: self,
-                scenarios: vec![Preset::K3N100, Preset::K5N100, Preset::K4N100, Preset::K4N150],
+                scenarios: vec![Preset::K4N100, Preset::K3N100, Preset::K5N100, Preset::K4N150],
                 seeds: vec![1, 2, 3],
-                episodes: 50,
+                episodes: 60,
                 actors: 4,
                 episode_slots: None,
-                tiny: false,
-                learning_rate: 3e-4,
+                tiny: true,
+                ppo: learning_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
             },
@@ -175,7 +179,7 @@ impl ReproPreset {
                 actors: 2,
                 episode_slots: Some(2),
                 tiny: true,
-                learning_rate: 1e-3,
+                ppo: PpoConfig { learning_rate: 1e-3, ..PpoConfig::default() },
                 eval_episodes: 2,
                 single_env_comparison: true,
             },
@@ -187,7 +191,7 @@ impl ReproPreset {
                 actors: 15,
                 episode_slots: None,
                 tiny: false,
-                learning_rate: 1e-4,
+                ppo: PpoConfig::default(),
                 eval_episodes: 10,
                 single_env_comparison: true,
             },
@@ -224,9 +228,9 @@ pub struct PresetSpec {
     pub episode_slots: Option<usize>,
     /// Use the small network ([`tiny_model`]) on a 16x16 image instead of the spec's sizes.
     pub tiny: bool,
-    /// Adam learning rate (Table II: 1e-4; the shorter presets take larger steps to learn in
-    /// fewer updates).
-    pub learning_rate: f64,
+    /// PPO settings (`actors` is set per run): Table II for `paper`, [`learning_ppo`] for the
+    /// presets that must learn within a 2-core budget.
+    pub ppo: PpoConfig,
     /// Evaluation episodes per run.
     pub eval_episodes: usize,
     /// Also train MM-DEGAT with one actor in the first scenario (the Fig. 3 comparison).
@@ -246,12 +250,36 @@ impl PresetSpec {
         config
     }
 
+    /// The PPO settings of one run with `actors` actors.
+    pub fn ppo_config(&self, actors: usize) -> PpoConfig {
+        PpoConfig { actors, ..self.ppo.clone() }
+    }
+
     /// The training config of one run.
     pub fn train_config(&self, kind: ModelKind, scenario: Preset, seed: u64, actors: usize) -> TrainConfig {
         let scenario = self.scenario(scenario);
         let model = model_config(kind, scenario.num_uavs, self.tiny);
-        let ppo = PpoConfig { actors, learning_rate: self.learning_rate, ..PpoConfig::default() };
+        let ppo = self.ppo_config(actors);
         TrainConfig { scenario, model, ppo, seed, episodes: self.episodes, fixed_scenario_seed: None }
+    }
+}
+
+/// PPO settings that optimise within the `quick` and `study` budgets (100k-200k environment
+/// steps), in the style of CleanRL's `ppo_continuous_action.py`. Each departs from Table II for a
+/// measured reason (README, "Interpretations"): with Table II's 64-sample minibatches, 3 epochs and
+/// whole 500-slot episodes an update takes 3 Adam steps, too few to learn in this budget; the
+/// gradient clip of 250 never binds; reward normalisation puts the value targets on unit scale.
+pub fn learning_ppo() -> PpoConfig {
+    PpoConfig {
+        learning_rate: 3e-4,
+        minibatch_size: 16,
+        epochs: 10,
+        max_grad_norm: 0.5,
+        entropy_coef: 0.0,
+        rollout_steps: Some(50),
+        normalize_obs: true,
+        normalize_reward: true,
+        ..PpoConfig::default()
     }
 }
 
@@ -271,6 +299,8 @@ pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         attn_heads: 2,
         head_hidden: 32,
         cnn: CnnConfig { in_channels: 2, image_size: TINY_IMAGE, channels: [4, 8, 8], out_dim: 32 },
+        actor_head: ActorHeadKind::PerUav,
+        bounded_mean: true,
     }
 }
 

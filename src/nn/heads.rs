@@ -2,14 +2,27 @@
 //! and entropy on the tape.
 //!
 //! ```text
-//! actor:  f [B, d] -> Linear d->h, tanh -> Linear h->2K  = mean [B, 2K];  log_std [2K] (a parameter)
+//! per-UAV actor (default): for each UAV k of each state b, one shared MLP reads
+//!         [u_{b,k} || f_b]  (UAV k's own embedding, the fused feature)  [B K, d_uav + d]
+//!         -> Linear, tanh -> Linear -> 2  -> tanh  = mean [B, 2K] (UAV k's x, y at 2k, 2k + 1)
+//! joint actor (the paper's): f [B, d] -> Linear d->h, tanh -> Linear h->2K (-> tanh) = mean [B, 2K]
+//! log_std [2K] (a parameter, state-independent)
 //! critic: f [B, d] -> Linear d->h, tanh -> Linear h->1   = value [B]
 //! ```
+//!
+//! Why per UAV: the fused feature comes out of permutation-invariant pooling and carries no UAV
+//! identity, so a joint head cannot tie output k to UAV k; the per-UAV head reads UAV k's own
+//! embedding, and permuting the UAVs permutes the actions. Why tanh on the mean: the env clips
+//! actions to `[-1, 1]`, and an unbounded mean drifts beyond it, where the policy then always
+//! flies at full speed into the border; the Gaussian stays on the bounded mean (its log-probability
+//! is of the unclipped sample, unchanged).
 //!
 //! Gains: sqrt 2 for the hidden layers, 0.01 for the actor output (initial means near 0),
 //! 1 for the critic output; log-std starts at 0 (sigma = 1).
 
-use crate::autodiff::{Real, Tape, Var};
+use serde::{Deserialize, Serialize};
+
+use crate::autodiff::{Indices, Real, Tape, Var};
 
 use super::error::{NnError, Result};
 use super::init::{tensor, Init, GAIN_ACTOR_OUT, GAIN_HIDDEN, GAIN_LINEAR};
@@ -49,28 +62,91 @@ impl MlpHead {
     }
 }
 
+/// How the actor maps features to the 2K action means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorHeadKind {
+    /// One shared MLP per UAV on `[UAV k's embedding || f_fused]` -> UAV k's 2 means (the default).
+    #[default]
+    PerUav,
+    /// One MLP on `f_fused` -> all 2K means: the paper's literal reading, kept for the ablation.
+    Joint,
+}
+
+impl ActorHeadKind {
+    /// The config name (`per-uav`, `joint`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ActorHeadKind::PerUav => "per-uav",
+            ActorHeadKind::Joint => "joint",
+        }
+    }
+}
+
 /// The actor head: the Gaussian mean and a state-independent log-std.
 #[derive(Debug, Clone)]
 pub struct ActorHead {
-    /// The mean MLP.
+    /// The mean MLP (per-UAV: `d_uav + d_in -> 2`; joint: `d_in -> 2K`).
     pub mlp: MlpHead,
-    /// `log_std` `[action_dim]`.
+    /// `log_std` `[2K]`.
     pub log_std: ParamId,
+    /// Per-UAV or joint.
+    pub kind: ActorHeadKind,
+    /// K.
+    pub num_uavs: usize,
+    /// Squash the mean with tanh into `(-1, 1)`.
+    pub bounded: bool,
 }
 
 impl ActorHead {
-    /// Registers `{name}.l1`, `{name}.l2` (gain 0.01) and `{name}.log_std` (zeros).
+    /// Registers `{name}.l1`, `{name}.l2` (gain 0.01) and `{name}.log_std` (zeros). `d_uav` is
+    /// the width of a UAV's own embedding (read by the per-UAV head only).
+    #[allow(clippy::too_many_arguments)]
     pub fn new<T: Real>(
         store: &mut ParamStore<T>,
         init: &mut Init,
         name: &str,
+        kind: ActorHeadKind,
         d_in: usize,
+        d_uav: usize,
         d_hidden: usize,
-        action_dim: usize,
+        num_uavs: usize,
+        bounded: bool,
     ) -> Result<Self> {
-        let mlp = MlpHead::new(store, init, name, d_in, d_hidden, action_dim, GAIN_ACTOR_OUT)?;
+        let action_dim = 2 * num_uavs;
+        let mlp = match kind {
+            ActorHeadKind::PerUav => MlpHead::new(store, init, name, d_uav + d_in, d_hidden, 2, GAIN_ACTOR_OUT)?,
+            ActorHeadKind::Joint => MlpHead::new(store, init, name, d_in, d_hidden, action_dim, GAIN_ACTOR_OUT)?,
+        };
         let log_std = store.add(format!("{name}.log_std"), tensor(&[action_dim], &vec![0.0; action_dim]))?;
-        Ok(ActorHead { mlp, log_std })
+        Ok(ActorHead { mlp, log_std, kind, num_uavs, bounded })
+    }
+
+    /// The means `[B, 2K]` from the fused features `fused` `[B, d_in]` and, for the per-UAV
+    /// head, the UAVs' own embeddings `uavs` `[B K, d_uav]` (state-major: row `b K + k` is UAV k
+    /// of state b).
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, fused: Var, uavs: Option<Var>) -> Result<Var> {
+        let b = tape.shape(fused)[0];
+        let k = self.num_uavs;
+        let mean = match self.kind {
+            ActorHeadKind::Joint => self.mlp.forward(tape, p, fused)?,
+            ActorHeadKind::PerUav => {
+                let uavs = uavs.ok_or_else(|| NnError::Batch("the per-UAV actor needs UAV embeddings".into()))?;
+                if tape.shape(uavs)[0] != b * k {
+                    return Err(NnError::Batch(format!(
+                        "{} UAV embeddings for {b} states of {k} UAVs",
+                        tape.shape(uavs)[0]
+                    )));
+                }
+                // Row b K + k of the repeated features is f_b.
+                let repeat: Indices = (0..b * k).map(|r| r / k).collect::<Vec<_>>().into();
+                let f = tape.index_select(fused, &repeat)?;
+                let x = tape.concat(&[uavs, f], 1)?;
+                let m = self.mlp.forward(tape, p, x)?;
+                tape.reshape(m, &[b, 2 * k])?
+            }
+        };
+        Ok(if self.bounded { tape.tanh(mean) } else { mean })
     }
 }
 
@@ -139,21 +215,63 @@ mod tests {
 
     #[test]
     fn heads_gradients() {
+        // Both actor kinds, with and without the tanh bound, on 2 states of 3 UAVs.
+        for (kind, bounded) in
+            [(ActorHeadKind::PerUav, true), (ActorHeadKind::PerUav, false), (ActorHeadKind::Joint, true)]
+        {
+            let mut store = ParamStore::<f64>::new();
+            let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", kind, 4, 3, 5, 3, bounded).unwrap();
+            let critic = CriticHead::new(&mut store, &mut Init::new(2), "critic", 4, 5).unwrap();
+            let mut g = Gen::new(3);
+            let mut inputs: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -1.0, 1.0)).collect();
+            let n = inputs.len();
+            inputs.push(g.uniform(&[2, 4], -1.0, 1.0));
+            inputs.push(g.uniform(&[6, 3], -1.0, 1.0));
+            let report = gradcheck(&inputs, |t, v| {
+                let p = Bound::from_vars(v[..n].to_vec());
+                let m = actor.forward(t, &p, v[n], Some(v[n + 1]))?;
+                let c = critic.forward(t, &p, v[n])?;
+                let c = t.reshape(c, &[2, 1])?;
+                Ok(t.concat(&[m, c], 1)?)
+            });
+            assert!(report.passed(), "{kind:?} bounded {bounded}: {report}");
+        }
+    }
+
+    #[test]
+    fn the_per_uav_head_permutes_its_means_with_the_uavs_and_bounds_them() {
         let mut store = ParamStore::<f64>::new();
-        let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", 4, 5, 3).unwrap();
-        let critic = CriticHead::new(&mut store, &mut Init::new(2), "critic", 4, 5).unwrap();
-        let mut g = Gen::new(3);
-        let mut inputs: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -1.0, 1.0)).collect();
-        let n = inputs.len();
-        inputs.push(g.uniform(&[2, 4], -1.0, 1.0));
-        let report = gradcheck(&inputs, |t, v| {
-            let p = Bound::from_vars(v[..n].to_vec());
-            let m = actor.mlp.forward(t, &p, v[n])?;
-            let c = critic.forward(t, &p, v[n])?;
-            let c = t.reshape(c, &[2, 1])?;
-            Ok(t.concat(&[m, c], 1)?)
-        });
-        assert!(report.passed(), "{report}");
+        let actor =
+            ActorHead::new(&mut store, &mut Init::new(1), "actor", ActorHeadKind::PerUav, 4, 3, 5, 3, true).unwrap();
+        let mut g = Gen::new(7);
+        // Large weights, so an unbounded mean would leave [-1, 1].
+        let values: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -3.0, 3.0)).collect();
+        let (fused, uavs) = (g.uniform(&[2, 4], -1.0, 1.0), g.uniform(&[6, 3], -1.0, 1.0));
+        let means = |uavs: &crate::autodiff::Tensor<f64>| {
+            let mut t = Tape::inference();
+            let vars: Vec<Var> = values.iter().map(|v| t.constant(v.clone())).collect();
+            let (f, u) = (t.constant(fused.clone()), t.constant(uavs.clone()));
+            let m = actor.forward(&mut t, &Bound::from_vars(vars), f, Some(u)).unwrap();
+            t.value(m).clone()
+        };
+        let base = means(&uavs);
+        assert!(base.iter().all(|m| m.abs() < 1.0));
+        // Swap UAVs 0 and 2 of state 1 (rows 3 and 5): its means swap pairs, state 0 is unchanged.
+        let mut swapped = uavs.clone();
+        for c in 0..3 {
+            swapped.swap([3, c], [5, c]);
+        }
+        let m = means(&swapped);
+        let perm = [2, 1, 0];
+        for b in 0..2 {
+            for k in 0..3 {
+                let from = if b == 1 { perm[k] } else { k };
+                for axis in 0..2 {
+                    assert_eq!(m[[b, 2 * k + axis]], base[[b, 2 * from + axis]], "state {b} UAV {k}");
+                }
+            }
+        }
+        assert_ne!(m, base);
     }
 
     #[test]

@@ -11,12 +11,14 @@
 //!   enh_g = CrossAttention(f_graph over image tokens)                          (attention)
 //!   enh_i = CrossAttention(f_img over node embeddings [B, K+N+M, 64])
 //!   GatedFusion: LN(f_graph + enh_g), LN(f_img + enh_i), gate [B, 2] -> f_fused (fusion, norm)
-//!   actor: mean [B, 2K] + log_std [2K];  critic: value [B]                     (heads)
+//!   actor: per UAV k, [UAV k's node embedding || f_fused] -> tanh mean [B, 2K]; log_std [2K]
+//!   critic: f_fused -> value [B]                                               (heads)
 //! ```
 //!
 //! The baselines drop parts: CNN-PPO feeds f_img to the heads, DEGAT-PPO f_graph, GCN-PPO a
-//! mean-pooled two-layer GCN (gcn). [`model::ActorCritic`] assembles all four
-//! ([`model::ModelKind`]).
+//! mean-pooled two-layer GCN (gcn); CNN-PPO, which has no graph embedding, gives the per-UAV
+//! actor UAV k's own node features (position, altitude, battery, charging flag).
+//! [`model::ActorCritic`] assembles all four ([`model::ModelKind`]).
 //!
 //! Parameters live in a named [`params::ParamStore`]; layers hold ids into it. A pass binds the
 //! store onto a tape ([`params::ParamStore::bind`]), runs [`model::ActorCritic::forward`], and
@@ -49,6 +51,6 @@ pub(crate) mod testing;
 pub use adam::{clip_grad_norm, grad_norm, Adam};
 pub use batch::{Graph, GraphBatch, ImageBatch, ObsBatch};
 pub use error::{NnError, Result};
-pub use heads::{gaussian_entropy, gaussian_log_prob};
+pub use heads::{gaussian_entropy, gaussian_log_prob, ActorHeadKind};
 pub use model::{ActorCritic, ModelConfig, ModelKind, ModelOutput, ObsVars};
 pub use params::{Bound, ParamId, ParamStore};

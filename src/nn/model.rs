@@ -8,8 +8,13 @@
 //! cnn-ppo:   fused = f_img
 //! degat-ppo: fused = f_graph
 //! gcn-ppo:   fused = ReLU(Linear(mean_pool(GCN x2 (graph))))
-//! all:       mean = actor(fused), value = critic(fused), log_std
+//! all:       mean = actor(fused, UAV embeddings), value = critic(fused), log_std
 //! ```
+//!
+//! The per-UAV actor (the default, [`ActorHeadKind::PerUav`]) reads UAV k's own embedding beside
+//! the fused feature: its node embedding from the last graph layer (rows `b (K+N+M) + k`, since
+//! UAVs are nodes `0..K` of every graph), or for CNN-PPO, which has no graph encoder, UAV k's raw
+//! node features (type, position, altitude, battery, charging flag).
 //!
 //! A model is a [`ParamStore`] plus the layers' parameter ids; [`ActorCritic::forward`] runs it
 //! on any tape, given the store bound onto that tape.
@@ -19,7 +24,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::autodiff::{Real, Tape, Var};
+use crate::autodiff::{Indices, Real, Tape, Var};
 
 use super::attention::CrossAttention;
 use super::batch::{GraphBatch, ObsBatch};
@@ -28,7 +33,7 @@ use super::degat::{DegatEncoder, Edges};
 use super::error::{NnError, Result};
 use super::fusion::GatedFusion;
 use super::gcn::GcnEncoder;
-use super::heads::{ActorHead, CriticHead};
+use super::heads::{ActorHead, ActorHeadKind, CriticHead};
 use super::init::{Init, GAIN_HIDDEN};
 use super::linear::Linear;
 use super::params::{Bound, ParamStore};
@@ -115,6 +120,17 @@ pub struct ModelConfig {
     pub head_hidden: usize,
     /// The image encoder.
     pub cnn: CnnConfig,
+    /// The actor head: `per-uav` (default) or the paper's literal `joint` head (ablation).
+    #[serde(default)]
+    pub actor_head: ActorHeadKind,
+    /// Squash the Gaussian mean with tanh into (-1, 1), the range the env clips actions to
+    /// (default true; false is the paper's unbounded mean).
+    #[serde(default = "bounded_default")]
+    pub bounded_mean: bool,
+}
+
+fn bounded_default() -> bool {
+    true
 }
 
 impl ModelConfig {
@@ -131,7 +147,15 @@ impl ModelConfig {
             attn_heads: 4,
             head_hidden: 256,
             cnn: CnnConfig::SPEC,
+            actor_head: ActorHeadKind::PerUav,
+            bounded_mean: true,
         }
+    }
+
+    /// Whether the network reads the graph's node features (the graph models, and CNN-PPO's
+    /// per-UAV actor, which reads the UAV nodes' own features).
+    pub fn reads_nodes(&self) -> bool {
+        self.kind.uses_graph() || self.actor_head == ActorHeadKind::PerUav
     }
 
     /// The action width 2K.
@@ -168,12 +192,13 @@ pub struct ObsVars<'a, T: Real> {
 }
 
 impl<'a, T: Real> ObsVars<'a, T> {
-    /// Records what `kind` reads of `obs` as constants.
-    pub fn constants(tape: &mut Tape<T>, obs: &'a ObsBatch<T>, kind: ModelKind) -> Self {
+    /// Records what a model of `config` reads of `obs` as constants.
+    pub fn constants(tape: &mut Tape<T>, obs: &'a ObsBatch<T>, config: &ModelConfig) -> Self {
         let g = &obs.graphs;
+        let kind = config.kind;
         ObsVars {
             images: kind.uses_image().then(|| tape.constant(obs.images.data.clone())),
-            node_features: kind.uses_graph().then(|| tape.constant(g.node_features.clone())),
+            node_features: config.reads_nodes().then(|| tape.constant(g.node_features.clone())),
             edge_features: kind.uses_graph().then(|| tape.constant(g.edge_features.clone())),
             graphs: g,
         }
@@ -242,7 +267,10 @@ impl<T: Real> ActorCritic<T> {
         } else {
             None
         };
-        let actor = ActorHead::new(s, init, "actor", c.d_model, c.head_hidden, c.action_dim())?;
+        // A UAV's own embedding: its last graph-layer node embedding, or its raw node features.
+        let d_uav = if c.kind.uses_graph() { c.graph_hidden } else { c.node_dim };
+        let actor =
+            ActorHead::new(s, init, "actor", c.actor_head, c.d_model, d_uav, c.head_hidden, c.num_uavs, c.bounded_mean)?;
         let critic = CriticHead::new(s, init, "critic", c.d_model, c.head_hidden)?;
         Ok(ActorCritic { config, params: store, cnn, degat, gcn, graph_proj, fusion, actor, critic })
     }
@@ -274,7 +302,7 @@ impl<T: Real> ActorCritic<T> {
 
     /// Runs the network on a batch of observations.
     pub fn forward(&self, tape: &mut Tape<T>, p: &Bound, obs: &ObsBatch<T>) -> Result<ModelOutput> {
-        let vars = ObsVars::constants(tape, obs, self.config.kind);
+        let vars = ObsVars::constants(tape, obs, &self.config);
         self.forward_vars(tape, p, &vars)
     }
 
@@ -322,7 +350,22 @@ impl<T: Real> ActorCritic<T> {
             (None, None, Some(fg), _) => (fg, None),
             _ => return Err(NnError::Batch("internal: the model's branches do not fit its kind".into())),
         };
-        let mean = self.actor.mlp.forward(tape, p, fused)?;
+        let uavs = match self.config.actor_head {
+            ActorHeadKind::Joint => None,
+            ActorHeadKind::PerUav => {
+                let k = self.config.num_uavs;
+                if g.nodes_per_graph < k {
+                    return Err(NnError::Batch(format!("{} nodes per graph cannot hold {k} UAVs", g.nodes_per_graph)));
+                }
+                let rows: Indices = (0..b * k).map(|r| (r / k) * g.nodes_per_graph + r % k).collect::<Vec<_>>().into();
+                let source = match node_h {
+                    Some(h) => h,
+                    None => nodes()?,
+                };
+                Some(tape.index_select(source, &rows)?)
+            }
+        };
+        let mean = self.actor.forward(tape, p, fused, uavs)?;
         let value = self.critic.forward(tape, p, fused)?;
         Ok(ModelOutput { mean, value, log_std: p.var(self.actor.log_std), gate })
     }
@@ -350,6 +393,8 @@ mod tests {
             attn_heads: 2,
             head_hidden: 5,
             cnn: CnnConfig { in_channels: 2, image_size: 12, channels: [2, 2, 3], out_dim: 6 },
+            actor_head: ActorHeadKind::PerUav,
+            bounded_mean: true,
         }
     }
 
@@ -386,7 +431,7 @@ mod tests {
             let mut slots = [None; 3];
             for (i, (used, t)) in [
                 (kind.uses_image(), &obs.images.data),
-                (kind.uses_graph(), &obs.graphs.node_features),
+                (model.config().reads_nodes(), &obs.graphs.node_features),
                 (kind.uses_graph(), &obs.graphs.edge_features),
             ]
             .into_iter()
@@ -461,9 +506,15 @@ mod tests {
         let fusion = mha(32) + mha(64) + 4 * 256 + (512 * 2 + 2);
         let heads = (256 * 256 + 256 + 256 * 8 + 8 + 8) + (256 * 256 + 256 + 256 + 1);
         let want = [cnn + degat + fusion + heads, cnn + heads, degat + heads, gcn + heads];
-        for (kind, want) in ModelKind::ALL.into_iter().zip(want) {
+        // The per-UAV actor replaces the joint one: (d_uav + 256) -> 256 -> 2 instead of 256 -> 256 -> 8.
+        let joint_actor = 256 * 256 + 256 + 256 * 8 + 8;
+        let per_uav = |d_uav: usize| (d_uav + 256) * 256 + 256 + 256 * 2 + 2;
+        let d_uav = [64, 8, 64, 64];
+        for ((kind, want), d_uav) in ModelKind::ALL.into_iter().zip(want).zip(d_uav) {
+            let joint = ModelConfig { actor_head: ActorHeadKind::Joint, ..ModelConfig::spec(kind) };
+            assert_eq!(ActorCritic::<f32>::new(joint, 0).unwrap().num_params(), want, "{kind} joint");
             let model = ActorCritic::<f32>::new(ModelConfig::spec(kind), 0).unwrap();
-            assert_eq!(model.num_params(), want, "{kind}");
+            assert_eq!(model.num_params(), want - joint_actor + per_uav(d_uav), "{kind}");
             let mut tape = Tape::inference();
             let p = model.bind(&mut tape);
             let out = model.forward(&mut tape, &p, &w.obs).unwrap();
@@ -570,13 +621,53 @@ mod tests {
         assert_ne!(l1[0], l1[2], "the steps changed something");
     }
 
+    /// `obs` with UAV nodes `i` and `j` of graph `g` swapped (features and edge endpoints).
+    fn swap_uavs(obs: &ObsBatch<f64>, g: usize, i: usize, j: usize) -> ObsBatch<f64> {
+        let gb = &obs.graphs;
+        let (a, b) = (g * gb.nodes_per_graph + i, g * gb.nodes_per_graph + j);
+        let relabel = |v: usize| if v == a { b } else if v == b { a } else { v };
+        let mut nodes = gb.node_features.clone();
+        for c in 0..nodes.shape()[1] {
+            nodes.swap([a, c], [b, c]);
+        }
+        let src: Vec<usize> = gb.src.iter().map(|&v| relabel(v)).collect();
+        let dst: Vec<usize> = gb.dst.iter().map(|&v| relabel(v)).collect();
+        let graphs =
+            GraphBatch::new(nodes, src.into(), dst.into(), gb.edge_features.clone(), gb.num_graphs, gb.nodes_per_graph)
+                .unwrap();
+        ObsBatch::new(obs.images.clone(), graphs).unwrap()
+    }
+
+    #[test]
+    fn permuting_the_uavs_permutes_the_per_uav_actions_and_not_the_joint_ones() {
+        let obs = small_obs(6, 2);
+        let swapped = swap_uavs(&obs, 1, 0, 1);
+        for kind in ModelKind::ALL {
+            let model = ActorCritic::<f64>::new(small(kind), 2).unwrap();
+            let (base, m) = (run(&model, &obs), run(&model, &swapped));
+            // State 0 is untouched; state 1's two UAVs trade their (x, y) means. Sums over
+            // edges run in another order, so the agreement is to rounding, not to the bit.
+            for (b, k, from) in [(0, 0, 0), (0, 1, 1), (1, 0, 1), (1, 1, 0)] {
+                for axis in 0..2 {
+                    let (got, want) = (m[[b, 2 * k + axis]], base[[b, 2 * from + axis]]);
+                    assert!((got - want).abs() < 1e-12, "{kind} state {b} UAV {k}: {got} vs {want}");
+                }
+            }
+            assert!((m[[1, 0]] - base[[1, 0]]).abs() > 1e-6, "{kind}: the two UAVs act alike");
+            // The joint head reads only the pooled feature: it cannot tell the two apart.
+            let joint = ActorCritic::<f64>::new(ModelConfig { actor_head: ActorHeadKind::Joint, ..small(kind) }, 2).unwrap();
+            let (jb, jm) = (run(&joint, &obs), run(&joint, &swapped));
+            assert!((jm[[1, 0]] - jb[[1, 2]]).abs() > 1e-6, "{kind}: the joint head followed the swap");
+        }
+    }
+
     #[test]
     fn missing_inputs_are_errors() {
         let obs = small_obs(3, 2);
         let model = ActorCritic::<f64>::new(small(ModelKind::MmDegat), 1).unwrap();
         let mut tape = Tape::inference();
         let p = model.bind(&mut tape);
-        let vars = ObsVars::constants(&mut tape, &obs, ModelKind::GcnPpo);
+        let vars = ObsVars::constants(&mut tape, &obs, &small(ModelKind::GcnPpo));
         assert!(matches!(model.forward_vars(&mut tape, &p, &vars), Err(NnError::Batch(_))));
     }
 }

@@ -30,5 +30,5 @@ pub mod rollout;
 pub mod trainer;
 
 pub use config::{DistMode, PpoConfig, PpoConfigError};
-pub use policy::LearnedPolicy;
+pub use policy::{ActionMode, LearnedPolicy};
 pub use trainer::{Experience, Timing, TrainConfig, TrainError, TrainState, Trainer, UpdateReport};

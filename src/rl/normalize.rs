@@ -3,7 +3,11 @@
 //! [`RunningMeanStd`] keeps a per-feature mean and variance over everything seen so far, merged
 //! batch by batch with Chan et al.'s parallel update, in `f64` and in a fixed order (so the
 //! statistics, like everything else, are bit-reproducible). [`RewardScaler`] divides rewards by the
-//! running standard deviation of the discounted return, as in CleanRL's `NormalizeReward`.
+//! running standard deviation of the discounted return and clips them to +-10, as CleanRL's
+//! `NormalizeReward` and `TransformReward` do, with one difference: it scales a whole rollout at a
+//! time, *after* merging that rollout's returns into the statistics. So the very first rewards are
+//! already divided by a measured standard deviation (a warm start); scaling step by step from
+//! empty statistics divides the first reward by about sqrt(1e-8), i.e. multiplies it by 1e4.
 //! The statistics are part of a checkpoint, so a resumed run normalises exactly as before.
 
 use serde::{Deserialize, Serialize};
@@ -81,16 +85,27 @@ impl RewardScaler {
         RewardScaler { gamma, returns: vec![0.0; envs], stats: RunningMeanStd::new(1) }
     }
 
-    /// Scales one reward of environment `env`; `end` resets that environment's return afterwards.
-    pub fn scale(&mut self, env: usize, reward: f64, end: bool) -> f64 {
-        self.returns[env] = self.returns[env] * self.gamma + reward;
-        self.stats.update(&[self.returns[env]]);
-        if end {
-            self.returns[env] = 0.0;
+    /// Scales a rollout of environment `env` in place: `rewards[t]` is the reward of step t and
+    /// `ends[t]` whether an episode ended with it (the return restarts after it). The discounted
+    /// returns of the rollout are merged into the statistics first, then every reward is divided
+    /// by their standard deviation and clipped to `[-REWARD_CLIP, REWARD_CLIP]`.
+    pub fn scale_rollout(&mut self, env: usize, rewards: &mut [f64], ends: &[bool]) {
+        let mut returns = Vec::with_capacity(rewards.len());
+        for (&r, &end) in rewards.iter().zip(ends) {
+            self.returns[env] = self.returns[env] * self.gamma + r;
+            returns.push(self.returns[env]);
+            if end {
+                self.returns[env] = 0.0;
+            }
         }
-        reward / (self.stats.var[0] + 1e-8).sqrt()
+        self.stats.update(&returns);
+        let sd = (self.stats.var[0] + 1e-8).sqrt();
+        rewards.iter_mut().for_each(|r| *r = (*r / sd).clamp(-REWARD_CLIP, REWARD_CLIP));
     }
 }
+
+/// Scaled rewards are clipped to this magnitude (CleanRL: 10).
+pub const REWARD_CLIP: f64 = 10.0;
 
 #[cfg(test)]
 mod tests {
@@ -110,6 +125,29 @@ mod tests {
             assert!((rs.mean[f] - mean).abs() < 1e-12 && (rs.var[f] - var).abs() < 1e-12);
         }
         assert_eq!(rs.count, 10.0);
+    }
+
+    #[test]
+    fn the_first_scaled_rewards_already_have_unit_scale() {
+        // Small, nearly constant rewards (like this env's): unscaled, the return's sd is ~0.03.
+        let raw: Vec<f64> = (0..50).map(|t| 0.01 + 0.002 * ((t * 7) % 5) as f64).collect();
+        let ends: Vec<bool> = (0..50).map(|t| t == 49).collect();
+        let mut scaler = RewardScaler::new(1, 0.99);
+        let mut r = raw.clone();
+        scaler.scale_rollout(0, &mut r, &ends);
+        // The scaled rollout's discounted returns have unit (population) variance, from update 1.
+        let mut g = 0.0;
+        let rets: Vec<f64> = r.iter().map(|&x| { g = 0.99 * g + x; g }).collect();
+        let mean = rets.iter().sum::<f64>() / 50.0;
+        let var = rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 50.0;
+        assert!((var - 1.0).abs() < 1e-6, "variance of the scaled returns {var}");
+        assert!(r.iter().all(|x| x.abs() <= REWARD_CLIP) && r.iter().zip(&raw).all(|(s, x)| s / x > 1.0));
+        // Clipping: a reward far outside the seen spread stops at +-10.
+        let mut big = vec![1e6, -1e6];
+        scaler.scale_rollout(0, &mut big, &[false, true]);
+        assert_eq!(big, vec![REWARD_CLIP, -REWARD_CLIP]);
+        // The return restarts after an episode end: the scaler's running return is 0 again.
+        assert_eq!(scaler.returns[0], 0.0);
     }
 
     #[test]

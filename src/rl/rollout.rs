@@ -77,7 +77,7 @@ pub struct Transition {
     pub log_prob: f32,
     /// `V_old(s)`.
     pub value: f32,
-    /// The (possibly scaled) reward.
+    /// The reward (scaled once the rollout is complete, if reward normalisation is on).
     pub reward: f64,
     /// The episode ended after this step (always a truncation at `T_max` in this env).
     pub end: bool,
@@ -270,10 +270,7 @@ pub fn collect(
                 c.reward_efficiency += step.parts.efficiency;
                 c.reward_fairness += step.parts.fairness;
                 c.penalty += step.parts.penalty;
-                let reward = match &mut actor.reward_scaler {
-                    Some(s) => s.scale(0, step.reward, step.done),
-                    None => step.reward,
-                };
+                let reward = step.reward;
                 let obs = std::mem::replace(&mut actor.obs, step.obs);
                 let report = step.done.then(|| {
                     actor.current.kpis = actor.env.kpis();
@@ -298,7 +295,14 @@ pub fn collect(
     let out = model.forward(&mut tape, &bound, &batch(&obs)?)?;
     let bootstrap: Vec<f32> = tape.value(out.value).iter().copied().collect();
     time.inference_s += t_inf.elapsed().as_secs_f64();
-    for a in actors.iter_mut() {
+    // Optional reward scaling, a rollout at a time (see `RewardScaler::scale_rollout`).
+    for (a, traj) in actors.iter_mut().zip(&mut trajectories) {
+        if let Some(scaler) = &mut a.reward_scaler {
+            let mut rewards: Vec<f64> = traj.iter().map(|t| t.reward).collect();
+            let ends: Vec<bool> = traj.iter().map(|t| t.end).collect();
+            scaler.scale_rollout(0, &mut rewards, &ends);
+            traj.iter_mut().zip(rewards).for_each(|(t, r)| t.reward = r);
+        }
         if a.env.slot() >= a.env.config().episode_slots {
             a.start_episode(fixed_seed);
         }

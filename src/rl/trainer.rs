@@ -213,7 +213,8 @@ impl Trainer {
             )));
         }
         let slots = config.scenario.episode_slots;
-        let rollout_steps = config.ppo.rollout_steps.unwrap_or(slots);
+        // A segment longer than the episode is one episode.
+        let rollout_steps = config.ppo.rollout_steps.unwrap_or(slots).min(slots);
         if !slots.is_multiple_of(rollout_steps) {
             return Err(TrainError::Invalid(format!(
                 "rollout_steps {rollout_steps} must divide the episode length {slots}, so updates fall on episode boundaries"
