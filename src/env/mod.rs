@@ -12,7 +12,7 @@
 //!
 //! Modules, one per concept: [`config`] (every constant), [`scenario`] (seeded layout),
 //! [`channel`], [`association`], [`energy`] (propulsion and charging), [`kpi`] (efficiency, Jain,
-//! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random)
+//! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random, Patrol)
 //! and [`trace`] (episode records). Physics is f64 throughout; observations are f32. Everything
 //! random is drawn from ChaCha8 streams derived from the episode seed, so the same seed and actions
 //! give the same bits.
@@ -33,5 +33,5 @@ mod tests;
 
 pub use config::{ConfigError, Preset, ScenarioConfig};
 pub use observation::{Graph, Image, Observation};
-pub use policy::{Greedy, Policy, RandomPolicy};
+pub use policy::{Greedy, Patrol, Policy, RandomPolicy};
 pub use sim::{Env, EnvError, StepInfo, StepResult};

@@ -1,6 +1,6 @@
-//! Policies that drive the environment: the rule-based [`Greedy`] baseline of the paper (Section V)
-//! and a seeded [`RandomPolicy`]. Learned policies implement the same [`Policy`] trait, so one
-//! evaluation path serves all of them.
+//! Policies that drive the environment: the rule-based [`Greedy`] baseline of the paper (Section V),
+//! a seeded [`RandomPolicy`] and the hand-written [`Patrol`] reference (not in the paper). Learned
+//! policies implement the same [`Policy`] trait, so one evaluation path serves all of them.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -46,10 +46,21 @@ impl Policy for RandomPolicy {
     }
 }
 
-/// Battery fraction below which [`Greedy`] heads for a station (the paper's 30 %).
+/// Battery fraction below which [`Greedy`] and [`Patrol`] head for a station (the paper's 30 %).
 pub const GREEDY_RETURN_FRACTION: f64 = 0.3;
-/// Battery fraction up to which [`Greedy`] keeps charging before it leaves (90 %).
+/// Battery fraction up to which [`Greedy`] and [`Patrol`] keep charging before they leave (90 %).
 pub const GREEDY_RESUME_FRACTION: f64 = 0.9;
+
+/// The next charging mode of a UAV in charging mode `charging` at battery fraction `level`: entered
+/// below [`GREEDY_RETURN_FRACTION`], left at [`GREEDY_RESUME_FRACTION`]. The gap between the two
+/// keeps a UAV from leaving the station as soon as one slot has lifted it over 30 %.
+fn next_charging_mode(charging: bool, level: f64) -> bool {
+    if charging {
+        level < GREEDY_RESUME_FRACTION
+    } else {
+        level < GREEDY_RETURN_FRACTION
+    }
+}
 
 /// The paper's Greedy baseline: "UAVs move towards the center of the largest nearby user cluster
 /// and fly to the nearest charging station below a 30% battery threshold".
@@ -147,17 +158,117 @@ impl Policy for Greedy {
         for k in 0..k_count {
             let q = env.uav_positions()[k];
             let level = env.energies_j()[k] / capacity;
-            if self.charging_mode[k] && level >= GREEDY_RESUME_FRACTION {
-                self.charging_mode[k] = false;
-            } else if !self.charging_mode[k] && level < GREEDY_RETURN_FRACTION {
-                self.charging_mode[k] = true;
-            }
+            self.charging_mode[k] = next_charging_mode(self.charging_mode[k], level);
             let target = if env.grounded()[k] {
                 None
             } else if self.charging_mode[k] {
                 Self::nearest_station(env, q)
             } else {
                 Self::cluster_target(env, q)
+            };
+            action.extend(target.map_or([0.0, 0.0], |t| toward(env, q, t)));
+        }
+        action
+    }
+}
+
+/// Radius of the circle a [`Patrol`] UAV flies around its station, m. It lies outside the default
+/// charging range R_cg = 80 m (a UAV in charging range serves nobody) and well inside the default
+/// coverage footprint sqrt(R_cov^2 - h^2) = 335 m, so the users near the station stay covered.
+pub const PATROL_RADIUS_M: f64 = 150.0;
+/// Arc a [`Patrol`] UAV flies along its circle per slot, m: at [`PATROL_RADIUS_M`] an angular step
+/// of 1 rad, a chord of 2 R sin(0.5) = 144 m, within the default 200 m one move can cover.
+pub const PATROL_STEP_M: f64 = 150.0;
+
+/// A hand-written reference policy, **not a method of the paper**: every UAV circles a charging
+/// station. It is there to show how far learning gets toward a sensible hand-made ceiling.
+///
+/// Precisely, per UAV k and slot t (`env.slot()`, the slot about to be played, from 0):
+/// - UAV k belongs to station s = `stations[k mod M]` (M the config's station count). With no
+///   station at all (which [`ScenarioConfig::validate`](crate::env::ScenarioConfig::validate) refuses) it hovers (zero action).
+/// - Grounded UAVs get a zero action.
+/// - **Charging mode** is entered when the battery falls below 30 % of E_max and left once it has
+///   reached 90 % ([`GREEDY_RETURN_FRACTION`], [`GREEDY_RESUME_FRACTION`], as for [`Greedy`]). In it
+///   the UAV flies straight to its own station s (not the nearest one) and hovers exactly above it.
+/// - Otherwise (**serving mode**) it flies toward the waypoint of slot t on the circle of radius
+///   [`PATROL_RADIUS_M`] around s: the point at angle phi_k + t w, with w = [`PATROL_STEP_M`] /
+///   [`PATROL_RADIUS_M`] (1 rad per slot) and the start phase phi_k the angle of the UAV's position
+///   at [`Policy::reset`] as seen from s (`atan2`; 0 if it starts exactly above s). So at t = 0 the
+///   waypoint is the point of the circle nearest the start, and the waypoint moves on by 150 m of
+///   arc per slot whether or not the UAV is on the circle: a UAV far from it (at the start, or
+///   back from charging) chases the moving waypoint at full speed, and since one move (V_max dt_m,
+///   200 m by default) is longer than the waypoint's chord (144 m), it catches it and then stays on
+///   the circle.
+/// - "Fly toward p" is the velocity (p - q) / dt_m, norm-clipped to V_max, divided by V_max, as in
+///   [`Greedy`]: full speed when far, arriving exactly when p is within one move.
+///
+/// In the default layout the four stations sit at the centres of the four quadrants, so with
+/// K >= 4 every quadrant gets a UAV whose footprint sweeps around it, instead of several UAVs
+/// meeting at one density peak as [`Greedy`]'s may. UAVs sharing a station (K > M) keep the
+/// phases of their start positions.
+#[derive(Debug, Clone, Default)]
+pub struct Patrol {
+    phase: Vec<f64>,
+    charging_mode: Vec<bool>,
+}
+
+impl Patrol {
+    /// A Patrol policy; its per-UAV phases and modes are set up by [`Policy::reset`].
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The station UAV `k` patrols (`stations[k mod M]`), if there is any station.
+    pub fn station(env: &Env, k: usize) -> Option<[f64; 2]> {
+        let stations = &env.config().stations;
+        (!stations.is_empty()).then(|| stations[k % stations.len()])
+    }
+
+    /// The waypoint of slot `slot` on the circle around `station`, for a UAV of start phase `phase`
+    /// (rad): the angle advances by [`PATROL_STEP_M`] / [`PATROL_RADIUS_M`] per slot.
+    pub fn waypoint(station: [f64; 2], phase: f64, slot: usize) -> [f64; 2] {
+        let angle = phase + slot as f64 * PATROL_STEP_M / PATROL_RADIUS_M;
+        [station[0] + PATROL_RADIUS_M * angle.cos(), station[1] + PATROL_RADIUS_M * angle.sin()]
+    }
+
+    /// Sets every UAV's start phase from its current position and clears the charging modes.
+    fn start(&mut self, env: &Env) {
+        self.phase = (0..env.config().num_uavs)
+            .map(|k| {
+                let q = env.uav_positions()[k];
+                Self::station(env, k).map_or(0.0, |s| (q[1] - s[1]).atan2(q[0] - s[0]))
+            })
+            .collect();
+        self.charging_mode = vec![false; env.config().num_uavs];
+    }
+}
+
+impl Policy for Patrol {
+    fn name(&self) -> &str {
+        "patrol"
+    }
+
+    fn reset(&mut self, env: &Env) {
+        self.start(env);
+    }
+
+    fn act(&mut self, env: &Env, _obs: &Observation) -> Vec<f64> {
+        let k_count = env.config().num_uavs;
+        // Acting without a reset (or after the UAV count changed) starts from where the UAVs are.
+        if self.phase.len() != k_count {
+            self.start(env);
+        }
+        let capacity = env.config().battery_capacity_j;
+        let mut action = Vec::with_capacity(2 * k_count);
+        for k in 0..k_count {
+            let q = env.uav_positions()[k];
+            let level = env.energies_j()[k] / capacity;
+            self.charging_mode[k] = next_charging_mode(self.charging_mode[k], level);
+            let target = match Self::station(env, k) {
+                _ if env.grounded()[k] => None,
+                Some(s) if self.charging_mode[k] => Some(s),
+                Some(s) => Some(Self::waypoint(s, self.phase[k], env.slot())),
+                None => None,
             };
             action.extend(target.map_or([0.0, 0.0], |t| toward(env, q, t)));
         }
@@ -226,5 +337,120 @@ mod tests {
         assert_eq!(x.len(), 8);
         assert!(x.iter().all(|v| (-1.0..=1.0).contains(v)));
         assert_ne!(x, RandomPolicy::new(10).act(&env, &obs));
+    }
+
+    /// One slot of a recorded episode: battery fractions when the policy acted, then the
+    /// positions, speeds and charging flags the step produced.
+    struct Slot {
+        level: Vec<f64>,
+        positions: Vec<[f64; 2]>,
+        charging: Vec<bool>,
+    }
+
+    fn record(config: ScenarioConfig, policy: &mut dyn Policy, seed: u64, slots: usize) -> (Env, Vec<Slot>) {
+        let mut env = Env::new(config).unwrap();
+        let mut obs = env.reset(seed);
+        policy.reset(&env);
+        let mut out = Vec::new();
+        for _ in 0..slots {
+            let level = env.energies_j().iter().map(|e| e / env.config().battery_capacity_j).collect();
+            let a = policy.act(&env, &obs);
+            let step = env.step(&a).unwrap();
+            obs = step.obs;
+            out.push(Slot { level, positions: env.uav_positions().to_vec(), charging: env.charging().to_vec() });
+        }
+        (env, out)
+    }
+
+    fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    }
+
+    #[test]
+    fn patrol_flies_to_a_far_station_at_full_speed() {
+        let config = ScenarioConfig::default();
+        let mut far = 0;
+        for seed in 0..10 {
+            let mut env = Env::new(config.clone()).unwrap();
+            let obs = env.reset(seed);
+            let mut patrol = Patrol::new();
+            patrol.reset(&env);
+            let start = env.uav_positions().to_vec();
+            let step = env.step(&patrol.act(&env, &obs)).unwrap();
+            for (k, &q) in start.iter().enumerate() {
+                let s = config.stations[k % config.stations.len()];
+                if dist(q, s) < 400.0 {
+                    continue;
+                }
+                far += 1;
+                assert!((step.info.speeds_mps[k] - config.max_speed_mps).abs() < 1e-9, "seed {seed} UAV {k}");
+                // The first waypoint is the circle's point nearest the start, on the line to the
+                // station, so a whole move (200 m) comes off the distance.
+                let closer = dist(q, s) - dist(env.uav_positions()[k], s);
+                assert!(closer > 199.0, "seed {seed} UAV {k}: only {closer} m closer");
+            }
+        }
+        assert!(far >= 5, "only {far} UAVs started far from their station");
+    }
+
+    #[test]
+    fn patrol_stays_on_its_circle() {
+        let config = ScenarioConfig::default();
+        let (_, slots) = record(config.clone(), &mut Patrol::new(), 3, 60);
+        let chord = 2.0 * PATROL_RADIUS_M * (0.5 * PATROL_STEP_M / PATROL_RADIUS_M).sin();
+        for k in 0..config.num_uavs {
+            let s = config.stations[k % config.stations.len()];
+            let radius = |t: usize| dist(slots[t].positions[k], s);
+            let on = (0..slots.len()).find(|&t| (radius(t) - PATROL_RADIUS_M).abs() < 1e-6);
+            let on = on.unwrap_or_else(|| panic!("UAV {k} never reached its circle"));
+            assert!(on < 10, "UAV {k} took {on} slots to reach its circle");
+            for t in on + 1..slots.len() {
+                assert!(slots[t].level[k] >= GREEDY_RETURN_FRACTION, "UAV {k} went charging");
+                assert!((radius(t) - PATROL_RADIUS_M).abs() < 3.0, "UAV {k} slot {t}: radius {}", radius(t));
+                // It circles rather than hovering at one point of the circle.
+                let moved = dist(slots[t].positions[k], slots[t - 1].positions[k]);
+                assert!((moved - chord).abs() < 1e-6, "UAV {k} slot {t}: moved {moved} m");
+                assert!(!slots[t].charging[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn patrol_charges_below_30_percent_and_leaves_at_90() {
+        let config = ScenarioConfig::default();
+        let (env, slots) = record(config.clone(), &mut Patrol::new(), 3, 400);
+        assert!(env.grounded().iter().all(|&g| !g));
+        for k in 0..config.num_uavs {
+            let s = config.stations[k % config.stations.len()];
+            let low = (0..slots.len()).find(|&t| slots[t].level[k] < GREEDY_RETURN_FRACTION);
+            let low = low.unwrap_or_else(|| panic!("UAV {k} never fell below 30 %"));
+            assert!(slots[..low].iter().all(|x| !x.charging[k]), "UAV {k} charged on its circle");
+            let full = (low..slots.len()).find(|&t| slots[t].level[k] >= GREEDY_RESUME_FRACTION);
+            let full = full.unwrap_or_else(|| panic!("UAV {k} never charged back to 90 %"));
+            // From its circle the station is one move away: it is above it and charging from the
+            // slot it turned back in until the slot the battery shows 90 %.
+            for (t, slot) in slots.iter().enumerate().take(full).skip(low) {
+                assert!(dist(slot.positions[k], s) < 1e-6, "UAV {k} slot {t} is not above its station");
+                assert!(slot.charging[k], "UAV {k} slot {t} is not charging");
+            }
+            assert!(slots[full].level[k] > slots[low].level[k]);
+            // At 90 % it leaves for its circle, out of charging range.
+            assert!((dist(slots[full].positions[k], s) - PATROL_RADIUS_M).abs() < 1e-6, "UAV {k} did not leave");
+            assert!(!slots[full].charging[k]);
+        }
+    }
+
+    #[test]
+    fn patrol_beats_greedy_and_random_on_the_default_scenario() {
+        let config = ScenarioConfig { episode_slots: 50, ..ScenarioConfig::default() };
+        let seeds = [1, 2, 3, 4, 5];
+        let mean = |make: &dyn Fn(u64) -> Box<dyn Policy>| {
+            let composite = |seed: u64| record(config.clone(), make(seed).as_mut(), seed, 50).0.kpis().composite;
+            seeds.iter().map(|&seed| composite(seed)).sum::<f64>() / seeds.len() as f64
+        };
+        let patrol = mean(&|_| Box::new(Patrol::new()));
+        let greedy = mean(&|_| Box::new(Greedy::new()));
+        let random = mean(&|seed| Box::new(RandomPolicy::new(seed)));
+        assert!(patrol > greedy + 0.05 && patrol > random + 0.05, "patrol {patrol}, greedy {greedy}, random {random}");
     }
 }
