@@ -52,6 +52,31 @@ fn greedy_trace_writes_header_and_one_line_per_slot() {
     assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
 }
 
+#[test]
+fn patrol_trace_circles_the_stations() {
+    let out = scratch("p.jsonl");
+    let output = bin()
+        .args(["trace", "--policy", "patrol", "--seed", "2", "--steps", "30", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stdout).starts_with("patrol seed 2: 30 slots"));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 31);
+    assert_eq!(lines[0]["policy"], "patrol");
+    // By the last slot every UAV flies its 150 m circle around station k mod M.
+    let stations = lines[0]["stations"].as_array().unwrap();
+    let last = lines[30]["uav_positions"].as_array().unwrap();
+    for (k, q) in last.iter().enumerate() {
+        let s = &stations[k % stations.len()];
+        let d =
+            (q[0].as_f64().unwrap() - s[0].as_f64().unwrap()).hypot(q[1].as_f64().unwrap() - s[1].as_f64().unwrap());
+        assert!((d - 150.0).abs() < 3.0, "UAV {k} is {d} m from its station");
+    }
+}
+
 fn fails_with_one_line(args: &[&str]) {
     let out = bin().args(args).output().unwrap();
     assert!(!out.status.success(), "{args:?} succeeded");

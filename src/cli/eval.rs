@@ -16,7 +16,8 @@ pub struct EvalArgs {
     /// A training checkpoint (checkpoint.json) to evaluate.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
-    /// A rule-based policy instead: greedy or random.
+    /// A rule-based policy instead: greedy, random or patrol (patrol is a hand-written reference,
+    /// not a method of the paper).
     #[arg(long)]
     pub policy: Option<String>,
     /// A scenario preset (default: the checkpoint's scenario, or k4n100).
@@ -53,7 +54,10 @@ fn job(args: &EvalArgs) -> Result<EvalJob, CliError> {
         (Some(c), None) => PolicyChoice::Checkpoint(c.clone()),
         (None, Some(p)) => PolicyChoice::rule(p)?,
         _ => {
-            return Err(ExpError::Usage("give exactly one of --checkpoint FILE or --policy greedy|random".into()).into())
+            return Err(ExpError::Usage(
+                "give exactly one of --checkpoint FILE or --policy greedy|random|patrol".into(),
+            )
+            .into())
         }
     };
     let scenario = match (&args.scenario, &args.config) {

@@ -42,7 +42,7 @@ pub enum CliError {
     #[error(transparent)]
     Env(#[from] crate::env::EnvError),
     /// `--policy` named no known policy.
-    #[error("unknown policy `{0}` (expected `greedy` or `random`)")]
+    #[error("unknown policy `{0}` (expected `greedy`, `random` or `patrol`)")]
     UnknownPolicy(String),
     /// `trace` was given neither `--out` nor `--svg`.
     #[error("nothing to write: give --out FILE and/or --svg FILE")]

@@ -5,7 +5,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::env::policy::{Greedy, Policy, RandomPolicy};
+use crate::env::policy::{Greedy, Patrol, Policy, RandomPolicy};
 use crate::env::trace::{record_episode, Trace};
 use crate::env::ScenarioConfig;
 
@@ -15,7 +15,8 @@ use super::CliError;
 /// Arguments of `mmdegat trace`.
 #[derive(Debug, clap::Args)]
 pub struct TraceArgs {
-    /// The policy: `greedy` or `random` (the random policy draws from its own stream of the seed).
+    /// The policy: `greedy`, `random` (it draws from its own stream of the seed) or `patrol` (a
+    /// hand-written reference, not a method of the paper).
     #[arg(long, default_value = "greedy")]
     pub policy: String,
     /// The episode seed.
@@ -40,6 +41,7 @@ fn make_policy(name: &str, seed: u64) -> Result<Box<dyn Policy>, CliError> {
     match name {
         "greedy" => Ok(Box::new(Greedy::new())),
         "random" => Ok(Box::new(RandomPolicy::new(seed))),
+        "patrol" => Ok(Box::new(Patrol::new())),
         other => Err(CliError::UnknownPolicy(other.to_owned())),
     }
 }

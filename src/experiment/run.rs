@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::env::kpi::Kpis;
-use crate::env::{Env, Greedy, Policy, RandomPolicy, ScenarioConfig};
+use crate::env::{Env, Greedy, Patrol, Policy, RandomPolicy, ScenarioConfig};
 use crate::rl::{LearnedPolicy, TrainConfig, TrainState, Trainer, UpdateReport};
 
 use super::stats::Summary;
@@ -371,15 +371,20 @@ pub enum PolicyChoice {
     Greedy,
     /// Uniform random actions (seeded by the episode seed).
     Random,
+    /// The hand-written [`Patrol`] reference (not a method of the paper).
+    Patrol,
 }
 
 impl PolicyChoice {
-    /// Parses `greedy` or `random`.
+    /// Parses `greedy`, `random` or `patrol`.
     pub fn rule(name: &str) -> Result<Self> {
         match name {
             "greedy" => Ok(PolicyChoice::Greedy),
             "random" => Ok(PolicyChoice::Random),
-            other => Err(ExpError::Unknown { what: "policy", name: other.into(), expected: "greedy, random".into() }),
+            "patrol" => Ok(PolicyChoice::Patrol),
+            other => {
+                Err(ExpError::Unknown { what: "policy", name: other.into(), expected: "greedy, random, patrol".into() })
+            }
         }
     }
 }
@@ -427,7 +432,7 @@ impl EvalSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvalResult {
-    /// The method (`mm-degat`, ..., `greedy`, `random`).
+    /// The method (`mm-degat`, ..., `greedy`, `random`, `patrol`).
     pub method: String,
     /// The scenario's name, `k{K}n{N}`.
     pub scenario: String,
@@ -510,6 +515,7 @@ pub fn evaluate(
                     }
                 }
                 (None, PolicyChoice::Random) => run_episode(&mut env, &mut RandomPolicy::new(seed), seed),
+                (None, PolicyChoice::Patrol) => run_episode(&mut env, &mut Patrol::new(), seed),
                 (None, _) => run_episode(&mut env, &mut Greedy::new(), seed),
             }
         })
@@ -545,6 +551,7 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
         }
         PolicyChoice::Greedy => (None, None, "greedy".to_owned(), Vec::new()),
         PolicyChoice::Random => (None, None, "random".to_owned(), Vec::new()),
+        PolicyChoice::Patrol => (None, None, "patrol".to_owned(), Vec::new()),
     };
     let scenario = match (&job.scenario, &train_config) {
         (Some(s), _) => s.clone(),
