@@ -165,6 +165,46 @@ fn train_checkpoint_eval_report_end_to_end() {
     }
 }
 
+#[test]
+fn patrol_is_evaluated_and_reported_as_a_reference_not_a_paper_row() {
+    let dir = scratch("patrol");
+    let scenario = scenario_file(&dir);
+    let runs = dir.join("runs");
+    for rule in ["greedy", "random", "patrol"] {
+        let out = runs.join(rule).join("seed1").display().to_string();
+        run_ok(&["eval", "--policy", rule, "--config", &scenario, "--seed", "1", "--episodes", "3", "--out", &out]);
+    }
+    let e: serde_json::Value = serde_json::from_str(&read(&runs.join("patrol/seed1/eval.json"))).unwrap();
+    assert_eq!(e["method"], "patrol");
+    assert_eq!(e["episodes"].as_array().unwrap().len(), 3);
+    let composite = e["summary"]["composite"]["mean"].as_f64().unwrap();
+    assert!(composite > 0.0 && composite <= 1.0, "{composite}");
+    let table = String::from_utf8(run_ok(&["eval", "--policy", "patrol", "--config", &scenario]).stdout).unwrap();
+    assert!(table.starts_with("patrol on k2n10") && table.contains("Composite"), "{table}");
+
+    // In the paper's own scenario too, patrol gets no paper numbers and sorts after random.
+    let k4n100 = runs.join("patrol-k4n100").display().to_string();
+    run_ok(&["eval", "--policy", "patrol", "--scenario", "k4n100", "--seeds", "1", "--out", &k4n100]);
+    let report_dir = dir.join("report");
+    run_ok(&["report", &runs.display().to_string(), "--out", &report_dir.display().to_string()]);
+    let md = read(&report_dir.join("REPORT.md"));
+    let shown = "| Patrol (hand-written reference, not in the paper) |";
+    let rows: Vec<&str> = md.lines().filter(|l| l.starts_with(shown)).collect();
+    assert_eq!(rows.len(), 2, "{md}");
+    for row in rows {
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert_eq!(cells[6..9], ["—", "—", "—"], "patrol has no paper numbers: {row}");
+    }
+    // k4n100 comes first (table order), so look at the k2n10 table, where both references are.
+    let k2n10 = &md[md.find("### k2n10").unwrap_or_else(|| panic!("{md}"))..];
+    let position = |needle: &str| k2n10.find(needle).unwrap_or_else(|| panic!("no `{needle}` in {md}"));
+    assert!(position("| Greedy |") < position("| Random (reference) |"));
+    assert!(position("| Random (reference) |") < position(shown), "patrol sorts after random");
+    assert!(md.contains("Reference policies (the paper has no such rows"), "{md}");
+    let csv = read(&report_dir.join("per_seed.csv"));
+    assert_eq!(csv.lines().filter(|l| l.contains(",patrol,")).count(), 2, "{csv}");
+}
+
 const RUN_FILES: [&str; 6] =
     ["config.json", "metrics.csv", "episodes.csv", "checkpoint.json", "curve.svg", "manifest.json"];
 
@@ -297,8 +337,9 @@ fn the_paper_preset_plans_table_ii_and_estimates_its_time() {
     let eval = read(&dir.join("eval_jobs.txt"));
     // 4 scenarios x 10 seeds x 4 learned models, plus 10 single-environment MM-DEGAT runs.
     assert_eq!(train.lines().count(), 4 * 10 * 4 + 10);
-    // Every learned run is evaluated, and Greedy and random once per scenario and seed.
-    assert_eq!(eval.lines().count(), 4 * 10 * 4 + 4 * 10 * 2);
+    // Every learned run is evaluated, and Greedy, random and patrol once per scenario and seed.
+    assert_eq!(eval.lines().count(), 4 * 10 * 4 + 4 * 10 * 3);
+    assert_eq!(eval.lines().filter(|l| l.contains("--policy patrol")).count(), 4 * 10);
     assert!(train.lines().all(|l| l.starts_with("mmdegat train --config configs/")));
     let first = train.lines().next().unwrap();
     let config_path = first.split_whitespace().nth(3).unwrap();

@@ -67,7 +67,8 @@ fn eval_seconds_per_step(learned: Option<ModelKind>, tiny: bool) -> f64 {
 pub struct Plan {
     /// Training configs, by file name under `configs/`.
     pub train_configs: Vec<(String, TrainConfig)>,
-    /// Scenario configs for the Greedy evaluations, by file name under `configs/`.
+    /// Scenario configs for the rule-based evaluations (Greedy, random, patrol), by file name
+    /// under `configs/`.
     pub scenario_configs: Vec<(String, ScenarioConfig)>,
     /// `mmdegat train ...` lines.
     pub train: Vec<String>,
@@ -116,8 +117,9 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                 }
                 plan.train_configs.push((file, config));
             }
-            // Greedy (the paper's baseline) and uniform random actions (our reference point).
-            for rule in ["greedy", "random"] {
+            // Greedy (the paper's baseline), and two reference points that are not in the paper:
+            // uniform random actions (a floor) and the hand-written patrol policy (a ceiling).
+            for rule in ["greedy", "random", "patrol"] {
                 plan.eval.push(format!(
                     "mmdegat eval --policy {rule} --config configs/{sfile} --seed {seed} --episodes {} --out {RUNS}/{sname}/{rule}/seed{seed} --threads {threads}",
                     spec.eval_episodes

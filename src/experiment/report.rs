@@ -120,13 +120,20 @@ fn scenario_key(k: usize, n: usize) -> ScenarioKey {
     (order.iter().position(|&o| o == (k, n)).unwrap_or(order.len()), k, n)
 }
 
+/// The reference policies we evaluate beside the paper's methods, in table order. The paper has
+/// no row for them, so their numbers are never set against the paper's.
+const REFERENCES: [&str; 2] = ["random", "patrol"];
+
+/// Method sort key: the paper's methods in table order, then [`REFERENCES`], then any other name.
 fn method_key(name: &str) -> MethodKey {
-    (name.parse::<Method>().map_or(usize::MAX, |m| m.order()), name.to_owned())
+    let reference = REFERENCES.iter().position(|&r| r == name).map(|i| Method::all().len() + i);
+    (name.parse::<Method>().map(|m| m.order()).ok().or(reference).unwrap_or(usize::MAX), name.to_owned())
 }
 
 fn display_name(name: &str) -> String {
     match name {
         "random" => "Random (reference)".to_owned(),
+        "patrol" => "Patrol (hand-written reference, not in the paper)".to_owned(),
         _ => name.parse::<Method>().map_or_else(|_| name.to_owned(), |m| m.paper_name().to_owned()),
     }
 }
@@ -304,17 +311,21 @@ fn draw_curves(found: &Found, out: &Path) -> Result<Vec<(String, String)>> {
                 points: across_seeds(&runs.iter().map(|r| &r.curve).collect::<Vec<_>>()),
             })
             .collect();
-        let greedy: Vec<f64> = found
-            .evals
-            .iter()
-            .filter(|e| e.method == "greedy" && e.scenario == name)
-            .map(|e| e.summary.reward.mean)
+        // Dashed lines at the mean evaluation reward of the paper's rule-based baseline and of our
+        // hand-written ceiling, where they were evaluated on this scenario.
+        let refs: Vec<(String, f64)> = [("greedy", "Greedy"), ("patrol", "Patrol, not in the paper")]
+            .into_iter()
+            .filter_map(|(method, label)| {
+                let rewards: Vec<f64> = found
+                    .evals
+                    .iter()
+                    .filter(|e| e.method == method && e.scenario == name)
+                    .map(|e| e.summary.reward.mean)
+                    .collect();
+                (!rewards.is_empty())
+                    .then(|| (format!("{label} (evaluation mean)"), rewards.iter().sum::<f64>() / rewards.len() as f64))
+            })
             .collect();
-        let refs: Vec<(String, f64)> = if greedy.is_empty() {
-            Vec::new()
-        } else {
-            vec![("Greedy (evaluation mean)".to_owned(), greedy.iter().sum::<f64>() / greedy.len() as f64)]
-        };
         let file = format!("curves_{name}.svg");
         let title = format!("{name}: training reward (moving average), mean over seeds, band min-max");
         curves(&series, &refs, &out.join(&file), &title)?;
@@ -355,7 +366,9 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
         "Built by `mmdegat report` from {} evaluations and {} finished training runs. Our numbers are \
          the mean ± 95% confidence interval (Student t) over run seeds of each seed's mean over its \
          evaluation episodes; the per-seed values are in `{PER_SEED}`. The paper's numbers (Tables III \
-         and IV) are in their own columns, copied from the paper, never combined with ours.\n",
+         and IV) are in their own columns, copied from the paper, never combined with ours. Random \
+         (uniform random actions) and Patrol (each UAV circles a charging station) are reference \
+         policies of ours: the paper has no rows for them.\n",
         found.evals.len(),
         found.trains.len()
     );
@@ -435,7 +448,8 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
             "## Learning curves\n\nAccumulated training reward per episode (the mean over actors), \
              smoothed by a trailing moving average over a twentieth of the run, averaged over seeds; \
              the band spans the seeds' minimum and maximum. Every method of one seed meets the same \
-             sequence of layouts, so the curves share their ups and downs. Fig. 3 of the paper \
+             sequence of layouts, so the curves share their ups and downs. The dashed lines are the \
+             mean evaluation reward of Greedy and of the patrol reference, where evaluated. Fig. 3 of the paper \
              compares distributed training with single-environment training of MM-DEGAT.\n\n",
         );
         for (caption, file) in pictures {
@@ -445,19 +459,27 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
     md
 }
 
-/// Honest, computed statements of where ours and the paper's disagree.
+/// Honest, computed statements of where ours and the paper's disagree. The ranking compares the
+/// methods the paper has; the reference policies get a line of their own, set against our best
+/// method only.
 fn differences(rows: &[Row]) -> String {
     let mut out = String::new();
     let mut scenarios: Vec<&str> = rows.iter().map(|r| r.scenario.as_str()).collect();
     scenarios.dedup();
     for s in scenarios {
-        let these: Vec<&Row> = rows.iter().filter(|r| r.scenario == s).collect();
+        let (references, these): (Vec<&Row>, Vec<&Row>) =
+            rows.iter().filter(|r| r.scenario == s).partition(|r| REFERENCES.contains(&r.method.as_str()));
         let best_ours = these.iter().max_by(|a, b| a.composite.mean.total_cmp(&b.composite.mean));
         let best_paper = these.iter().filter(|r| r.paper.is_some()).max_by(|a, b| {
             a.paper.map(|p| p[2]).partial_cmp(&b.paper.map(|p| p[2])).unwrap_or(std::cmp::Ordering::Equal)
         });
         if let Some(b) = best_ours {
-            let _ = write!(out, "- {s}: our best composite is {} ({:.3})", display_name(&b.method), b.composite.mean);
+            let _ = write!(
+                out,
+                "- {s}: our best composite among the paper's methods is {} ({:.3})",
+                display_name(&b.method),
+                b.composite.mean
+            );
             match best_paper.and_then(|p| p.paper.map(|v| (p, v))) {
                 Some((p, v)) if p.method == b.method => {
                     let _ = writeln!(out, "; the paper's best is the same method ({:.3}).", v[2]);
@@ -507,6 +529,27 @@ fn differences(rows: &[Row]) -> String {
                 let _ = writeln!(out, "; outside it (ours minus paper): {}.", outside.join(", "));
             }
         }
+        if best_ours.is_none() && !references.is_empty() {
+            let _ = writeln!(out, "- {s}: no method of the paper was evaluated.");
+        }
+        if !references.is_empty() {
+            let listed: Vec<String> = references
+                .iter()
+                .map(|r| {
+                    let beside = match best_ours {
+                        Some(b) if r.composite.mean > b.composite.mean => ", above our best method",
+                        Some(_) => ", not above our best method",
+                        None => "",
+                    };
+                    format!("{} {:.3}{beside}", display_name(&r.method), r.composite.mean)
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "  - Reference policies (the paper has no such rows, so they are not compared with its numbers), composite: {}.",
+                listed.join("; ")
+            );
+        }
     }
     out
 }
@@ -528,8 +571,8 @@ mod tests {
         let mut s = [(4, 150), (9, 9), (3, 100), (4, 100), (5, 100)];
         s.sort_by_key(|&(k, n)| scenario_key(k, n));
         assert_eq!(s, [(3, 100), (5, 100), (4, 100), (4, 150), (9, 9)]);
-        let mut m = ["random", "greedy", "gcn-ppo", "mm-degat", "cnn-ppo", "degat-ppo"];
+        let mut m = ["patrol", "other", "random", "greedy", "gcn-ppo", "mm-degat", "cnn-ppo", "degat-ppo"];
         m.sort_by_key(|n| method_key(n));
-        assert_eq!(m, ["mm-degat", "degat-ppo", "cnn-ppo", "gcn-ppo", "greedy", "random"]);
+        assert_eq!(m, ["mm-degat", "degat-ppo", "cnn-ppo", "gcn-ppo", "greedy", "random", "patrol", "other"]);
     }
 }
