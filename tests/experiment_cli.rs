@@ -151,7 +151,22 @@ fn train_checkpoint_eval_report_end_to_end() {
             let ci = T975_DF1 * s / 2f64.sqrt();
             assert_eq!(cells[3 + j], format!("{m:.digits$} ± {ci:.digits$}"), "{method} column {j}: {row}");
         }
-        assert_eq!(cells[6..9], ["—", "—", "—"], "no paper numbers for 2 UAVs / 10 users");
+        // The learned methods' sampled-action composite (last CSV column); none for Greedy.
+        let sampled: Vec<f64> = csv
+            .lines()
+            .filter(|l| l.split(',').nth(1) == Some(method))
+            .filter_map(|l| l.split(',').nth(10).and_then(|x| x.parse().ok()))
+            .collect();
+        if method == "greedy" {
+            assert!(sampled.is_empty());
+            assert_eq!(cells[6], "—");
+        } else {
+            assert_eq!(sampled.len(), 2);
+            let m = (sampled[0] + sampled[1]) / 2.0;
+            let ci = T975_DF1 * ((sampled[0] - m).powi(2) + (sampled[1] - m).powi(2)).sqrt() / 2f64.sqrt();
+            assert_eq!(cells[6], format!("{m:.3} ± {ci:.3}"), "{method} sampled: {row}");
+        }
+        assert_eq!(cells[7..10], ["—", "—", "—"], "no paper numbers for 2 UAVs / 10 users");
     }
     assert!(md.contains("smaller budget than Table II"));
     for f in ["curves_k2n10.svg", "summary.json"] {

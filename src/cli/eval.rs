@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use crate::env::ScenarioConfig;
 use crate::experiment::presets::parse_scenario;
-use crate::experiment::run::{self, EvalJob, EvalResult, PolicyChoice};
+use crate::experiment::run::{self, EvalJob, EvalResult, EvalSummary, PolicyChoice};
 use crate::experiment::ExpError;
 
 use super::CliError;
@@ -78,20 +78,34 @@ fn job(args: &EvalArgs) -> Result<EvalJob, CliError> {
     })
 }
 
-/// The result as a plain-text table.
+/// The result as a plain-text table: one column for a rule-based policy, the mean-action and
+/// sampled-action columns side by side for a learned one.
 pub fn table(r: &EvalResult) -> String {
     let s = &r.summary;
-    format!(
-        "{} on {} (run seed {}, {} episodes), mean ± 95% CI:\n  Fairness    {}\n  Efficiency  {}\n  Composite   {}\n  Reward      {}\n",
+    type Cell = fn(&EvalSummary) -> String;
+    let rows: [(&str, Cell); 4] = [
+        ("Fairness  ", |s| s.fairness.display(4)),
+        ("Efficiency", |s| s.efficiency.display(4)),
+        ("Composite ", |s| s.composite.display(4)),
+        ("Reward    ", |s| s.reward.display(3)),
+    ];
+    let mut out = format!(
+        "{} on {} (run seed {}, {} episodes), mean ± 95% CI:\n",
         r.method,
         r.scenario,
         r.seed,
-        r.episodes.len(),
-        s.fairness.display(4),
-        s.efficiency.display(4),
-        s.composite.display(4),
-        s.reward.display(3)
-    )
+        r.episodes.len()
+    );
+    match &r.sampled {
+        None => rows.iter().for_each(|(name, f)| out += &format!("  {name}  {}\n", f(s))),
+        Some(sampled) => {
+            out += &format!("  {:<10}  {:<22}  {}\n", "", "mean action", "sampled action");
+            for (name, f) in &rows {
+                out += &format!("  {name}  {:<22}  {}\n", f(s), f(&sampled.summary));
+            }
+        }
+    }
+    out
 }
 
 /// Runs `mmdegat eval`.

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 
 use crate::experiment::plan::{self, hms, RUNS};
-use crate::experiment::presets::ReproPreset;
+use crate::experiment::presets::{parse_scenario, ReproPreset};
 use crate::experiment::run::{CHECKPOINT, EVAL, MANIFEST};
 use crate::experiment::{report, ExpError};
 
@@ -19,7 +19,7 @@ use super::{Cli, CliError, Command};
 /// Arguments of `mmdegat reproduce`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReproduceArgs {
-    /// quick (minutes), study (overnight), paper (Table II) or smoke (seconds, for tests).
+    /// quick (minutes), study (about an hour a scenario), paper (Table II) or smoke (seconds, for tests).
     #[arg(long, default_value = "quick")]
     pub preset: String,
     /// Run everything into this directory (plan, runs/, REPORT.md); default `results/PRESET`.
@@ -34,6 +34,10 @@ pub struct ReproduceArgs {
     /// Replace a different plan and re-run every job from scratch.
     #[arg(long)]
     pub force: bool,
+    /// Only these of the preset's scenarios (comma-separated, e.g. `k4n100`); default all. The
+    /// Fig. 3 single-environment run belongs to the first of them.
+    #[arg(long, value_delimiter = ',')]
+    pub scenarios: Vec<String>,
 }
 
 /// Runs one job line of a plan, relative to `base`. Returns false when it was already done.
@@ -74,7 +78,14 @@ fn run_line(line: &str, base: &Path, force: bool) -> Result<bool, CliError> {
 /// Runs `mmdegat reproduce`.
 pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     let preset: ReproPreset = args.preset.parse()?;
-    let spec = preset.spec();
+    let mut spec = preset.spec();
+    if !args.scenarios.is_empty() {
+        let wanted = args.scenarios.iter().map(|s| parse_scenario(s)).collect::<Result<Vec<_>, _>>()?;
+        if let Some(w) = wanted.iter().find(|w| !spec.scenarios.contains(w)) {
+            return Err(ExpError::Usage(format!("preset {} has no scenario {}", preset.name(), w.name())).into());
+        }
+        spec.scenarios.retain(|s| wanted.contains(s));
+    }
     let dir = match (&args.out, &args.plan) {
         (Some(d), None) | (None, Some(d)) => d.clone(),
         (None, None) => PathBuf::from("results").join(preset.name()),

@@ -151,7 +151,7 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100],
                 seeds: vec![1, 2, 3],
-                episodes: 250,
+                episodes: 150,
                 actors: 4,
                 episode_slots: Some(50),
                 tiny: true,

@@ -24,7 +24,7 @@ use crate::rl::TrainConfig;
 use super::paper;
 use super::plot::{curves, Series};
 use super::presets::{scenario_name, Method};
-use super::run::{EvalResult, Manifest, EPISODES, EVAL, MANIFEST};
+use super::run::{EvalResult, EvalSummary, Manifest, EPISODES, EVAL, MANIFEST};
 use super::stats::Summary;
 use super::{io_err, read_json, read_text, to_json, write_atomic, ExpError, Result};
 
@@ -157,6 +157,9 @@ pub struct Row {
     pub efficiency: Summary,
     /// Composite over seeds.
     pub composite: Summary,
+    /// A learned method's (fairness, efficiency, composite) over seeds acting with sampled
+    /// actions; `None` for the rule-based policies.
+    pub sampled: Option<[Summary; 3]>,
     /// The paper's (fairness, efficiency, composite), if it reports this cell.
     pub paper: Option<[f64; 3]>,
 }
@@ -190,12 +193,19 @@ pub fn report(inputs: &[PathBuf], out: &Path) -> Result<ReportOutcome> {
     });
     let mut files = Vec::new();
 
-    let mut csv = String::from("scenario,method,seed,episodes,fairness,efficiency,composite,reward\n");
+    let mut csv = String::from(
+        "scenario,method,seed,episodes,fairness,efficiency,composite,reward,\
+         sampled_fairness,sampled_efficiency,sampled_composite\n",
+    );
     for e in &found.evals {
         let s = &e.summary;
+        let sampled = e.sampled.as_ref().map_or_else(
+            || ",,".to_owned(),
+            |x| format!("{},{},{}", x.summary.fairness.mean, x.summary.efficiency.mean, x.summary.composite.mean),
+        );
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{sampled}",
             e.scenario,
             e.method,
             e.seed,
@@ -235,6 +245,7 @@ fn table_rows(evals: &[EvalResult]) -> Vec<Row> {
                 fairness: Summary::of(&[]),
                 efficiency: Summary::of(&[]),
                 composite: Summary::of(&[]),
+                sampled: None,
                 paper: paper::lookup(e.num_uavs, e.num_users, &e.method)
                     .map(|p| [p.fairness, p.efficiency, p.composite]),
             });
@@ -252,6 +263,14 @@ fn table_rows(evals: &[EvalResult]) -> Vec<Row> {
         r.fairness = of(|e| e.summary.fairness.mean);
         r.efficiency = of(|e| e.summary.efficiency.mean);
         r.composite = of(|e| e.summary.composite.mean);
+        let runs: Vec<&EvalResult> =
+            evals.iter().filter(|e| e.scenario == r.scenario && e.method == r.method).collect();
+        if runs.iter().all(|e| e.sampled.is_some()) {
+            let of = |f: fn(&EvalSummary) -> f64| {
+                Summary::of(&runs.iter().filter_map(|e| e.sampled.as_ref().map(|s| f(&s.summary))).collect::<Vec<_>>())
+            };
+            r.sampled = Some([of(|s| s.fairness.mean), of(|s| s.efficiency.mean), of(|s| s.composite.mean)]);
+        }
     }
     rows
 }
@@ -407,7 +426,13 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
              are not expected to reach the paper's.\n",
         );
     }
-    md.push_str("\n## Results\n");
+    md.push_str(
+        "\n## Results\n\nThe learned methods' main columns act with the Gaussian's **mean action** (the \
+         deterministic policy). That choice was fixed before any run of this version was evaluated, and it \
+         is the same for every method. The `Comp. (sampled)` column evaluates the same checkpoints on \
+         the same layouts with sampled actions, as the training episodes act; both are legitimate \
+         readings of a stochastic policy, and `per_seed.csv` has all three KPIs of both.\n",
+    );
     let mut scenario = String::new();
     for r in rows {
         if r.scenario != scenario {
@@ -418,24 +443,26 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
                 .map_or_else(|| "not in the paper".to_owned(), |p| format!("paper Table {}", p.table));
             let _ = writeln!(
                 md,
-                "\n### {} ({} UAVs, {} users; {table})\n\n| Method | Seeds | Fair. (ours) | Eff. (ours) | Comp. (ours) | Fair. (paper) | Eff. (paper) | Comp. (paper) |\n|---|---|---|---|---|---|---|---|",
+                "\n### {} ({} UAVs, {} users; {table})\n\n| Method | Seeds | Fair. (ours) | Eff. (ours) | Comp. (ours) | Comp. (sampled) | Fair. (paper) | Eff. (paper) | Comp. (paper) |\n|---|---|---|---|---|---|---|---|---|",
                 r.scenario, r.num_uavs, r.num_users
             );
         }
         let p = r.paper;
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             display_name(&r.method),
             r.seeds.len(),
             r.fairness.display(3),
             r.efficiency.display(4),
             r.composite.display(3),
+            r.sampled.as_ref().map_or_else(|| "—".to_owned(), |x| x[2].display(3)),
             paper_cell(p.map(|v| v[0]), 3),
             paper_cell(p.map(|v| v[1]), 4),
             paper_cell(p.map(|v| v[2]), 3)
         );
     }
+    md.push_str(&did_it_learn(found));
     md.push_str("\n## Where our numbers differ from the paper's\n\n");
     md.push_str(&differences(rows));
     md.push_str(
@@ -455,6 +482,63 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
         for (caption, file) in pictures {
             let _ = writeln!(md, "![{caption}]({file})\n");
         }
+    }
+    md
+}
+
+/// The mean of the curve's episode means over `range` (episode indices).
+fn mean_over(curve: &[CurvePoint], range: std::ops::Range<usize>) -> f64 {
+    let xs = &curve[range];
+    xs.iter().map(|p| p.mean).sum::<f64>() / xs.len().max(1) as f64
+}
+
+/// The "did it learn?" table: per training setup, the training reward of the first and the last
+/// tenth of each run's episodes, over seeds. It rose when every seed's last tenth lies above its
+/// first tenth and the mean rise exceeds the seeds' band of the first tenth (max minus min), so a
+/// rise within the spread between seeds does not count.
+fn did_it_learn(found: &Found) -> String {
+    // (scenario, method, single env) -> (row label, each seed's (first tenth, last tenth)).
+    type Group = (String, Vec<(f64, f64)>);
+    let mut groups: BTreeMap<(ScenarioKey, MethodKey, bool), Group> = BTreeMap::new();
+    for t in &found.trains {
+        let (s, n) = (&t.config.scenario, t.curve.len());
+        if n < 10 {
+            continue;
+        }
+        let tenth = n / 10;
+        let single = t.config.ppo.actors == 1;
+        let name = t.config.model.kind.name();
+        let label = format!("| {} | {}{} ", scenario_name(s), display_name(name), if single { " (1 env)" } else { "" });
+        let key = (scenario_key(s.num_uavs, s.num_users), method_key(name), single);
+        let entry = groups.entry(key).or_insert((label, Vec::new()));
+        entry.1.push((mean_over(&t.curve, 0..tenth), mean_over(&t.curve, n - tenth..n)));
+    }
+    if groups.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\n## Did it learn?\n\nTraining reward per episode (sampled actions, unscaled), mean over actors, \
+         averaged over each run's first and last tenth of episodes; mean ± 95% CI over seeds. *Rose* \
+         means every seed's last tenth is above its first and the mean rise exceeds the seeds' band \
+         (max - min) of the first tenth.\n\n| Scenario | Method | Seeds | First tenth | Last tenth | Rise | Rose? |\n|---|---|---|---|---|---|---|\n",
+    );
+    for (label, pairs) in groups.values() {
+        let first: Vec<f64> = pairs.iter().map(|p| p.0).collect();
+        let last: Vec<f64> = pairs.iter().map(|p| p.1).collect();
+        let rise: Vec<f64> = pairs.iter().map(|p| p.1 - p.0).collect();
+        let band = first.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            - first.iter().copied().fold(f64::INFINITY, f64::min);
+        let mean_rise = rise.iter().sum::<f64>() / rise.len() as f64;
+        let rose = rise.iter().all(|&r| r > 0.0) && mean_rise > band;
+        let _ = writeln!(
+            md,
+            "{label}| {} | {} | {} | {} | {} |",
+            pairs.len(),
+            Summary::of(&first).display(2),
+            Summary::of(&last).display(2),
+            Summary::of(&rise).display(2),
+            if rose { "yes" } else { "no" }
+        );
     }
     md
 }

@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::kpi::Kpis;
 use crate::env::{Env, Greedy, Patrol, Policy, RandomPolicy, ScenarioConfig};
-use crate::rl::{LearnedPolicy, TrainConfig, TrainState, Trainer, UpdateReport};
+use crate::rl::{ActionMode, LearnedPolicy, TrainConfig, TrainState, Trainer, UpdateReport};
 
 use super::stats::Summary;
 use super::{io_err, read_json, read_text, sha256_hex, to_json, write_atomic, ExpError, Result};
@@ -428,6 +428,16 @@ impl EvalSummary {
     }
 }
 
+/// The sampled-action half of a learned policy's evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SampledEval {
+    /// Every episode.
+    pub episodes: Vec<EvalEpisode>,
+    /// Mean and 95% CI over the episodes.
+    pub summary: EvalSummary,
+}
+
 /// The contents of `eval.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -442,10 +452,14 @@ pub struct EvalResult {
     pub num_users: usize,
     /// The run seed the evaluation belongs to.
     pub seed: u64,
-    /// Every episode.
+    /// Every episode (a learned policy acting with its mean action).
     pub episodes: Vec<EvalEpisode>,
     /// Mean and 95% CI over the episodes.
     pub summary: EvalSummary,
+    /// A learned policy's episodes on the same layouts acting with sampled actions, as in
+    /// training (`None` for the rule-based policies).
+    #[serde(default)]
+    pub sampled: Option<SampledEval>,
     /// How it was produced.
     pub manifest: Manifest,
 }
@@ -564,7 +578,17 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
     if seeds.is_empty() {
         return Err(ExpError::Usage("no evaluation episodes (give --episodes >= 1 or --seeds)".into()));
     }
-    let episodes = pool(job.threads)?.install(|| evaluate(&scenario, &seeds, model.as_ref(), &job.policy))?;
+    let pool = pool(job.threads)?;
+    let episodes = pool.install(|| evaluate(&scenario, &seeds, model.as_ref(), &job.policy))?;
+    // A learned policy is also evaluated with sampled actions, on the same layouts.
+    let sampled = match &model {
+        Some(m) => {
+            let sampler = m.clone().with_mode(ActionMode::Sampled);
+            let episodes = pool.install(|| evaluate(&scenario, &seeds, Some(&sampler), &job.policy))?;
+            Some(SampledEval { summary: EvalSummary::of(&episodes), episodes })
+        }
+        None => None,
+    };
     let mut manifest = Manifest::new("eval", job.threads, seed);
     manifest.episode_seeds = seeds;
     manifest.train_config = train_config;
@@ -578,6 +602,7 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
         seed,
         summary: EvalSummary::of(&episodes),
         episodes,
+        sampled,
         manifest,
     };
     if let Some(dir) = &job.out {

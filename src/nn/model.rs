@@ -269,8 +269,17 @@ impl<T: Real> ActorCritic<T> {
         };
         // A UAV's own embedding: its last graph-layer node embedding, or its raw node features.
         let d_uav = if c.kind.uses_graph() { c.graph_hidden } else { c.node_dim };
-        let actor =
-            ActorHead::new(s, init, "actor", c.actor_head, c.d_model, d_uav, c.head_hidden, c.num_uavs, c.bounded_mean)?;
+        let actor = ActorHead::new(
+            s,
+            init,
+            "actor",
+            c.actor_head,
+            c.d_model,
+            d_uav,
+            c.head_hidden,
+            c.num_uavs,
+            c.bounded_mean,
+        )?;
         let critic = CriticHead::new(s, init, "critic", c.d_model, c.head_hidden)?;
         Ok(ActorCritic { config, params: store, cnn, degat, gcn, graph_proj, fusion, actor, critic })
     }
@@ -625,7 +634,15 @@ mod tests {
     fn swap_uavs(obs: &ObsBatch<f64>, g: usize, i: usize, j: usize) -> ObsBatch<f64> {
         let gb = &obs.graphs;
         let (a, b) = (g * gb.nodes_per_graph + i, g * gb.nodes_per_graph + j);
-        let relabel = |v: usize| if v == a { b } else if v == b { a } else { v };
+        let relabel = |v: usize| {
+            if v == a {
+                b
+            } else if v == b {
+                a
+            } else {
+                v
+            }
+        };
         let mut nodes = gb.node_features.clone();
         for c in 0..nodes.shape()[1] {
             nodes.swap([a, c], [b, c]);
@@ -655,7 +672,8 @@ mod tests {
             }
             assert!((m[[1, 0]] - base[[1, 0]]).abs() > 1e-6, "{kind}: the two UAVs act alike");
             // The joint head reads only the pooled feature: it cannot tell the two apart.
-            let joint = ActorCritic::<f64>::new(ModelConfig { actor_head: ActorHeadKind::Joint, ..small(kind) }, 2).unwrap();
+            let joint =
+                ActorCritic::<f64>::new(ModelConfig { actor_head: ActorHeadKind::Joint, ..small(kind) }, 2).unwrap();
             let (jb, jm) = (run(&joint, &obs), run(&joint, &swapped));
             assert!((jm[[1, 0]] - jb[[1, 2]]).abs() > 1e-6, "{kind}: the joint head followed the swap");
         }

@@ -137,15 +137,24 @@ mod tests {
         scaler.scale_rollout(0, &mut r, &ends);
         // The scaled rollout's discounted returns have unit (population) variance, from update 1.
         let mut g = 0.0;
-        let rets: Vec<f64> = r.iter().map(|&x| { g = 0.99 * g + x; g }).collect();
+        let rets: Vec<f64> = r
+            .iter()
+            .map(|&x| {
+                g = 0.99 * g + x;
+                g
+            })
+            .collect();
         let mean = rets.iter().sum::<f64>() / 50.0;
         let var = rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 50.0;
         assert!((var - 1.0).abs() < 1e-6, "variance of the scaled returns {var}");
         assert!(r.iter().all(|x| x.abs() <= REWARD_CLIP) && r.iter().zip(&raw).all(|(s, x)| s / x > 1.0));
-        // Clipping: a reward far outside the seen spread stops at +-10.
-        let mut big = vec![1e6, -1e6];
-        scaler.scale_rollout(0, &mut big, &[false, true]);
-        assert_eq!(big, vec![REWARD_CLIP, -REWARD_CLIP]);
+        // Clipping: after 500 ordinary returns, one huge reward is ~sqrt(500) of the (now huge)
+        // standard deviation, and stops at +-10.
+        let mut more = raw.repeat(9);
+        scaler.scale_rollout(0, &mut more, &vec![false; 450]);
+        let mut big = vec![1e6];
+        scaler.scale_rollout(0, &mut big, &[true]);
+        assert_eq!(big, vec![REWARD_CLIP]);
         // The return restarts after an episode end: the scaler's running return is 0 again.
         assert_eq!(scaler.returns[0], 0.0);
     }
