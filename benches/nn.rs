@@ -110,7 +110,7 @@ fn train_steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("train step b15");
     group.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
     for kind in ModelKind::ALL {
-        let mut model = ActorCritic::<f32>::new(ModelConfig::spec(kind), 0).expect("model");
+        let mut model = ActorCritic::<f32>::new(ModelConfig::reference(kind), 0).expect("model");
         let mut adam = Adam::new(model.params(), 1e-4);
         let mut tape = Tape::new();
         let p = model.bind(&mut tape);

@@ -13,7 +13,7 @@ fn ppo_update(c: &mut Criterion) {
     let scenario = ScenarioConfig { episode_slots: 64, ..Default::default() };
     let cfg = TrainConfig {
         scenario,
-        model: ModelConfig::spec(ModelKind::MmDegat),
+        model: ModelConfig::reference(ModelKind::MmDegat),
         ppo: PpoConfig::default(),
         seed: 0,
         episodes: 1_000,

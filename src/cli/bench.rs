@@ -2,7 +2,8 @@
 //! (`shared/bench/torch_reference.py`) and prints one JSON line.
 //!
 //! Workload: `batch` random states ([`crate::nn::synthetic`]), an f32 model of the spec's
-//! sizes. Per rep: a forward pass on an inference tape (`forward_ms`), then a train step
+//! sizes with the paper's joint actor head ([`ModelConfig::reference`]), as in the PyTorch
+//! reference. Per rep: a forward pass on an inference tape (`forward_ms`), then a train step
 //! (`train_step_ms`): forward on a recording tape, loss
 //! `-(logp(action) * advantage).mean() + 0.5 (value^2).mean()` with random actions and
 //! advantages, backward, global gradient clipping at 250, one Adam step (lr 1e-4). Three
@@ -13,9 +14,11 @@
 //! ([`crate::autodiff::profile`]) and per-op tables go to stderr; the JSON line is unaffected.
 //!
 //! With `--training`, it instead runs `--updates` full PPO updates of `--actors` actors on the
-//! default scenario (Table II settings: whole 500-slot episodes, 3 epochs, minibatches of 64) and
-//! reports training throughput in env steps per second, split into rollout inference, env
-//! stepping and the update.
+//! default scenario and reports training throughput in env steps per second, split into rollout
+//! inference, env stepping and the update. The settings are Table II's (whole 500-slot episodes,
+//! 3 epochs, minibatches of 64, the spec network) unless `--preset` names a reproduction preset,
+//! whose training settings (scenario, network, PPO) are then used (`study`: 50-step segments,
+//! 10 epochs, minibatches of 16, the small network).
 
 use std::time::Instant;
 
@@ -52,6 +55,10 @@ pub struct Args {
     /// With --training: updates to run.
     #[arg(long, default_value_t = 1)]
     pub updates: usize,
+    /// With --training: the settings of this reproduction preset (quick, study, paper) on the
+    /// k4n100 scenario instead of Table II's.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// After the timed reps, run as many profiled ones and print a per-op time table (to stderr)
     /// for the forward pass and for the train step.
     #[arg(long)]
@@ -60,12 +67,22 @@ pub struct Args {
 
 /// Runs `--updates` PPO updates and prints throughput and its split as one JSON line.
 fn training(args: &Args) -> std::result::Result<String, CliError> {
+    use crate::experiment::presets::ReproPreset;
     use crate::rl::{PpoConfig, TrainConfig, Trainer};
-    let scenario = crate::env::ScenarioConfig::default();
-    let mut model = ModelConfig::spec(args.model);
-    model.num_uavs = scenario.num_uavs;
-    let ppo = PpoConfig { actors: args.actors, ..PpoConfig::default() };
-    let cfg = TrainConfig { scenario, model, ppo, seed: args.seed, episodes: args.updates, fixed_scenario_seed: None };
+    let cfg = match &args.preset {
+        Some(name) => {
+            let spec = name.parse::<ReproPreset>().map_err(|e| CliError::Invalid(e.to_string()))?.spec();
+            let mut cfg = spec.train_config(args.model, crate::env::Preset::K4N100, args.seed, args.actors);
+            cfg.episodes = args.updates;
+            cfg
+        }
+        None => {
+            let scenario = crate::env::ScenarioConfig::default();
+            let model = ModelConfig { num_uavs: scenario.num_uavs, ..ModelConfig::spec(args.model) };
+            let ppo = PpoConfig { actors: args.actors, ..PpoConfig::default() };
+            TrainConfig { scenario, model, ppo, seed: args.seed, episodes: args.updates, fixed_scenario_seed: None }
+        }
+    };
     let mut trainer = Trainer::new(cfg).map_err(|e| CliError::Invalid(e.to_string()))?;
     let (mut inference, mut env, mut update, mut steps) = (0.0, 0.0, 0.0, 0u64);
     for _ in 0..args.updates {
@@ -76,9 +93,10 @@ fn training(args: &Args) -> std::result::Result<String, CliError> {
     }
     let total = inference + env + update;
     Ok(format!(
-        "{{\"model\":\"{}\",\"actors\":{},\"threads\":{},\"updates\":{},\"env_steps\":{steps},\
+        "{{\"model\":\"{}\",\"preset\":\"{}\",\"actors\":{},\"threads\":{},\"updates\":{},\"env_steps\":{steps},\
          \"env_steps_per_s\":{:.1},\"inference_s\":{inference:.2},\"env_s\":{env:.2},\"update_s\":{update:.2}}}",
         args.model,
+        args.preset.as_deref().unwrap_or("table-ii"),
         args.actors,
         args.threads,
         args.updates,
@@ -115,7 +133,7 @@ const PROFILE_ROWS: usize = 25;
 /// Medians of (forward, train step) in milliseconds, the parameter count and the edge count;
 /// with `--profile`, a further `reps` profiled reps (not part of the medians) and their tables.
 fn time(args: &Args) -> Result<Timing> {
-    let mut model = ActorCritic::<f32>::new(ModelConfig::spec(args.model), args.seed)?;
+    let mut model = ActorCritic::<f32>::new(ModelConfig::reference(args.model), args.seed)?;
     let w = workload::<f32>(&Scene::SPEC, 64, args.batch, args.seed)?;
     let mut adam = Adam::new(model.params(), 1e-4);
     let mut inf = Tape::inference();

@@ -1,5 +1,6 @@
-//! `mmdegat trace`: run one episode with a rule-based policy and write it as JSON lines (first
-//! line the scenario, then one line per slot) and/or draw it as an SVG picture.
+//! `mmdegat trace`: run one episode with a rule-based policy or a trained checkpoint and write it
+//! as JSON lines (first line the scenario, then one line per slot) and/or draw it as an SVG
+//! picture.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -8,6 +9,9 @@ use std::path::{Path, PathBuf};
 use crate::env::policy::{Greedy, Patrol, Policy, RandomPolicy};
 use crate::env::trace::{record_episode, Trace};
 use crate::env::ScenarioConfig;
+use crate::experiment::run::read_checkpoint;
+use crate::experiment::ExpError;
+use crate::rl::{ActionMode, Trainer};
 
 use super::svg::draw_trace;
 use super::CliError;
@@ -19,6 +23,12 @@ pub struct TraceArgs {
     /// hand-written reference, not a method of the paper).
     #[arg(long, default_value = "greedy")]
     pub policy: String,
+    /// A training checkpoint to trace instead of `--policy` (its scenario, unless `--config`).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// With `--checkpoint`: act with sampled actions, as in training, instead of the mean.
+    #[arg(long)]
+    pub sampled: bool,
     /// The episode seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -68,11 +78,30 @@ pub fn run(args: &TraceArgs) -> Result<(), CliError> {
     if args.out.is_none() && args.svg.is_none() {
         return Err(CliError::NoOutput);
     }
-    let mut policy = make_policy(&args.policy, args.seed)?;
-    let config = match &args.config {
-        Some(path) => ScenarioConfig::from_file(path)?,
-        None => ScenarioConfig::default(),
+    let (mut policy, trained_on) = match &args.checkpoint {
+        Some(path) => {
+            let state = read_checkpoint(path)?;
+            let scenario = state.config.scenario.clone();
+            let mode = if args.sampled { ActionMode::Sampled } else { ActionMode::Mean };
+            let learned = Trainer::resume(state).map_err(ExpError::from)?.policy().with_mode(mode);
+            (Box::new(learned) as Box<dyn Policy>, Some(scenario))
+        }
+        None if args.sampled => return Err(CliError::Usage("--sampled goes with --checkpoint".into())),
+        None => (make_policy(&args.policy, args.seed)?, None),
     };
+    let config = match (&args.config, &trained_on) {
+        (Some(path), _) => ScenarioConfig::from_file(path)?,
+        (None, Some(scenario)) => scenario.clone(),
+        (None, None) => ScenarioConfig::default(),
+    };
+    if let Some(t) = &trained_on {
+        if (t.num_uavs, t.image_cells) != (config.num_uavs, config.image_cells) {
+            return Err(CliError::Usage(format!(
+                "the checkpoint drives {} UAVs on {}-cell images; the scenario has {} UAVs and {}-cell images",
+                t.num_uavs, t.image_cells, config.num_uavs, config.image_cells
+            )));
+        }
+    }
     let steps = args.steps.unwrap_or(config.episode_slots);
     let trace = record_episode(config, policy.as_mut(), args.seed, steps)?;
     if let Some(path) = &args.out {

@@ -32,20 +32,26 @@ pub const SBATCH: &str = "job.sbatch";
 pub const RUNS: &str = "runs";
 
 /// Measured training seconds per environment step (every actor's step counted, rollout and
-/// update together, measured with `mmdegat train`) on the 2-core development machine, K = 4, N = 100: the small
-/// network on 16x16 images (quick preset settings) and the spec network on 64x64 images.
+/// update together, measured with `mmdegat reproduce` on the 2-core development machine, an AMD
+/// EPYC without AVX-512, K = 4, N = 100, 4 actors): the small network on 16x16 images at the
+/// learning presets' PPO settings (`quick`, `study`: 10 epochs of minibatches of 16), and the spec
+/// network on 64x64 images at Table II's (`paper`).
 fn train_seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
     match (kind, tiny) {
-        (ModelKind::MmDegat, true) => 0.000_23,
-        (ModelKind::CnnPpo, true) => 0.000_05,
-        (ModelKind::DegatPpo, true) => 0.000_21,
-        (ModelKind::GcnPpo, true) => 0.000_15,
+        (ModelKind::MmDegat, true) => 0.001_72,
+        (ModelKind::CnnPpo, true) => 0.000_28,
+        (ModelKind::DegatPpo, true) => 0.001_52,
+        (ModelKind::GcnPpo, true) => 0.000_87,
         (ModelKind::MmDegat, false) => 0.001_3,
         (ModelKind::CnnPpo, false) => 0.000_7,
         (ModelKind::DegatPpo, false) => 0.000_7,
         (ModelKind::GcnPpo, false) => 0.000_5,
     }
 }
+
+/// A single actor runs its policy on batches of one: a step costs this much more (measured on
+/// MM-DEGAT at the quick preset's settings: 2.64 against 1.72 ms).
+const SINGLE_ACTOR_FACTOR: f64 = 1.5;
 
 /// How much slower a step is than with K = 4, N = 100: `((K + N) / 104)^0.6`, fitted to
 /// MM-DEGAT and DEGAT-PPO timings at N = 150 (1.24x and 1.30x measured).
@@ -103,8 +109,11 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                 let file = format!("{sname}-{label}-s{seed}.json");
                 let out = format!("{RUNS}/{sname}/{label}/seed{seed}");
                 let steps = (config.episodes * config.ppo.actors * config.scenario.episode_slots) as f64;
-                plan.estimate_s +=
-                    steps * train_seconds_per_step(config.model.kind, spec.tiny) * size_factor(&config.scenario);
+                let single = if config.ppo.actors == 1 { SINGLE_ACTOR_FACTOR } else { 1.0 };
+                plan.estimate_s += steps
+                    * train_seconds_per_step(config.model.kind, spec.tiny)
+                    * single
+                    * size_factor(&config.scenario);
                 plan.train
                     .push(format!("mmdegat train --config configs/{file} --out {out} --threads {threads} --quiet"));
                 if evaluate {
@@ -112,7 +121,9 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                         "mmdegat eval --checkpoint {out}/checkpoint.json --episodes {} --out {out} --threads {threads}",
                         spec.eval_episodes
                     ));
-                    plan.estimate_s += (spec.eval_episodes * config.scenario.episode_slots) as f64
+                    // Twice: with the mean action and with sampled actions.
+                    plan.estimate_s += 2.0
+                        * (spec.eval_episodes * config.scenario.episode_slots) as f64
                         * eval_seconds_per_step(Some(config.model.kind), spec.tiny);
                 }
                 plan.train_configs.push((file, config));

@@ -152,6 +152,12 @@ impl ModelConfig {
         }
     }
 
+    /// The spec's sizes with the paper-literal head (joint, unbounded mean): exactly the network
+    /// of the PyTorch reference benchmark, which `mmdegat bench` times against it.
+    pub fn reference(kind: ModelKind) -> Self {
+        ModelConfig { actor_head: ActorHeadKind::Joint, bounded_mean: false, ..ModelConfig::spec(kind) }
+    }
+
     /// Whether the network reads the graph's node features (the graph models, and CNN-PPO's
     /// per-UAV actor, which reads the UAV nodes' own features).
     pub fn reads_nodes(&self) -> bool {
