@@ -41,6 +41,27 @@ pub enum ConfigError {
 /// Largest accepted image side, cells: bounds the observation's memory (2 x 1024^2 floats).
 pub const MAX_IMAGE_CELLS: usize = 1024;
 
+/// Most UAVs K (the paper uses 3 to 5): the action, the per-UAV heads and the UAV-UAV edges grow with it.
+pub const MAX_UAVS: usize = 64;
+
+/// Most ground users N (the paper uses 100 and 150): each is a graph node, and every UAV-user pair
+/// is evaluated every slot.
+pub const MAX_USERS: usize = 10_000;
+
+/// Most charging stations M (the paper's layout has 4): each is a graph node, and the pairwise
+/// spacing check is quadratic in M.
+pub const MAX_STATIONS: usize = 256;
+
+/// Most user hotspots (PARAMETERS.md: 4).
+pub const MAX_HOTSPOTS: usize = 1000;
+
+/// Most subchannels per UAV N_s (PARAMETERS.md: 10): the association allocates per subchannel.
+pub const MAX_SUBCHANNELS: usize = 1024;
+
+/// Most slots T_max of an episode (the paper uses 500): a trace and a whole-episode rollout hold
+/// one record per slot.
+pub const MAX_EPISODE_SLOTS: usize = 100_000;
+
 /// The reward's fairness term r_F(t), the paper's "instantaneous (per-timeslot) version" of
 /// Jain's index (Section III-E), which it does not define further.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
@@ -290,6 +311,17 @@ fn at_least_one(field: &str, value: usize) -> Result<(), ConfigError> {
     }
 }
 
+/// Checks that a count lies in `1..=max`: the upper bounds keep a user's config from asking for
+/// more memory than the process can allocate, which would abort it instead of giving an error.
+fn count(field: &str, value: usize, max: usize) -> Result<(), ConfigError> {
+    at_least_one(field, value)?;
+    if value <= max {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be at most {max} (got {value})")))
+    }
+}
+
 /// Checks that `value` lies in the closed unit interval.
 fn fraction(field: &str, value: f64) -> Result<(), ConfigError> {
     if (0.0..=1.0).contains(&value) {
@@ -346,10 +378,15 @@ impl ScenarioConfig {
     /// R_cov must exceed the altitude (otherwise nobody can ever be covered); every station must lie
     /// in the area, and stations must be at least 2 R_cg apart so that charging zones are disjoint
     /// (a UAV charges from exactly one station). The last rule bounds how many stations fit.
+    ///
+    /// Sizes have upper bounds so that a config never asks for more memory than the process can
+    /// allocate: K <= [`MAX_UAVS`], N <= [`MAX_USERS`], M <= [`MAX_STATIONS`], hotspots <=
+    /// [`MAX_HOTSPOTS`], N_s <= [`MAX_SUBCHANNELS`], T_max <= [`MAX_EPISODE_SLOTS`], image side <=
+    /// [`MAX_IMAGE_CELLS`].
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("area_side_m", self.area_side_m)?;
-        at_least_one("num_uavs", self.num_uavs)?;
-        at_least_one("num_users", self.num_users)?;
+        count("num_uavs", self.num_uavs, MAX_UAVS)?;
+        count("num_users", self.num_users, MAX_USERS)?;
         positive("uav_altitude_m", self.uav_altitude_m)?;
         positive("coverage_radius_m", self.coverage_radius_m)?;
         if self.coverage_radius_m <= self.uav_altitude_m {
@@ -371,7 +408,7 @@ impl ScenarioConfig {
                 format!("must equal movement_duration_s + service_duration_s = {phases}"),
             ));
         }
-        at_least_one("episode_slots", self.episode_slots)?;
+        count("episode_slots", self.episode_slots, MAX_EPISODE_SLOTS)?;
         non_negative("weight_fairness", self.weight_fairness)?;
         non_negative("weight_efficiency", self.weight_efficiency)?;
         finite("penalty_weight", self.penalty_weight)?;
@@ -392,7 +429,7 @@ impl ScenarioConfig {
         positive("path_loss_exponent_nlos", self.path_loss_exponent_nlos)?;
         positive("carrier_frequency_hz", self.carrier_frequency_hz)?;
         positive("transmit_power_w", self.transmit_power_w)?;
-        at_least_one("num_subchannels", self.num_subchannels)?;
+        count("num_subchannels", self.num_subchannels, MAX_SUBCHANNELS)?;
         positive("tx_antenna_gain", self.tx_antenna_gain)?;
         positive("rx_antenna_gain", self.rx_antenna_gain)?;
         finite("noise_psd_dbm_per_hz", self.noise_psd_dbm_per_hz)?;
@@ -400,16 +437,10 @@ impl ScenarioConfig {
         finite("snr_gap_db", self.snr_gap_db)?;
         positive("battery_capacity_j", self.battery_capacity_j)?;
         non_negative("charging_power_at_altitude_w", self.charging_power_at_altitude_w)?;
-        at_least_one("image_cells", self.image_cells)?;
-        if self.image_cells > MAX_IMAGE_CELLS {
-            return Err(invalid(
-                "image_cells",
-                format!("must be at most {MAX_IMAGE_CELLS} (got {})", self.image_cells),
-            ));
-        }
+        count("image_cells", self.image_cells, MAX_IMAGE_CELLS)?;
         positive("image_user_sigma_m", self.image_user_sigma_m)?;
         positive("throughput_ref_floor_bits", self.throughput_ref_floor_bits)?;
-        at_least_one("hotspot_count", self.hotspot_count)?;
+        count("hotspot_count", self.hotspot_count, MAX_HOTSPOTS)?;
         positive("hotspot_sigma_m", self.hotspot_sigma_m)?;
         fraction("hotspot_fraction", self.hotspot_fraction)?;
         non_negative("hotspot_margin_m", self.hotspot_margin_m)?;
@@ -425,6 +456,12 @@ impl ScenarioConfig {
     fn validate_stations(&self) -> Result<(), ConfigError> {
         if self.stations.is_empty() {
             return Err(invalid("stations", "at least one station is required"));
+        }
+        if self.stations.len() > MAX_STATIONS {
+            return Err(invalid(
+                "stations",
+                format!("must hold at most {MAX_STATIONS} stations (got {})", self.stations.len()),
+            ));
         }
         for (i, s) in self.stations.iter().enumerate() {
             let inside = s.iter().all(|c| c.is_finite() && (0.0..=self.area_side_m).contains(c));

@@ -41,7 +41,8 @@ pub struct PpoConfig {
     /// Entropy-bonus coefficient c2 of eq. (28). Not in the paper; a small 1e-3 keeps the bonus
     /// visible without inflating the state-independent log-std (CleanRL uses 0 for continuous control).
     pub entropy_coef: f64,
-    /// Parallel actors, each with its own environment (Table II: 15). 1 gives Alg. 1.
+    /// Parallel actors, each with its own environment (Table II: 15; at most [`MAX_ACTORS`]).
+    /// 1 gives Alg. 1.
     pub actors: usize,
     /// Environment steps each actor collects per update. The paper collects whole episodes
     /// (`T_max` = 500 slots); `None` means one full episode.
@@ -90,6 +91,9 @@ impl Default for PpoConfig {
     }
 }
 
+/// Most parallel actors: each holds an environment and its rollout, so the count bounds memory.
+pub const MAX_ACTORS: usize = 256;
+
 /// A setting outside its domain.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("invalid PPO setting `{field}`: {reason}")]
@@ -101,7 +105,7 @@ pub struct PpoConfigError {
 }
 
 impl PpoConfig {
-    /// Checks every field's domain.
+    /// Checks every field's domain (`actors` in `1..=`[`MAX_ACTORS`]).
     pub fn validate(&self) -> Result<(), PpoConfigError> {
         let err = |field, reason: &str| Err(PpoConfigError { field, reason: reason.into() });
         let positive = [
@@ -131,6 +135,12 @@ impl PpoConfig {
             if v == 0 {
                 return err(field, "must be at least 1");
             }
+        }
+        if self.actors > MAX_ACTORS {
+            return Err(PpoConfigError {
+                field: "actors",
+                reason: format!("must be at most {MAX_ACTORS} (got {})", self.actors),
+            });
         }
         if self.rollout_steps == Some(0) {
             return err("rollout_steps", "must be at least 1");
