@@ -15,10 +15,13 @@
 use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Real, Tape, Var};
+use crate::env::config::MAX_IMAGE_CELLS;
+use crate::env::observation::IMAGE_CHANNELS;
 
-use super::error::{NnError, Result};
+use super::error::{in_range, NnError, Result};
 use super::init::{tensor, Init, GAIN_HIDDEN};
 use super::linear::Linear;
+use super::model::MAX_WIDTH;
 use super::params::{Bound, ParamId, ParamStore};
 
 /// A 2-D convolution layer (square kernel, same stride and padding on both axes).
@@ -63,7 +66,7 @@ impl Conv2d {
 
     /// Output side length for an input side length.
     pub fn out_size(&self, size: usize) -> usize {
-        (size + 2 * self.pad).saturating_sub(self.k) / self.stride + 1
+        conv_out(size, self.k, self.stride, self.pad)
     }
 
     /// Convolves `x` (`[B, c_in, H, W]`).
@@ -72,8 +75,29 @@ impl Conv2d {
     }
 }
 
+/// Kernel, stride and padding of the three convolutions (the spec's; not configurable).
+const LAYERS: [(usize, usize, usize); 3] = [(5, 2, 2), (3, 2, 1), (3, 2, 1)];
+
+/// Output side length of a convolution with kernel `k`, `stride` and `pad` on a side of `size`.
+fn conv_out(size: usize, k: usize, stride: usize, pad: usize) -> usize {
+    (size + 2 * pad).saturating_sub(k) / stride + 1
+}
+
+/// Most output channels of one convolution (the spec uses 16 and 32): with [`MAX_FEATURE_MAP`]
+/// it keeps one image's feature maps small enough for a minibatch on a 24 GiB machine.
+pub const MAX_CHANNELS: usize = 256;
+
+/// Most numbers in one image's three feature maps together (2^22, 16 MiB in f32; the spec's
+/// encoder has 26 624): a tape keeps a few copies of them for each image of a minibatch.
+pub const MAX_FEATURE_MAP: usize = 1 << 22;
+
+/// Most weights of the projection from the flattened last map to f_img (2^26, 256 MiB in f32;
+/// the spec's has 524 288): its gradient and Adam's two moments are as large again.
+pub const MAX_PROJECTION: usize = 1 << 26;
+
 /// Sizes of the image encoder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CnnConfig {
     /// Image channels (2).
     pub in_channels: usize,
@@ -88,6 +112,61 @@ pub struct CnnConfig {
 impl CnnConfig {
     /// The spec's encoder.
     pub const SPEC: CnnConfig = CnnConfig { in_channels: 2, image_size: 64, channels: [16, 32, 32], out_dim: 256 };
+
+    /// Side lengths of the three feature maps.
+    pub fn map_sizes(&self) -> [usize; 3] {
+        let mut size = self.image_size;
+        LAYERS.map(|(k, stride, pad)| {
+            size = conv_out(size, k, stride, pad);
+            size
+        })
+    }
+
+    /// Checks every size before anything is allocated, naming the field as in a training config
+    /// (`model.cnn.image_size`): `in_channels` must be the simulator's 2 image channels,
+    /// `image_size` lie in `1..=`[`MAX_IMAGE_CELLS`], each of `channels` in `1..=`[`MAX_CHANNELS`],
+    /// `out_dim` in `1..=`[`MAX_WIDTH`](super::model::MAX_WIDTH); the feature maps of one image may
+    /// hold at most [`MAX_FEATURE_MAP`] numbers and the projection at most [`MAX_PROJECTION`] weights.
+    pub fn validate(&self) -> Result<()> {
+        if self.in_channels != IMAGE_CHANNELS {
+            return Err(NnError::config(
+                "model.cnn.in_channels",
+                format!("must be {IMAGE_CHANNELS}, the channels of the simulator's image (got {})", self.in_channels),
+            ));
+        }
+        in_range("model.cnn.image_size", self.image_size, MAX_IMAGE_CELLS)?;
+        for (i, &c) in self.channels.iter().enumerate() {
+            in_range(&format!("model.cnn.channels[{i}]"), c, MAX_CHANNELS)?;
+        }
+        in_range("model.cnn.out_dim", self.out_dim, MAX_WIDTH)?;
+        let maps = self.map_sizes();
+        // Saturating: the bounds above keep these small, but the check must not be what overflows.
+        let numbers = (0..3).fold(0usize, |acc, i| {
+            acc.saturating_add(self.channels[i].saturating_mul(maps[i]).saturating_mul(maps[i]))
+        });
+        if numbers > MAX_FEATURE_MAP {
+            return Err(NnError::config(
+                "model.cnn.image_size",
+                format!(
+                    "with channels {:?} one image's feature maps hold {numbers} numbers, more than {MAX_FEATURE_MAP}; \
+                     use a smaller image or fewer channels",
+                    self.channels
+                ),
+            ));
+        }
+        let projection = (self.channels[2] * maps[2] * maps[2]).saturating_mul(self.out_dim);
+        if projection > MAX_PROJECTION {
+            return Err(NnError::config(
+                "model.cnn.out_dim",
+                format!(
+                    "the projection of the last feature map to out_dim = {} has {projection} weights, more than \
+                     {MAX_PROJECTION}; use a smaller out_dim, image or channels[2]",
+                    self.out_dim
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The CNN encoder's outputs.
@@ -113,12 +192,15 @@ pub struct CnnEncoder {
 }
 
 impl CnnEncoder {
-    /// Registers `{name}.c1`, `.c2`, `.c3`, `.fc` (all with the hidden gain sqrt 2).
+    /// Registers `{name}.c1`, `.c2`, `.c3`, `.fc` (all with the hidden gain sqrt 2), after
+    /// [`CnnConfig::validate`].
     pub fn new<T: Real>(store: &mut ParamStore<T>, init: &mut Init, name: &str, config: CnnConfig) -> Result<Self> {
+        config.validate()?;
         let [a, b, c] = config.channels;
-        let c1 = Conv2d::new(store, init, &format!("{name}.c1"), config.in_channels, a, 5, 2, 2, GAIN_HIDDEN)?;
-        let c2 = Conv2d::new(store, init, &format!("{name}.c2"), a, b, 3, 2, 1, GAIN_HIDDEN)?;
-        let c3 = Conv2d::new(store, init, &format!("{name}.c3"), b, c, 3, 2, 1, GAIN_HIDDEN)?;
+        let [(k1, s1, p1), (k2, s2, p2), (k3, s3, p3)] = LAYERS;
+        let c1 = Conv2d::new(store, init, &format!("{name}.c1"), config.in_channels, a, k1, s1, p1, GAIN_HIDDEN)?;
+        let c2 = Conv2d::new(store, init, &format!("{name}.c2"), a, b, k2, s2, p2, GAIN_HIDDEN)?;
+        let c3 = Conv2d::new(store, init, &format!("{name}.c3"), b, c, k3, s3, p3, GAIN_HIDDEN)?;
         let map_size = c3.out_size(c2.out_size(c1.out_size(config.image_size)));
         let flat = c * map_size * map_size;
         let fc = Linear::new(store, init, &format!("{name}.fc"), flat, config.out_dim, GAIN_HIDDEN, true)?;

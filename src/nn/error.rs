@@ -12,6 +12,14 @@ pub enum NnError {
     /// An observation batch whose parts do not fit together.
     #[error("invalid batch: {0}")]
     Batch(String),
+    /// A model setting outside its domain, named as in a training config (`model.graph_heads`).
+    #[error("invalid model setting `{field}`: {reason}")]
+    Config {
+        /// The offending field.
+        field: String,
+        /// Why it is invalid, with the allowed range.
+        reason: String,
+    },
     /// Two parameters were registered under one name.
     #[error("parameter {0:?} is registered twice")]
     DuplicateParam(String),
@@ -63,3 +71,19 @@ pub enum NnError {
 
 /// Shorthand for results of the network layer.
 pub type Result<T> = std::result::Result<T, NnError>;
+
+impl NnError {
+    /// A [`NnError::Config`] for `field`.
+    pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        NnError::Config { field: field.into(), reason: reason.into() }
+    }
+}
+
+/// Checks that the size `value` of `field` lies in `1..=max`.
+pub(crate) fn in_range(field: &str, value: usize, max: usize) -> Result<()> {
+    if (1..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(NnError::config(field, format!("must lie in 1..={max} (got {value})")))
+    }
+}

@@ -25,12 +25,14 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Indices, Real, Tape, Var};
+use crate::env::config::MAX_UAVS;
+use crate::env::observation::{EDGE_FEATURES, NODE_FEATURES};
 
 use super::attention::CrossAttention;
 use super::batch::{GraphBatch, ObsBatch};
 use super::conv::{CnnConfig, CnnEncoder};
 use super::degat::{DegatEncoder, Edges};
-use super::error::{NnError, Result};
+use super::error::{in_range, NnError, Result};
 use super::fusion::GatedFusion;
 use super::gcn::GcnEncoder;
 use super::heads::{ActorHead, ActorHeadKind, CriticHead};
@@ -97,26 +99,37 @@ impl FromStr for ModelKind {
     }
 }
 
-/// A model's kind and sizes (saved in checkpoints).
+/// Most units of one dense layer (`graph_hidden`, `d_model`, `head_hidden`, `cnn.out_dim`; the
+/// spec uses 64 and 256): the widest weight, DEGAT's `[2 w + 3, w]`, is then 134 MB in f32, so every
+/// layer with its gradient and Adam's two moments fits a 24 GiB machine.
+pub const MAX_WIDTH: usize = 4096;
+
+/// Most heads of DEGAT or the cross-attention (the spec uses 4).
+pub const MAX_HEADS: usize = 64;
+
+/// A model's kind and sizes (saved in checkpoints). [`ModelConfig::validate`] states each
+/// field's range; [`ActorCritic::new`] checks it before allocating anything.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     /// Which network.
     pub kind: ModelKind,
-    /// K, the number of UAVs: the action has 2K numbers.
+    /// K, the number of UAVs: the action has 2K numbers (`1..=`[`MAX_UAVS`]).
     pub num_uavs: usize,
-    /// Node feature width (8).
+    /// Node feature width: must be 8, what the simulator produces.
     pub node_dim: usize,
-    /// Edge feature width (3).
+    /// Edge feature width: must be 3, what the simulator produces.
     pub edge_dim: usize,
-    /// Graph encoder width (64).
+    /// Graph encoder width (64; `1..=`[`MAX_WIDTH`], a multiple of `graph_heads` for DEGAT).
     pub graph_hidden: usize,
-    /// DEGAT heads (4).
+    /// DEGAT heads (4; `1..=`[`MAX_HEADS`]).
     pub graph_heads: usize,
-    /// Width of f_graph, f_img and f_fused (256).
+    /// Width of f_graph, f_img and f_fused (256; `1..=`[`MAX_WIDTH`], a multiple of `attn_heads`
+    /// for MM-DEGAT, equal to `cnn.out_dim` for the image models).
     pub d_model: usize,
-    /// Cross-attention heads (4).
+    /// Cross-attention heads (4; `1..=`[`MAX_HEADS`]).
     pub attn_heads: usize,
-    /// Hidden width of the actor and critic heads (256).
+    /// Hidden width of the actor and critic heads (256; `1..=`[`MAX_WIDTH`]).
     pub head_hidden: usize,
     /// The image encoder.
     pub cnn: CnnConfig,
@@ -167,6 +180,56 @@ impl ModelConfig {
     /// The action width 2K.
     pub fn action_dim(&self) -> usize {
         2 * self.num_uavs
+    }
+
+    /// Checks every size, naming the first offending field as in a training config
+    /// (`model.graph_heads`) and its allowed range. Every count lies in `1..=` its bound
+    /// ([`MAX_UAVS`], [`MAX_WIDTH`], [`MAX_HEADS`], and [`CnnConfig::validate`]'s); `node_dim` and
+    /// `edge_dim` are the simulator's 8 and 3; DEGAT splits `graph_hidden` and the cross-attention
+    /// `d_model` evenly over their heads; the image models feed f_img (`cnn.out_dim` wide) where
+    /// the heads expect `d_model`. The CNN is checked for every kind, so that a config is valid or
+    /// not whichever network it is later used with.
+    pub fn validate(&self) -> Result<()> {
+        in_range("model.num_uavs", self.num_uavs, MAX_UAVS)?;
+        let fixed =
+            [("model.node_dim", self.node_dim, NODE_FEATURES), ("model.edge_dim", self.edge_dim, EDGE_FEATURES)];
+        for (field, v, want) in fixed {
+            if v != want {
+                return Err(NnError::config(field, format!("must be {want}, what the simulator produces (got {v})")));
+            }
+        }
+        let widths = [
+            ("model.graph_hidden", self.graph_hidden),
+            ("model.d_model", self.d_model),
+            ("model.head_hidden", self.head_hidden),
+        ];
+        for (field, v) in widths {
+            in_range(field, v, MAX_WIDTH)?;
+        }
+        for (field, v) in [("model.graph_heads", self.graph_heads), ("model.attn_heads", self.attn_heads)] {
+            in_range(field, v, MAX_HEADS)?;
+        }
+        let degat = matches!(self.kind, ModelKind::MmDegat | ModelKind::DegatPpo);
+        if degat && !self.graph_hidden.is_multiple_of(self.graph_heads) {
+            return Err(NnError::config(
+                "model.graph_hidden",
+                format!("must be a multiple of graph_heads = {} (got {})", self.graph_heads, self.graph_hidden),
+            ));
+        }
+        if self.kind == ModelKind::MmDegat && !self.d_model.is_multiple_of(self.attn_heads) {
+            return Err(NnError::config(
+                "model.d_model",
+                format!("must be a multiple of attn_heads = {} (got {})", self.attn_heads, self.d_model),
+            ));
+        }
+        self.cnn.validate()?;
+        if self.kind.uses_image() && self.cnn.out_dim != self.d_model {
+            return Err(NnError::config(
+                "model.cnn.out_dim",
+                format!("must equal d_model = {} for {} (got {})", self.d_model, self.kind, self.cnn.out_dim),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -238,8 +301,10 @@ fn missing(what: &str) -> NnError {
 }
 
 impl<T: Real> ActorCritic<T> {
-    /// A freshly initialised network (orthogonal weights from `seed`).
+    /// A freshly initialised network (orthogonal weights from `seed`), after
+    /// [`ModelConfig::validate`].
     pub fn new(config: ModelConfig, seed: u64) -> Result<Self> {
+        config.validate()?;
         let c = config;
         let mut store = ParamStore::new();
         let init = &mut Init::new(seed);
@@ -410,6 +475,34 @@ mod tests {
             cnn: CnnConfig { in_channels: 2, image_size: 12, channels: [2, 2, 3], out_dim: 6 },
             actor_head: ActorHeadKind::PerUav,
             bounded_mean: true,
+        }
+    }
+
+    #[test]
+    fn invalid_sizes_name_their_field_before_allocating() {
+        for kind in ModelKind::ALL {
+            ModelConfig::spec(kind).validate().unwrap();
+            small(kind).validate().unwrap();
+        }
+        type Breaker = fn(&mut ModelConfig);
+        let cases: [(ModelKind, &str, Breaker); 9] = [
+            (ModelKind::MmDegat, "model.graph_heads", |c| c.graph_heads = 0),
+            (ModelKind::GcnPpo, "model.graph_hidden", |c| c.graph_hidden = 0),
+            (ModelKind::MmDegat, "model.d_model", |c| c.d_model = 0),
+            (ModelKind::DegatPpo, "model.graph_hidden", |c| c.graph_heads = 3),
+            (ModelKind::MmDegat, "model.d_model", |c| c.attn_heads = 4),
+            (ModelKind::CnnPpo, "model.node_dim", |c| c.node_dim = 7),
+            (ModelKind::CnnPpo, "model.cnn.out_dim", |c| c.cnn.out_dim = 7),
+            (ModelKind::MmDegat, "model.cnn.channels[1]", |c| c.cnn.channels[1] = 0),
+            (ModelKind::CnnPpo, "model.cnn.image_size", |c| c.cnn = CnnConfig { image_size: 1024, ..CnnConfig::SPEC }),
+        ];
+        for (kind, field, break_it) in cases {
+            let mut c = small(kind);
+            break_it(&mut c);
+            match ActorCritic::<f32>::new(c, 0) {
+                Err(NnError::Config { field: f, .. }) => assert_eq!(f, field, "{c:?}"),
+                other => panic!("{kind} {field}: {:?}", other.map(|m| m.num_params())),
+            }
         }
     }
 

@@ -200,6 +200,8 @@ impl Trainer {
     pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
         config.scenario.validate()?;
         config.ppo.validate()?;
+        // Each field on its own before the checks of how model and scenario fit together.
+        config.model.validate()?;
         if config.model.num_uavs != config.scenario.num_uavs {
             return Err(TrainError::Invalid(format!(
                 "the model drives {} UAVs but the scenario has {}",
