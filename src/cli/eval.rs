@@ -36,7 +36,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Rayon threads (episodes run in parallel; results do not depend on it).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = super::thread_count)]
     pub threads: usize,
     /// Write DIR/eval.json.
     #[arg(long)]

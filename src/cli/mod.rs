@@ -47,6 +47,9 @@ pub enum CliError {
     /// `trace` was given neither `--out` nor `--svg`.
     #[error("nothing to write: give --out FILE and/or --svg FILE")]
     NoOutput,
+    /// An output file exists and `--force` was not given.
+    #[error("{0} exists; give --force to replace it")]
+    Exists(String),
     /// A record could not be serialised.
     #[error("cannot serialise a trace record: {0}")]
     Json(serde_json::Error),
@@ -61,6 +64,16 @@ pub enum CliError {
         /// The drawing backend's message.
         message: String,
     },
+}
+
+/// Parses a thread count for clap: 0 is refused here, as `bench` does, because rayon reads 0
+/// as "one per core", which is not what the user typed.
+fn thread_count(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// The first line of a clap message, without its `error: ` prefix.

@@ -29,7 +29,7 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub plan: Option<PathBuf>,
     /// Rayon threads per job.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = super::thread_count)]
     pub threads: usize,
     /// Replace a different plan and re-run every job from scratch.
     #[arg(long)]

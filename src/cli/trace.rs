@@ -44,6 +44,9 @@ pub struct TraceArgs {
     /// Where to draw the episode as SVG.
     #[arg(long)]
     pub svg: Option<PathBuf>,
+    /// Replace existing `--out` and `--svg` files.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Builds the policy named `name` for episode `seed`.
@@ -77,6 +80,12 @@ fn write_jsonl(trace: &Trace, path: &Path) -> Result<(), CliError> {
 pub fn run(args: &TraceArgs) -> Result<(), CliError> {
     if args.out.is_none() && args.svg.is_none() {
         return Err(CliError::NoOutput);
+    }
+    // Checked before the episode runs, so a refusal costs nothing and writes nothing.
+    if !args.force {
+        if let Some(path) = [&args.out, &args.svg].into_iter().flatten().find(|p| p.exists()) {
+            return Err(CliError::Exists(path.display().to_string()));
+        }
     }
     let (mut policy, trained_on) = match &args.checkpoint {
         Some(path) => {

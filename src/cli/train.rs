@@ -46,7 +46,7 @@ pub struct TrainArgs {
     #[arg(long, hide = true)]
     pub tiny: bool,
     /// Rayon threads (results do not depend on it).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = super::thread_count)]
     pub threads: usize,
     /// The run directory.
     #[arg(long)]
