@@ -125,7 +125,7 @@ impl CnnConfig {
     /// Checks every size before anything is allocated, naming the field as in a training config
     /// (`model.cnn.image_size`): `in_channels` must be the simulator's 2 image channels,
     /// `image_size` lie in `1..=`[`MAX_IMAGE_CELLS`], each of `channels` in `1..=`[`MAX_CHANNELS`],
-    /// `out_dim` in `1..=`[`MAX_WIDTH`](super::model::MAX_WIDTH); the feature maps of one image may
+    /// `out_dim` in `1..=`[`MAX_WIDTH`]; the feature maps of one image may
     /// hold at most [`MAX_FEATURE_MAP`] numbers and the projection at most [`MAX_PROJECTION`] weights.
     pub fn validate(&self) -> Result<()> {
         if self.in_channels != IMAGE_CHANNELS {
