@@ -8,7 +8,7 @@
 //!
 //! | preset | scenarios | seeds | actors | episodes | T_max | network | PPO |
 //! |---|---|---|---|---|---|---|---|
-//! | quick | k4n100 | 3 | 4 | see [`ReproPreset::spec`] | 50 | small, 16x16 image | learning |
+//! | quick | k4n100 | 2 | 4 | see [`ReproPreset::spec`] | 50 | small, 16x16 image | learning |
 //! | study | all four | 3 | 4 | see [`ReproPreset::spec`] | 500 | small, 16x16 image | learning |
 //! | paper | all four | 10 | 15 | 2500 | 500 | spec | Table II |
 //! | smoke | k3n100 | 2 | 2 | 2 | 2 | small, 16x16 image | Table II, lr 1e-3 |
@@ -150,8 +150,10 @@ impl ReproPreset {
             ReproPreset::Quick => PresetSpec {
                 preset: self,
                 scenarios: vec![Preset::K4N100],
-                seeds: vec![1, 2, 3],
-                episodes: 150,
+                // Two seeds of 50 000 steps fit 10 minutes; three fit only 30 000 steps, where the
+                // mean action had not learned yet (validation layouts: 30k 0.61, 50k 0.67, 100k 0.69).
+                seeds: vec![1, 2],
+                episodes: 250,
                 actors: 4,
                 episode_slots: Some(50),
                 tiny: true,
