@@ -151,7 +151,8 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100],
                 // Two seeds of 50 000 steps fit 10 minutes; three fit only 30 000 steps, where the
-                // mean action had not learned yet (validation layouts: 30k 0.61, 50k 0.67, 100k 0.69).
+                // mean action had not learned yet (validation layouts: 30k 0.61, 50k 0.63, 100k
+                // 0.69; Random 0.63).
                 seeds: vec![1, 2],
                 episodes: 250,
                 actors: 4,
