@@ -153,3 +153,21 @@ fn trace_replaces_an_existing_file_only_with_force() {
     assert_eq!(std::fs::read_to_string(&out).unwrap().lines().count(), 3, "header and two slots");
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
 }
+
+#[test]
+fn a_closed_output_pipe_ends_the_program_quietly_instead_of_a_panic() {
+    // `mmdegat reproduce ... | head -1`: the reader is gone before the program prints.
+    let dir = scratch("pipe");
+    let plan = dir.join("plan").display().to_string();
+    let mut child = bin()
+        .args(["reproduce", "--preset", "paper", "--plan", &plan])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_ne!(out.status.code(), Some(101), "{err}");
+}
