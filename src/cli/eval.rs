@@ -13,7 +13,8 @@ use super::CliError;
 /// Arguments of `mmdegat eval`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct EvalArgs {
-    /// A training checkpoint (checkpoint.json) to evaluate.
+    /// A training checkpoint (checkpoint.json) to evaluate, with its mean action and with sampled
+    /// actions on the same layouts.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     /// A rule-based policy instead: greedy, random or patrol (patrol is a hand-written reference,
