@@ -141,6 +141,25 @@ fn toward(env: &Env, q: [f64; 2], target: [f64; 2]) -> [f64; 2] {
     [vx / c.max_speed_mps, vy / c.max_speed_mps]
 }
 
+/// The action of every UAV for one slot: each UAV's charging mode is updated from its battery
+/// ([`next_charging_mode`]), then it flies [`toward`] `target(k, position, charging)`; grounded
+/// UAVs and UAVs without a target get a zero action. The rule of both hand-written policies.
+fn fly_to_targets(
+    env: &Env,
+    charging_mode: &mut [bool],
+    mut target: impl FnMut(usize, [f64; 2], bool) -> Option<[f64; 2]>,
+) -> Vec<f64> {
+    let capacity = env.config().battery_capacity_j;
+    let mut action = Vec::with_capacity(2 * charging_mode.len());
+    for (k, charging) in charging_mode.iter_mut().enumerate() {
+        let q = env.uav_positions()[k];
+        *charging = next_charging_mode(*charging, env.energies_j()[k] / capacity);
+        let t = if env.grounded()[k] { None } else { target(k, q, *charging) };
+        action.extend(t.map_or([0.0, 0.0], |t| toward(env, q, t)));
+    }
+    action
+}
+
 impl Policy for Greedy {
     fn name(&self) -> &str {
         "greedy"
@@ -153,22 +172,13 @@ impl Policy for Greedy {
     fn act(&mut self, env: &Env, _obs: &Observation) -> Vec<f64> {
         let k_count = env.config().num_uavs;
         self.charging_mode.resize(k_count, false);
-        let capacity = env.config().battery_capacity_j;
-        let mut action = Vec::with_capacity(2 * k_count);
-        for k in 0..k_count {
-            let q = env.uav_positions()[k];
-            let level = env.energies_j()[k] / capacity;
-            self.charging_mode[k] = next_charging_mode(self.charging_mode[k], level);
-            let target = if env.grounded()[k] {
-                None
-            } else if self.charging_mode[k] {
+        fly_to_targets(env, &mut self.charging_mode, |_, q, charging| {
+            if charging {
                 Self::nearest_station(env, q)
             } else {
                 Self::cluster_target(env, q)
-            };
-            action.extend(target.map_or([0.0, 0.0], |t| toward(env, q, t)));
-        }
-        action
+            }
+        })
     }
 }
 
@@ -258,21 +268,11 @@ impl Policy for Patrol {
         if self.phase.len() != k_count {
             self.start(env);
         }
-        let capacity = env.config().battery_capacity_j;
-        let mut action = Vec::with_capacity(2 * k_count);
-        for k in 0..k_count {
-            let q = env.uav_positions()[k];
-            let level = env.energies_j()[k] / capacity;
-            self.charging_mode[k] = next_charging_mode(self.charging_mode[k], level);
-            let target = match Self::station(env, k) {
-                _ if env.grounded()[k] => None,
-                Some(s) if self.charging_mode[k] => Some(s),
-                Some(s) => Some(Self::waypoint(s, self.phase[k], env.slot())),
-                None => None,
-            };
-            action.extend(target.map_or([0.0, 0.0], |t| toward(env, q, t)));
-        }
-        action
+        let phase = &self.phase;
+        fly_to_targets(env, &mut self.charging_mode, |k, _, charging| {
+            let station = Self::station(env, k)?;
+            Some(if charging { station } else { Self::waypoint(station, phase[k], env.slot()) })
+        })
     }
 }
 
