@@ -15,8 +15,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Real, Tape, Var};
-use crate::env::config::MAX_IMAGE_CELLS;
-use crate::env::observation::IMAGE_CHANNELS;
 
 use super::error::{in_range, NnError, Result};
 use super::init::{tensor, Init, GAIN_HIDDEN};
@@ -87,6 +85,9 @@ fn conv_out(size: usize, k: usize, stride: usize, pad: usize) -> usize {
 /// it keeps one image's feature maps small enough for a minibatch on a 24 GiB machine.
 pub const MAX_CHANNELS: usize = 256;
 
+/// Largest image side the encoder accepts, cells (the simulator renders at most as many).
+pub const MAX_IMAGE_SIZE: usize = 1024;
+
 /// Most numbers in one image's three feature maps together (2^22, 16 MiB in f32; the spec's
 /// encoder has 26 624): a tape keeps a few copies of them for each image of a minibatch.
 pub const MAX_FEATURE_MAP: usize = 1 << 22;
@@ -123,18 +124,14 @@ impl CnnConfig {
     }
 
     /// Checks every size before anything is allocated, naming the field as in a training config
-    /// (`model.cnn.image_size`): `in_channels` must be the simulator's 2 image channels,
-    /// `image_size` lie in `1..=`[`MAX_IMAGE_CELLS`], each of `channels` in `1..=`[`MAX_CHANNELS`],
+    /// (`model.cnn.image_size`): `in_channels` and each of `channels` lie in `1..=`[`MAX_CHANNELS`]
+    /// (the trainer checks that `in_channels` is the simulator's 2), `image_size` in
+    /// `1..=`[`MAX_IMAGE_SIZE`],
     /// `out_dim` in `1..=`[`MAX_WIDTH`]; the feature maps of one image may
     /// hold at most [`MAX_FEATURE_MAP`] numbers and the projection at most [`MAX_PROJECTION`] weights.
     pub fn validate(&self) -> Result<()> {
-        if self.in_channels != IMAGE_CHANNELS {
-            return Err(NnError::config(
-                "model.cnn.in_channels",
-                format!("must be {IMAGE_CHANNELS}, the channels of the simulator's image (got {})", self.in_channels),
-            ));
-        }
-        in_range("model.cnn.image_size", self.image_size, MAX_IMAGE_CELLS)?;
+        in_range("model.cnn.in_channels", self.in_channels, MAX_CHANNELS)?;
+        in_range("model.cnn.image_size", self.image_size, MAX_IMAGE_SIZE)?;
         for (i, &c) in self.channels.iter().enumerate() {
             in_range(&format!("model.cnn.channels[{i}]"), c, MAX_CHANNELS)?;
         }

@@ -25,8 +25,6 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Indices, Real, Tape, Var};
-use crate::env::config::MAX_UAVS;
-use crate::env::observation::{EDGE_FEATURES, NODE_FEATURES};
 
 use super::attention::CrossAttention;
 use super::batch::{GraphBatch, ObsBatch};
@@ -104,6 +102,9 @@ impl FromStr for ModelKind {
 /// layer with its gradient and Adam's two moments fits a 24 GiB machine.
 pub const MAX_WIDTH: usize = 4096;
 
+/// Most UAVs a model drives (the action has 2K numbers; the simulator allows as many).
+pub const MAX_UAVS: usize = 64;
+
 /// Most heads of DEGAT or the cross-attention (the spec uses 4).
 pub const MAX_HEADS: usize = 64;
 
@@ -116,9 +117,9 @@ pub struct ModelConfig {
     pub kind: ModelKind,
     /// K, the number of UAVs: the action has 2K numbers (`1..=`[`MAX_UAVS`]).
     pub num_uavs: usize,
-    /// Node feature width: must be 8, what the simulator produces.
+    /// Node feature width (8, what the simulator produces; the trainer checks that).
     pub node_dim: usize,
-    /// Edge feature width: must be 3, what the simulator produces.
+    /// Edge feature width (3, what the simulator produces; the trainer checks that).
     pub edge_dim: usize,
     /// Graph encoder width (64; `1..=`[`MAX_WIDTH`], a multiple of `graph_heads` for DEGAT).
     pub graph_hidden: usize,
@@ -184,21 +185,15 @@ impl ModelConfig {
 
     /// Checks every size, naming the first offending field as in a training config
     /// (`model.graph_heads`) and its allowed range. Every count lies in `1..=` its bound
-    /// ([`MAX_UAVS`], [`MAX_WIDTH`], [`MAX_HEADS`], and [`CnnConfig::validate`]'s); `node_dim` and
-    /// `edge_dim` are the simulator's 8 and 3; DEGAT splits `graph_hidden` and the cross-attention
+    /// ([`MAX_UAVS`], [`MAX_WIDTH`], [`MAX_HEADS`], and [`CnnConfig::validate`]'s); DEGAT splits `graph_hidden` and the cross-attention
     /// `d_model` evenly over their heads; the image models feed f_img (`cnn.out_dim` wide) where
     /// the heads expect `d_model`. The CNN is checked for every kind, so that a config is valid or
     /// not whichever network it is later used with.
     pub fn validate(&self) -> Result<()> {
         in_range("model.num_uavs", self.num_uavs, MAX_UAVS)?;
-        let fixed =
-            [("model.node_dim", self.node_dim, NODE_FEATURES), ("model.edge_dim", self.edge_dim, EDGE_FEATURES)];
-        for (field, v, want) in fixed {
-            if v != want {
-                return Err(NnError::config(field, format!("must be {want}, what the simulator produces (got {v})")));
-            }
-        }
         let widths = [
+            ("model.node_dim", self.node_dim),
+            ("model.edge_dim", self.edge_dim),
             ("model.graph_hidden", self.graph_hidden),
             ("model.d_model", self.d_model),
             ("model.head_hidden", self.head_hidden),
@@ -491,7 +486,7 @@ mod tests {
             (ModelKind::MmDegat, "model.d_model", |c| c.d_model = 0),
             (ModelKind::DegatPpo, "model.graph_hidden", |c| c.graph_heads = 3),
             (ModelKind::MmDegat, "model.d_model", |c| c.attn_heads = 4),
-            (ModelKind::CnnPpo, "model.node_dim", |c| c.node_dim = 7),
+            (ModelKind::CnnPpo, "model.node_dim", |c| c.node_dim = 0),
             (ModelKind::CnnPpo, "model.cnn.out_dim", |c| c.cnn.out_dim = 7),
             (ModelKind::MmDegat, "model.cnn.channels[1]", |c| c.cnn.channels[1] = 0),
             (ModelKind::CnnPpo, "model.cnn.image_size", |c| c.cnn = CnnConfig { image_size: 1024, ..CnnConfig::SPEC }),

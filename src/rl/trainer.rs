@@ -202,6 +202,19 @@ impl Trainer {
         config.ppo.validate()?;
         // Each field on its own before the checks of how model and scenario fit together.
         config.model.validate()?;
+        // The network must read what the simulator produces (`nn` knows nothing of `env`).
+        let m = &config.model;
+        let produced = [
+            ("model.node_dim", m.node_dim, crate::env::observation::NODE_FEATURES),
+            ("model.edge_dim", m.edge_dim, crate::env::observation::EDGE_FEATURES),
+            ("model.cnn.in_channels", m.cnn.in_channels, crate::env::observation::IMAGE_CHANNELS),
+        ];
+        for (field, got, want) in produced {
+            if got != want {
+                let reason = format!("must be {want}, what the simulator produces (got {got})");
+                return Err(TrainError::Nn(NnError::config(field, reason)));
+            }
+        }
         if config.model.num_uavs != config.scenario.num_uavs {
             return Err(TrainError::Invalid(format!(
                 "the model drives {} UAVs but the scenario has {}",
