@@ -101,3 +101,55 @@ fn bad_input_is_a_one_line_error() {
     fails_with_one_line(&["trace", "--svg", "/nonexistent/dir/t.svg"]);
     fails_with_one_line(&["trace"]);
 }
+
+#[test]
+fn a_checkpoint_is_traced_with_its_mean_or_sampled_actions_on_its_own_scenario() {
+    // A two-episode smoke training run of 2 UAVs, 10 users, 6-slot episodes.
+    let dir = scratch("ckpt");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("scenario.json");
+    std::fs::write(&scenario, r#"{"num_uavs": 2, "num_users": 10, "episode_slots": 6, "image_cells": 16}"#).unwrap();
+    let run = dir.join("run");
+    let status = bin()
+        .args(["train", "--model", "gcn-ppo", "--preset", "smoke", "--episodes", "2", "--quiet", "--config"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&run)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let ckpt = run.join("checkpoint.json");
+    let trace = |extra: &[&str], name: &str| {
+        let out = dir.join(name);
+        let status =
+            bin().args(["trace", "--seed", "3", "--checkpoint"]).arg(&ckpt).args(extra).arg("--out").arg(&out).status();
+        assert!(status.unwrap().success(), "{extra:?}");
+        let text = std::fs::read_to_string(&out).unwrap();
+        text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()).collect::<Vec<_>>()
+    };
+    let (mean, again, sampled) = (trace(&[], "m.jsonl"), trace(&[], "m2.jsonl"), trace(&["--sampled"], "s.jsonl"));
+    // The checkpoint's own scenario: 2 UAVs, 10 users, 6 slots after the header.
+    assert_eq!(mean.len(), 7);
+    assert_eq!(mean[0]["users"].as_array().unwrap().len(), 10);
+    assert_eq!(mean[1]["uav_positions"].as_array().unwrap().len(), 2);
+    assert_eq!(mean, again, "the mean action is deterministic");
+    assert_eq!(mean[0]["policy"], "gcn-ppo");
+    assert_ne!(mean[1..], sampled[1..], "sampled actions differ from the mean");
+    // A scenario with another K is refused in one line.
+    let other = dir.join("k3.json");
+    std::fs::write(&other, r#"{"num_uavs": 3, "image_cells": 16}"#).unwrap();
+    let out = bin()
+        .args(["trace", "--checkpoint"])
+        .arg(&ckpt)
+        .arg("--config")
+        .arg(&other)
+        .arg("--out")
+        .arg(dir.join("x.jsonl"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("2 UAVs") && err.lines().count() == 1, "{err}");
+    assert!(!dir.join("x.jsonl").exists());
+}
