@@ -1,5 +1,5 @@
 //! `mmdegat bench`: times one network on the synthetic workload of the PyTorch reference
-//! (`shared/bench/torch_reference.py`) and prints one JSON line.
+//! (`bench/torch_reference.py`) and prints one JSON line.
 //!
 //! Workload: `batch` random states ([`crate::nn::synthetic`]), an f32 model of the spec's
 //! sizes with the paper's joint actor head ([`ModelConfig::reference`]), as in the PyTorch

@@ -1,5 +1,5 @@
 //! User association under constraints (5)-(7): greedy by SNR with backfilling (Section III-C,
-//! PARAMETERS.md "Association").
+//! docs/PARAMETERS.md "Association").
 //!
 //! All in-range (UAV, user) pairs are ranked by SNR, best first, and walked once; a pair is assigned
 //! when its user is still unserved and its UAV still has a free subchannel. A user whose best UAV is

@@ -101,7 +101,7 @@ mod tests {
         Channel::new(&ScenarioConfig::default())
     }
 
-    /// Sanity values of PARAMETERS.md (rounded there to 0.1 dB and 0.01 Mbit/s).
+    /// Sanity values of docs/PARAMETERS.md (rounded there to 0.1 dB and 0.01 Mbit/s).
     #[test]
     fn sanity_values_match_parameters_md() {
         let ch = channel();

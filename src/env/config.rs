@@ -1,7 +1,7 @@
 //! The scenario configuration: every constant of the simulator, with its unit and its source.
 //!
-//! Defaults follow `design/PARAMETERS.md` (Table I of the paper for what it fixes, the cited
-//! references for the rest). A config is read from JSON; missing fields take their default, unknown
+//! Defaults follow `docs/PARAMETERS.md` (Table I of the paper for what it fixes, the cited
+//! references or our stated choices for the rest). A config is read from JSON; missing fields take their default, unknown
 //! fields are an error, and [`ScenarioConfig::validate`] rejects physically meaningless values with a
 //! [`ConfigError`] naming the offending field.
 
@@ -52,10 +52,10 @@ pub const MAX_USERS: usize = 10_000;
 /// spacing check is quadratic in M.
 pub const MAX_STATIONS: usize = 256;
 
-/// Most user hotspots (PARAMETERS.md: 4).
+/// Most user hotspots (docs/PARAMETERS.md: 4).
 pub const MAX_HOTSPOTS: usize = 1000;
 
-/// Most subchannels per UAV N_s (PARAMETERS.md: 10): the association allocates per subchannel.
+/// Most subchannels per UAV N_s (docs/PARAMETERS.md: 10): the association allocates per subchannel.
 pub const MAX_SUBCHANNELS: usize = 1024;
 
 /// Most slots T_max of an episode (the paper uses 500): a trace and a whole-episode rollout hold
@@ -84,13 +84,13 @@ pub enum FairnessReward {
 pub struct ScenarioConfig {
     /// Side L of the square area, m. Paper, Table I: 1000 m.
     pub area_side_m: f64,
-    /// Number of UAVs K. Paper, Table I: 4 (3, 4, 5 in Table III).
+    /// Number of UAVs K. Paper, Section V-B: 4 (3, 4, 5 in Table III).
     pub num_uavs: usize,
-    /// Number of ground users N. Paper, Table I: 100 (100, 150 in Table IV).
+    /// Number of ground users N. Paper, Section V-B: 100 (100, 150 in Table IV).
     pub num_users: usize,
-    /// Charging station positions (x, y), m; M = its length. PARAMETERS.md: the four quarter points.
+    /// Charging station positions (x, y), m; M = its length. docs/PARAMETERS.md: the four quarter points.
     pub stations: Vec<[f64; 2]>,
-    /// UAV flight altitude h (all UAVs), m. PARAMETERS.md: 100 m.
+    /// UAV flight altitude h (all UAVs), m. docs/PARAMETERS.md: 100 m.
     pub uav_altitude_m: f64,
     /// Coverage range R_cov, 3-D UAV-user distance of eq. (7), m. Paper, Table I: 350 m.
     pub coverage_radius_m: f64,
@@ -112,7 +112,7 @@ pub struct ScenarioConfig {
     pub weight_fairness: f64,
     /// Efficiency weight w_E of eq. (14) and of the reward. Paper: 0.5.
     pub weight_efficiency: f64,
-    /// Penalty weight w_p per constraint violation (negative). PARAMETERS.md: -0.1.
+    /// Penalty weight w_p per constraint violation (negative). docs/PARAMETERS.md: -0.1.
     pub penalty_weight: f64,
     /// Which "instantaneous version" of Jain's index the reward's r_F is: `increment` (default,
     /// our reading) or `running` (the literal one). See [`FairnessReward`].
@@ -137,45 +137,45 @@ pub struct ScenarioConfig {
     pub los_a: f64,
     /// LoS sigmoid constant b of eq. (1), 1/degree. Al-Hourani et al. 2014, urban: 0.16.
     pub los_b: f64,
-    /// Path-loss exponent alpha_LoS of eq. (2). PARAMETERS.md: 2.0.
+    /// Path-loss exponent alpha_LoS of eq. (2). docs/PARAMETERS.md: 2.0.
     pub path_loss_exponent_los: f64,
-    /// Path-loss exponent alpha_NLoS of eq. (2). PARAMETERS.md: 3.5.
+    /// Path-loss exponent alpha_NLoS of eq. (2). docs/PARAMETERS.md: 3.5.
     pub path_loss_exponent_nlos: f64,
-    /// Carrier frequency, Hz; gives the reference gain beta0 = (c / f / 4 pi)^2. PARAMETERS.md: 2 GHz.
+    /// Carrier frequency, Hz; gives the reference gain beta0 = (c / f / 4 pi)^2. docs/PARAMETERS.md: 2 GHz.
     pub carrier_frequency_hz: f64,
-    /// Total UAV transmit power P_tx of eq. (3), W, split evenly over the subchannels. PARAMETERS.md: 1 W.
+    /// Total UAV transmit power P_tx of eq. (3), W, split evenly over the subchannels. docs/PARAMETERS.md: 1 W.
     pub transmit_power_w: f64,
-    /// Subchannels per UAV N_s. PARAMETERS.md: 10.
+    /// Subchannels per UAV N_s. docs/PARAMETERS.md: 10.
     pub num_subchannels: usize,
-    /// Transmit antenna gain G_t (linear). PARAMETERS.md: 1.
+    /// Transmit antenna gain G_t (linear). docs/PARAMETERS.md: 1.
     pub tx_antenna_gain: f64,
-    /// Receive antenna gain G_r (linear). PARAMETERS.md: 1.
+    /// Receive antenna gain G_r (linear). docs/PARAMETERS.md: 1.
     pub rx_antenna_gain: f64,
-    /// Noise power spectral density N0, dBm/Hz. PARAMETERS.md: -174 dBm/Hz.
+    /// Noise power spectral density N0, dBm/Hz. docs/PARAMETERS.md: -174 dBm/Hz.
     pub noise_psd_dbm_per_hz: f64,
-    /// Subchannel bandwidth B_m, Hz. PARAMETERS.md: 1 MHz.
+    /// Subchannel bandwidth B_m, Hz. docs/PARAMETERS.md: 1 MHz.
     pub subchannel_bandwidth_hz: f64,
-    /// SNR gap gamma of eq. (4), dB. PARAMETERS.md: -8.2 dB (factor 0.151).
+    /// SNR gap gamma of eq. (4), dB. docs/PARAMETERS.md: -8.2 dB (factor 0.151).
     pub snr_gap_db: f64,
-    /// Battery capacity E_max, J. PARAMETERS.md: 500 kJ.
+    /// Battery capacity E_max, J. docs/PARAMETERS.md: 500 kJ.
     pub battery_capacity_j: f64,
     /// Calibrated received charging power directly above a station (distance h), W: the product
-    /// P_c G_c G_k^RX eta (lambda / 4 pi)^2 / h^2 of eq. (12). PARAMETERS.md: 5 kW.
+    /// P_c G_c G_k^RX eta (lambda / 4 pi)^2 / h^2 of eq. (12). docs/PARAMETERS.md: 5 kW.
     pub charging_power_at_altitude_w: f64,
-    /// Image observation side, cells (each cell is L / side wide). ARCHITECTURE.md: 64.
+    /// Image observation side, cells (each cell is L / side wide). docs/ARCHITECTURE.md: 64.
     pub image_cells: usize,
-    /// Standard deviation of a user's Gaussian in the image's user map, m. ARCHITECTURE.md: 30 m.
+    /// Standard deviation of a user's Gaussian in the image's user map, m. docs/ARCHITECTURE.md: 30 m.
     pub image_user_sigma_m: f64,
-    /// Floor of the user-throughput reference Theta_ref in the graph features, bit. ARCHITECTURE.md: 1 Mbit.
+    /// Floor of the user-throughput reference Theta_ref in the graph features, bit. docs/ARCHITECTURE.md: 1 Mbit.
     pub throughput_ref_floor_bits: f64,
-    /// Number of Gaussian user hotspots. PARAMETERS.md: 4.
+    /// Number of Gaussian user hotspots. docs/PARAMETERS.md: 4.
     pub hotspot_count: usize,
-    /// Standard deviation of a hotspot, m. PARAMETERS.md: 60 m.
+    /// Standard deviation of a hotspot, m. docs/PARAMETERS.md: 60 m.
     pub hotspot_sigma_m: f64,
-    /// Fraction of users drawn from the hotspots (the rest uniform). PARAMETERS.md: 0.7.
+    /// Fraction of users drawn from the hotspots (the rest uniform). docs/PARAMETERS.md: 0.7.
     pub hotspot_fraction: f64,
     /// Hotspot centres are drawn uniformly at least this far from the area's border, m. This crate's
-    /// choice (PARAMETERS.md does not fix it): 100 m, so hotspots are not cut by the border.
+    /// choice (docs/PARAMETERS.md): 100 m, so hotspots are not cut by the border.
     pub hotspot_margin_m: f64,
 }
 

@@ -60,7 +60,7 @@ impl Propulsion {
 /// Wireless charging received by a UAV, eq. (12) with a calibrated constant.
 ///
 /// Eq. (12) is P_cg = P_c G_c G_k^RX eta (lambda_c / (4 pi d))^2. With physical antennas at 915 MHz it
-/// delivers microwatts at 100 m, so (PARAMETERS.md) the constant product is calibrated so that the
+/// delivers microwatts at 100 m, so (docs/PARAMETERS.md) the constant product is calibrated so that the
 /// power received directly above a station (d = h) is P_cg0: P_cg(d) = P_cg0 (h / d)^2. The
 /// free-space 1/d^2 law of eq. (12) is kept.
 #[derive(Debug, Clone)]
@@ -123,7 +123,7 @@ mod tests {
         0.5 * (lo + hi)
     }
 
-    /// Reference values of Zeng et al. (2019), quoted in PARAMETERS.md.
+    /// Reference values of Zeng et al. (2019), quoted in docs/PARAMETERS.md.
     #[test]
     fn propulsion_matches_zeng_reference_values() {
         let p = model();

@@ -18,7 +18,7 @@ pub fn efficiency(bits: f64, energy_j: f64) -> f64 {
 }
 
 /// Eq. (20): Jain's fairness index (sum Theta)^2 / (N sum Theta^2) over all users' accumulated
-/// throughput; defined as 0 when nobody has been served (PARAMETERS.md).
+/// throughput; defined as 0 when nobody has been served (docs/PARAMETERS.md).
 pub fn jain_index(throughput: &[f64]) -> f64 {
     let (sum, sum_sq) = throughput.iter().fold((0.0, 0.0), |(s, q), &t| (s + t, q + t * t));
     if sum_sq > 0.0 {
@@ -28,7 +28,7 @@ pub fn jain_index(throughput: &[f64]) -> f64 {
     }
 }
 
-/// The normalisation E_max of eq. (19), bit/J, derived from the config (PARAMETERS.md): one UAV
+/// The normalisation E_max of eq. (19), bit/J, derived from the config (docs/PARAMETERS.md): one UAV
 /// hovering and using all N_s subchannels at the rate directly below it,
 /// eps_max = N_s R(0) dt_s / (P(0) dt).
 pub fn max_efficiency(config: &ScenarioConfig, channel: &Channel, propulsion: &Propulsion) -> f64 {
@@ -70,7 +70,7 @@ impl Kpis {
     }
 }
 
-/// The three parts of a slot's reward r(t) = w_E r_E + w_F r_F + w_p r_p (Section III-E, PARAMETERS.md).
+/// The three parts of a slot's reward r(t) = w_E r_E + w_F r_F + w_p r_p (Section III-E, docs/PARAMETERS.md).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct RewardParts {
     /// r_E: the slot's bits over the slot's propulsion energy, over eps_max (0 if no energy spent).

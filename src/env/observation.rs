@@ -1,4 +1,4 @@
-//! The multi-modal observation of Section IV-A, as specified in ARCHITECTURE.md "Observations": a
+//! The multi-modal observation of Section IV-A, as specified in docs/ARCHITECTURE.md "Observations": a
 //! 2-channel image and a graph. Both are plain arrays so that `env` knows nothing of the networks.
 //!
 //! # Image layout

@@ -1,4 +1,4 @@
-//! Scenario generation (PARAMETERS.md "Scenario generation"): user positions, station positions and
+//! Scenario generation (docs/PARAMETERS.md "Scenario generation"): user positions, station positions and
 //! UAV start positions, all drawn from the episode seed.
 //!
 //! Each component draws from its own ChaCha8 stream of the seed ([`rng_for`]), so adding draws to one

@@ -467,7 +467,7 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
     md.push_str(&differences(rows));
     md.push_str(
         "- The paper does not define E_max of eq. (19); we derive it from the config (one UAV hovering \
-         and using all subchannels at the rate directly below it, `design/PARAMETERS.md`), so our \
+         and using all subchannels at the rate directly below it, `docs/PARAMETERS.md`), so our \
          normalised efficiency is on our scale, not necessarily the paper's.\n\n",
     );
     if !pictures.is_empty() {

@@ -1,5 +1,5 @@
 //! Random observations of the spec's shapes: the benchmark workload, built exactly as
-//! `random_graph` in the PyTorch reference (`shared/bench/torch_reference.py`), from a seeded
+//! `random_graph` in the PyTorch reference (`bench/torch_reference.py`), from a seeded
 //! `ChaCha8Rng`.
 //!
 //! Per graph: K UAVs, N users, M stations at positions uniform in a 1000 m square; node
