@@ -21,6 +21,7 @@ fn small_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         cnn: CnnConfig { in_channels: 2, image_size: 16, channels: [4, 4, 4], out_dim: 16 },
         actor_head: ActorHeadKind::PerUav,
         bounded_mean: true,
+        uav_identity: true,
     }
 }
 
@@ -245,4 +246,32 @@ fn optional_features_stay_reproducible_and_resume_exactly() {
     log.push(t.update().unwrap());
     assert_eq!(log, log1);
     assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full1);
+}
+
+#[test]
+fn a_scheduled_log_std_decays_linearly_in_both_modes_and_is_not_learned() {
+    // 3 episodes of 8 slots in 4-slot segments: 6 updates, from log-std 0 to -1 in steps of 0.2.
+    for mode in [DistMode::Sync, DistMode::Paper] {
+        let mut cfg = tiny(ModelKind::MmDegat, mode);
+        cfg.ppo.rollout_steps = Some(4);
+        cfg.ppo.final_log_std = Some(-1.0);
+        cfg.ppo.learning_rate = 1e-2;
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        assert_eq!(t.total_updates(), 6);
+        let log_std = |t: &Trainer| {
+            let id = t.model().params().id("actor.log_std").unwrap();
+            t.model().params().get(id).iter().map(|&v| v as f64).collect::<Vec<_>>()
+        };
+        for u in 0..6 {
+            t.update().unwrap();
+            // The update's Adam steps left the value the schedule set for it.
+            let want = -(u as f64) / 5.0;
+            assert!(log_std(&t).iter().all(|&v| (v - want).abs() < 1e-6), "{mode:?} update {u}: {:?}", log_std(&t));
+        }
+        // Without the schedule the same run learns its log-std.
+        cfg.ppo.final_log_std = None;
+        let mut learned = Trainer::new(cfg).unwrap();
+        learned.update().unwrap();
+        assert!(log_std(&learned).iter().any(|&v| v != 0.0), "{mode:?}: the log-std was not learned");
+    }
 }

@@ -4,7 +4,8 @@
 //! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores and use
 //! PPO settings that optimise within that budget ([`learning_ppo`]: lr 3e-4, 10 epochs,
 //! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
-//! normalisation, 50-step rollout segments), in the style of CleanRL's continuous-action PPO:
+//! normalisation, 50-step rollout segments, a log-std decayed from 0 to -1), in the style of
+//! CleanRL's continuous-action PPO:
 //!
 //! | preset | scenarios | seeds | actors | episodes | T_max | network | PPO |
 //! |---|---|---|---|---|---|---|---|
@@ -166,7 +167,8 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100, Preset::K3N100, Preset::K5N100, Preset::K4N150],
                 seeds: vec![1, 2, 3],
-                episodes: 60,
+                // 240 000 steps a run: at 120 000 the mean action had not learned to charge.
+                episodes: 120,
                 actors: 4,
                 episode_slots: None,
                 tiny: true,
@@ -267,7 +269,7 @@ impl PresetSpec {
     }
 }
 
-/// PPO settings that optimise within the `quick` and `study` budgets (100k-200k environment
+/// PPO settings that optimise within the `quick` and `study` budgets (50k-240k environment
 /// steps), in the style of CleanRL's `ppo_continuous_action.py`. Each departs from Table II for a
 /// measured reason (README, "Interpretations"): with Table II's 64-sample minibatches, 3 epochs and
 /// whole 500-slot episodes an update takes 3 Adam steps, too few to learn in this budget; the
@@ -282,6 +284,10 @@ pub fn learning_ppo() -> PpoConfig {
         rollout_steps: Some(50),
         normalize_obs: true,
         normalize_reward: true,
+        // sigma 1 -> 0.37 over the run, not learned: the report's main column acts with the
+        // mean, and a policy trained at sigma near 1 throughout relies on its noise to spread
+        // and to find the stations (README, "What the learned policies do").
+        final_log_std: Some(-1.0),
         ..PpoConfig::default()
     }
 }
@@ -304,6 +310,7 @@ pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         cnn: CnnConfig { in_channels: 2, image_size: TINY_IMAGE, channels: [4, 8, 8], out_dim: 32 },
         actor_head: ActorHeadKind::PerUav,
         bounded_mean: true,
+        uav_identity: true,
     }
 }
 

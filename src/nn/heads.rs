@@ -96,11 +96,14 @@ pub struct ActorHead {
     pub num_uavs: usize,
     /// Squash the mean with tanh into `(-1, 1)`.
     pub bounded: bool,
+    /// Per-UAV head only: append the one-hot index of UAV k to its input.
+    pub identity: bool,
 }
 
 impl ActorHead {
     /// Registers `{name}.l1`, `{name}.l2` (gain 0.01) and `{name}.log_std` (zeros). `d_uav` is
-    /// the width of a UAV's own embedding (read by the per-UAV head only).
+    /// the width of a UAV's own embedding and `identity` appends UAV k's one-hot index (K wide)
+    /// to its input (both read by the per-UAV head only).
     #[allow(clippy::too_many_arguments)]
     pub fn new<T: Real>(
         store: &mut ParamStore<T>,
@@ -112,14 +115,18 @@ impl ActorHead {
         d_hidden: usize,
         num_uavs: usize,
         bounded: bool,
+        identity: bool,
     ) -> Result<Self> {
         let action_dim = 2 * num_uavs;
+        let d_id = if identity { num_uavs } else { 0 };
         let mlp = match kind {
-            ActorHeadKind::PerUav => MlpHead::new(store, init, name, d_uav + d_in, d_hidden, 2, GAIN_ACTOR_OUT)?,
+            ActorHeadKind::PerUav => {
+                MlpHead::new(store, init, name, d_uav + d_in + d_id, d_hidden, 2, GAIN_ACTOR_OUT)?
+            }
             ActorHeadKind::Joint => MlpHead::new(store, init, name, d_in, d_hidden, action_dim, GAIN_ACTOR_OUT)?,
         };
         let log_std = store.add(format!("{name}.log_std"), tensor(&[action_dim], &vec![0.0; action_dim]))?;
-        Ok(ActorHead { mlp, log_std, kind, num_uavs, bounded })
+        Ok(ActorHead { mlp, log_std, kind, num_uavs, bounded, identity: identity && kind == ActorHeadKind::PerUav })
     }
 
     /// The means `[B, 2K]` from the fused features `fused` `[B, d_in]` and, for the per-UAV
@@ -141,7 +148,16 @@ impl ActorHead {
                 // Row b K + k of the repeated features is f_b.
                 let repeat: Indices = (0..b * k).map(|r| r / k).collect::<Vec<_>>().into();
                 let f = tape.index_select(fused, &repeat)?;
-                let x = tape.concat(&[uavs, f], 1)?;
+                let mut parts = vec![uavs, f];
+                if self.identity {
+                    // Row b K + k is the one-hot of k: a constant, so it adds no gradient path.
+                    let mut one_hot = vec![T::zero(); b * k * k];
+                    for r in 0..b * k {
+                        one_hot[r * k + r % k] = T::one();
+                    }
+                    parts.push(tape.constant_from(&[b * k, k], &one_hot)?);
+                }
+                let x = tape.concat(&parts, 1)?;
                 let m = self.mlp.forward(tape, p, x)?;
                 tape.reshape(m, &[b, 2 * k])?
             }
@@ -215,12 +231,15 @@ mod tests {
 
     #[test]
     fn heads_gradients() {
-        // Both actor kinds, with and without the tanh bound, on 2 states of 3 UAVs.
-        for (kind, bounded) in
-            [(ActorHeadKind::PerUav, true), (ActorHeadKind::PerUav, false), (ActorHeadKind::Joint, true)]
-        {
+        // Both actor kinds, with and without the tanh bound and the UAV index, on 2 states of 3 UAVs.
+        for (kind, bounded, identity) in [
+            (ActorHeadKind::PerUav, true, true),
+            (ActorHeadKind::PerUav, false, false),
+            (ActorHeadKind::Joint, true, false),
+        ] {
             let mut store = ParamStore::<f64>::new();
-            let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", kind, 4, 3, 5, 3, bounded).unwrap();
+            let actor =
+                ActorHead::new(&mut store, &mut Init::new(1), "actor", kind, 4, 3, 5, 3, bounded, identity).unwrap();
             let critic = CriticHead::new(&mut store, &mut Init::new(2), "critic", 4, 5).unwrap();
             let mut g = Gen::new(3);
             let mut inputs: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -1.0, 1.0)).collect();
@@ -234,26 +253,36 @@ mod tests {
                 let c = t.reshape(c, &[2, 1])?;
                 Ok(t.concat(&[m, c], 1)?)
             });
-            assert!(report.passed(), "{kind:?} bounded {bounded}: {report}");
+            assert!(report.passed(), "{kind:?} bounded {bounded} identity {identity}: {report}");
         }
     }
 
-    #[test]
-    fn the_per_uav_head_permutes_its_means_with_the_uavs_and_bounds_them() {
+    /// A per-UAV head on 2 states of 3 UAVs with random weights in `[-scale, scale]`, as a function
+    /// from the UAV embeddings `[6, 3]` to the means `[2, 6]`.
+    fn per_uav_means(
+        identity: bool,
+        scale: f64,
+    ) -> impl Fn(&crate::autodiff::Tensor<f64>) -> crate::autodiff::Tensor<f64> {
         let mut store = ParamStore::<f64>::new();
-        let actor =
-            ActorHead::new(&mut store, &mut Init::new(1), "actor", ActorHeadKind::PerUav, 4, 3, 5, 3, true).unwrap();
+        let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", ActorHeadKind::PerUav, 4, 3, 5, 3, true, identity)
+            .unwrap();
         let mut g = Gen::new(7);
-        // Large weights, so an unbounded mean would leave [-1, 1].
-        let values: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -3.0, 3.0)).collect();
-        let (fused, uavs) = (g.uniform(&[2, 4], -1.0, 1.0), g.uniform(&[6, 3], -1.0, 1.0));
-        let means = |uavs: &crate::autodiff::Tensor<f64>| {
+        let values: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -scale, scale)).collect();
+        let fused = g.uniform(&[2, 4], -1.0, 1.0);
+        move |uavs| {
             let mut t = Tape::inference();
             let vars: Vec<Var> = values.iter().map(|v| t.constant(v.clone())).collect();
             let (f, u) = (t.constant(fused.clone()), t.constant(uavs.clone()));
             let m = actor.forward(&mut t, &Bound::from_vars(vars), f, Some(u)).unwrap();
             t.value(m).clone()
-        };
+        }
+    }
+
+    #[test]
+    fn without_the_index_the_per_uav_head_permutes_its_means_with_the_uavs_and_bounds_them() {
+        // Large weights, so that an unbounded mean would leave [-1, 1].
+        let means = per_uav_means(false, 3.0);
+        let uavs = Gen::new(8).uniform(&[6, 3], -1.0, 1.0);
         let base = means(&uavs);
         assert!(base.iter().all(|m| m.abs() < 1.0));
         // Swap UAVs 0 and 2 of state 1 (rows 3 and 5): its means swap pairs, state 0 is unchanged.
@@ -272,6 +301,21 @@ mod tests {
             }
         }
         assert_ne!(m, base);
+    }
+
+    #[test]
+    fn the_uav_index_tells_two_uavs_in_the_same_state_apart() {
+        // UAVs 0 and 1 of state 0 have the same embedding (two UAVs at one place, same battery).
+        let mut uavs = Gen::new(8).uniform(&[6, 3], -1.0, 1.0);
+        for c in 0..3 {
+            uavs[[1, c]] = uavs[[0, c]];
+        }
+        let same = per_uav_means(false, 0.5)(&uavs);
+        assert_eq!((same[[0, 0]], same[[0, 1]]), (same[[0, 2]], same[[0, 3]]), "without the index they must act alike");
+        let told = per_uav_means(true, 0.5)(&uavs);
+        for axis in 0..2 {
+            assert!((told[[0, axis]] - told[[0, 2 + axis]]).abs() > 1e-3, "axis {axis}: {told:?}");
+        }
     }
 
     #[test]

@@ -141,11 +141,18 @@ pub struct ModelConfig {
     /// (default true; false is the paper's unbounded mean).
     #[serde(default = "bounded_default")]
     pub bounded_mean: bool,
+    /// The per-UAV actor also reads UAV k's one-hot index (true in every preset; false makes the
+    /// actor exactly permutation-equivariant, and then two UAVs in the same state act alike and
+    /// stay together). Absent from configs written before the field existed, whose networks
+    /// were trained without it, so it defaults to false when absent.
+    #[serde(default)]
+    pub uav_identity: bool,
 }
 
 fn bounded_default() -> bool {
     true
 }
+
 
 impl ModelConfig {
     /// The spec's sizes for `kind` with K = 4 UAVs.
@@ -163,6 +170,7 @@ impl ModelConfig {
             cnn: CnnConfig::SPEC,
             actor_head: ActorHeadKind::PerUav,
             bounded_mean: true,
+            uav_identity: true,
         }
     }
 
@@ -345,6 +353,7 @@ impl<T: Real> ActorCritic<T> {
             c.head_hidden,
             c.num_uavs,
             c.bounded_mean,
+            c.uav_identity,
         )?;
         let critic = CriticHead::new(s, init, "critic", c.d_model, c.head_hidden)?;
         Ok(ActorCritic { config, params: store, cnn, degat, gcn, graph_proj, fusion, actor, critic })
@@ -470,6 +479,7 @@ mod tests {
             cnn: CnnConfig { in_channels: 2, image_size: 12, channels: [2, 2, 3], out_dim: 6 },
             actor_head: ActorHeadKind::PerUav,
             bounded_mean: true,
+            uav_identity: true,
         }
     }
 
@@ -609,9 +619,10 @@ mod tests {
         let fusion = mha(32) + mha(64) + 4 * 256 + (512 * 2 + 2);
         let heads = (256 * 256 + 256 + 256 * 8 + 8 + 8) + (256 * 256 + 256 + 256 + 1);
         let want = [cnn + degat + fusion + heads, cnn + heads, degat + heads, gcn + heads];
-        // The per-UAV actor replaces the joint one: (d_uav + 256) -> 256 -> 2 instead of 256 -> 256 -> 8.
+        // The per-UAV actor replaces the joint one: (d_uav + 256 + K) -> 256 -> 2 instead of
+        // 256 -> 256 -> 8, with the K = 4 wide one-hot UAV index.
         let joint_actor = 256 * 256 + 256 + 256 * 8 + 8;
-        let per_uav = |d_uav: usize| (d_uav + 256) * 256 + 256 + 256 * 2 + 2;
+        let per_uav = |d_uav: usize| (d_uav + 256 + 4) * 256 + 256 + 256 * 2 + 2;
         let d_uav = [64, 8, 64, 64];
         for ((kind, want), d_uav) in ModelKind::ALL.into_iter().zip(want).zip(d_uav) {
             let joint = ModelConfig { actor_head: ActorHeadKind::Joint, ..ModelConfig::spec(kind) };
@@ -750,11 +761,12 @@ mod tests {
     }
 
     #[test]
-    fn permuting_the_uavs_permutes_the_per_uav_actions_and_not_the_joint_ones() {
+    fn without_the_index_permuting_the_uavs_permutes_the_per_uav_actions_and_not_the_joint_ones() {
         let obs = small_obs(6, 2);
         let swapped = swap_uavs(&obs, 1, 0, 1);
         for kind in ModelKind::ALL {
-            let model = ActorCritic::<f64>::new(small(kind), 2).unwrap();
+            // The UAV index would tie each action to a slot, not to a UAV's state.
+            let model = ActorCritic::<f64>::new(ModelConfig { uav_identity: false, ..small(kind) }, 2).unwrap();
             let (base, m) = (run(&model, &obs), run(&model, &swapped));
             // State 0 is untouched; state 1's two UAVs trade their (x, y) means. Sums over
             // edges run in another order, so the agreement is to rounding, not to the bit.

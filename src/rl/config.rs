@@ -63,6 +63,9 @@ pub struct PpoConfig {
     pub normalize_reward: bool,
     /// Initial state-independent log standard deviation of the Gaussian policy.
     pub init_log_std: f64,
+    /// Optional: instead of learning the log-std, decay it linearly from `init_log_std` at the
+    /// first update to this value at the last (off: the log-std is a learned parameter).
+    pub final_log_std: Option<f64>,
 }
 
 impl Default for PpoConfig {
@@ -87,6 +90,7 @@ impl Default for PpoConfig {
             normalize_obs: false,
             normalize_reward: false,
             init_log_std: 0.0,
+            final_log_std: None,
         }
     }
 }
@@ -130,6 +134,9 @@ impl PpoConfig {
         }
         if !self.init_log_std.is_finite() {
             return err("init_log_std", "must be finite");
+        }
+        if self.final_log_std.is_some_and(|v| !v.is_finite()) {
+            return err("final_log_std", "must be finite");
         }
         for (field, v) in [("minibatch_size", self.minibatch_size), ("epochs", self.epochs), ("actors", self.actors)] {
             if v == 0 {

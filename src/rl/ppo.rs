@@ -79,7 +79,13 @@ pub fn ppo_loss(
     cfg: &PpoConfig,
 ) -> Result<(Var, LossStats), NnError> {
     let b = mb.obs.len();
-    let out = model.forward(tape, bound, &mb.obs)?;
+    let mut out = model.forward(tape, bound, &mb.obs)?;
+    if cfg.final_log_std.is_some() {
+        // A scheduled log-std is set by the trainer, not learned: as a constant it gets no
+        // gradient, so Adam's moments for it stay zero and it does not move.
+        let fixed = tape.value(out.log_std).clone();
+        out.log_std = tape.constant(fixed);
+    }
     let vec_b = |tape: &mut Tape<f32>, v: &[f32]| tape.constant_from(&[b], v);
     let actions = tape.constant(mb.actions.clone());
     let log_prob = gaussian_log_prob(tape, out.mean, out.log_std, actions)?;

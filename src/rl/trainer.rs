@@ -236,8 +236,7 @@ impl Trainer {
             )));
         }
         let mut model = ActorCritic::new(config.model, config.seed)?;
-        let log_std =
-            model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
+        let log_std = model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
         model.params_mut().values_mut()[log_std.index()].fill(config.ppo.init_log_std as f32);
         let adam = Adam::new(model.params(), config.ppo.learning_rate);
         let reward_gamma = config.ppo.normalize_reward.then_some(config.ppo.gamma);
@@ -305,6 +304,7 @@ impl Trainer {
     /// One round: rollout, GAE, PPO update.
     pub fn update(&mut self) -> Result<UpdateReport, TrainError> {
         if self.asynchronous() {
+            self.set_log_std()?;
             let lr = self.set_learning_rate();
             let round = self.round_async()?;
             return Ok(self.finish(round, lr));
@@ -321,6 +321,7 @@ impl Trainer {
         if self.asynchronous() {
             return Err(TrainError::Invalid("the asynchronous paper mode has no separate collect phase".into()));
         }
+        self.set_log_std()?;
         let mut rt = RolloutTime::default();
         let fixed = self.config.fixed_scenario_seed;
         let ro = collect(&self.model, &mut self.actors, self.rollout_steps, self.obs_norm.as_ref(), fixed, &mut rt)?;
@@ -354,6 +355,20 @@ impl Trainer {
     fn asynchronous(&self) -> bool {
         let cfg = &self.config.ppo;
         cfg.mode == DistMode::Paper && cfg.update_threshold.is_some_and(|u| u < cfg.actors)
+    }
+
+    /// With a log-std schedule (`final_log_std`), sets the log-std this update acts and learns
+    /// with: `init + (final - init) u / (U - 1)` at update u of U, so the first update uses
+    /// `init_log_std` and the last `final_log_std`.
+    fn set_log_std(&mut self) -> Result<(), TrainError> {
+        let Some(last) = self.config.ppo.final_log_std else { return Ok(()) };
+        let first = self.config.ppo.init_log_std;
+        let frac = self.update as f64 / (self.total_updates().max(2) - 1) as f64;
+        let value = first + (last - first) * frac.min(1.0);
+        let id =
+            self.model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
+        self.model.params_mut().values_mut()[id.index()].fill(value as f32);
+        Ok(())
     }
 
     /// Sets (and returns) this update's learning rate, annealed if asked.
