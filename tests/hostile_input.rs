@@ -1,10 +1,14 @@
 //! Hostile input: configs and flags a user got wrong. Each must give exit code 1 and a single
-//! `error: ...` line naming the field or flag (never a panic or an allocation abort), and must
-//! write nothing.
+//! `error: ...` line naming the field or flag (never a panic, an allocation abort or a NaN
+//! result), and must write nothing.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
+use mmdegat::env::config::FLOAT_FIELDS;
+use mmdegat::env::{ConfigError, Env, Greedy, Patrol, Policy, ScenarioConfig};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
 use serde_json::{json, Value};
 
 fn bin() -> Command {
@@ -20,15 +24,20 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 /// Runs `args` in `dir`; expects exit code 1 and one `error: ` line on stderr that contains
-/// `needle`.
-fn fails_naming(dir: &Path, args: &[&str], needle: &str) {
-    let out = bin().args(args).current_dir(dir).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-    assert!(err.starts_with("error: "), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-    assert!(err.contains(needle), "{args:?}: `{}` lacks `{needle}`", err.trim_end());
+/// `needle`, and returns that line.
+fn fails_naming(dir: &Path, args: &[&str], needle: &str) -> String {
+    one_line_error(&bin().args(args).current_dir(dir).output().unwrap(), &format!("{args:?}"), needle)
+}
+
+/// Checks that `out` is exit code 1 with one `error: ` line containing `needle`; returns it.
+fn one_line_error(out: &Output, what: &str, needle: &str) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{what}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{what}: {err}");
+    assert!(err.starts_with("error: "), "{what}: {err}");
+    assert!(!err.contains("panicked"), "{what}: {err}");
+    assert!(err.contains(needle), "{what}: `{}` lacks `{needle}`", err.trim_end());
+    err
 }
 
 /// A valid full training config of the small network: 2 UAVs, 10 users, 6-slot episodes.
@@ -170,4 +179,195 @@ fn a_closed_output_pipe_ends_the_program_quietly_instead_of_a_panic() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert_ne!(out.status.code(), Some(101), "{err}");
+}
+
+/// The file `name` in `dir` holding `config`; its path as a string.
+fn config_file(dir: &Path, name: &str, config: &Value) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, serde_json::to_string_pretty(config).unwrap()).unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn finite_but_absurd_physics_is_refused_naming_the_field() {
+    let dir = scratch("physics");
+    // Each of these used to run and report a NaN KPI with exit code 0.
+    let cases: [(&str, f64); 18] = [
+        ("blade_profile_power_w", 1.7e308),
+        ("induced_power_w", 1e300),
+        ("snr_gap_db", 1e300),
+        ("snr_gap_db", -1e300),
+        ("path_loss_exponent_los", 0.0),
+        ("path_loss_exponent_nlos", 1e10),
+        ("tx_antenna_gain", 1e300),
+        ("rx_antenna_gain", 0.0),
+        ("noise_psd_dbm_per_hz", 1e10),
+        ("carrier_frequency_hz", 1e-300),
+        ("transmit_power_w", -1.0),
+        ("rotor_tip_speed_mps", 1e-300),
+        ("hover_induced_velocity_mps", 0.0),
+        ("los_b", 1e300),
+        ("battery_capacity_j", 1e300),
+        ("weight_fairness", 1e308),
+        ("subchannel_bandwidth_hz", 1e300),
+        ("air_density_kg_m3", -1.0),
+    ];
+    let (run, trace) = (dir.join("run"), dir.join("t.jsonl"));
+    let (run_s, trace_s) = (run.display().to_string(), trace.display().to_string());
+    for (i, (field, value)) in cases.into_iter().enumerate() {
+        // Inside a training config, the field is named by its path there.
+        let file = config_file(&dir, &format!("train{i}.json"), &with("mm-degat", &["scenario", field], json!(value)));
+        let needle = format!("`scenario.{field}`: must lie in [");
+        fails_naming(&dir, &["train", "--config", &file, "--out", &run_s, "--quiet"], &needle);
+        // In a scenario file, by its name.
+        let scenario = Value::Object([(field.to_owned(), json!(value))].into_iter().collect());
+        let file = config_file(&dir, &format!("scenario{i}.json"), &scenario);
+        let needle = format!("invalid config field `{field}`: must lie in [");
+        fails_naming(&dir, &["trace", "--config", &file, "--steps", "2", "--out", &trace_s], &needle);
+    }
+    // Every field in range, but a link so weak that the rate below a UAV rounds to 0 bit/s:
+    // eps_max would be 0 and the normalised efficiency 0 / 0.
+    let weak = json!({
+        "uav_altitude_m": 1e4, "coverage_radius_m": 2e4, "path_loss_exponent_los": 8.0,
+        "path_loss_exponent_nlos": 8.0, "transmit_power_w": 1e-6, "tx_antenna_gain": 1e-3,
+        "rx_antenna_gain": 1e-3, "carrier_frequency_hz": 3e11, "noise_psd_dbm_per_hz": -100.0,
+        "subchannel_bandwidth_hz": 1e10, "snr_gap_db": -50.0
+    });
+    let file = config_file(&dir, "weak.json", &weak);
+    fails_naming(&dir, &["trace", "--config", &file, "--steps", "2", "--out", &trace_s], "rate directly below a UAV");
+    fails_naming(&dir, &["eval", "--policy", "greedy", "--config", &file], "rate directly below a UAV");
+    assert!(!run.exists() && !trace.exists(), "a refused command wrote output");
+}
+
+/// Absurd values for any float field: huge, tiny, zero, negative.
+const ABSURD: [f64; 10] = [f64::MAX, -f64::MAX, 1.7e308, 1e300, -1e300, 1e-300, 5e-324, 0.0, -1.0, 1e20];
+
+/// A value in `[min, max]`: log-uniform when the range is positive, so that every decade is met,
+/// and now and then an end of the range.
+fn in_range(min: f64, max: f64) -> BoxedStrategy<f64> {
+    let inner = if min > 0.0 {
+        (min.ln()..=max.ln()).prop_map(move |x| x.exp().clamp(min, max)).boxed()
+    } else {
+        (min..=max).boxed()
+    };
+    prop_oneof![8 => inner, 1 => Just(min), 1 => Just(max)].boxed()
+}
+
+prop_compose! {
+    /// A scenario config as JSON, and whether it holds absurd values: every float field drawn in
+    /// its documented range and the relations between fields kept (dt = dt_m + dt_s, R_cov > h,
+    /// the hotspot margin at most L / 2, one station in the area), small sizes so that an episode
+    /// is quick, then up to two float fields replaced by an absurd value.
+    fn scenario_json()(
+        floats in FLOAT_FIELDS.iter().map(|f| in_range(f.min, f.max)).collect::<Vec<_>>(),
+        slot in in_range(2e-3, 3600.0),
+        movement_fraction in 0.01f64..0.99,
+        coverage_over_altitude in 1.01f64..10.0,
+        margin_fraction in 0.0f64..=1.0,
+        station in (0.0f64..=1.0, 0.0f64..=1.0),
+        sizes in (1usize..=4, 1usize..=20, 1usize..=4, 1usize..=8, 1usize..=16, 1usize..=4),
+        running in any::<bool>(),
+        absurd in prop::collection::vec((0..FLOAT_FIELDS.len(), prop::sample::select(ABSURD.to_vec())), 0..=2),
+    ) -> (Value, bool) {
+        let mut c = serde_json::Map::new();
+        for (f, v) in FLOAT_FIELDS.iter().zip(floats) {
+            c.insert(f.name.into(), json!(v));
+        }
+        let get = |c: &serde_json::Map<String, Value>, k: &str| c[k].as_f64().unwrap();
+        // Both phases at least their 1 ms minimum, adding up to the slot.
+        let movement = 1e-3 + movement_fraction * (slot - 2e-3);
+        c.insert("slot_duration_s".into(), json!(slot));
+        c.insert("movement_duration_s".into(), json!(movement));
+        c.insert("service_duration_s".into(), json!(slot - movement));
+        let coverage = (get(&c, "uav_altitude_m") * coverage_over_altitude).min(1e5);
+        c.insert("coverage_radius_m".into(), json!(coverage));
+        let side = get(&c, "area_side_m");
+        c.insert("hotspot_margin_m".into(), json!(margin_fraction * (side / 2.0)));
+        c.insert("stations".into(), json!([[station.0 * side, station.1 * side]]));
+        let (k, n, slots, subchannels, cells, hotspots) = sizes;
+        c.insert("num_uavs".into(), json!(k));
+        c.insert("num_users".into(), json!(n));
+        c.insert("episode_slots".into(), json!(slots));
+        c.insert("num_subchannels".into(), json!(subchannels));
+        c.insert("image_cells".into(), json!(cells));
+        c.insert("hotspot_count".into(), json!(hotspots));
+        c.insert("fairness_reward".into(), json!(if running { "running" } else { "increment" }));
+        for &(i, v) in &absurd {
+            c.insert(FLOAT_FIELDS[i].name.into(), json!(v));
+        }
+        (Value::Object(c), !absurd.is_empty())
+    }
+}
+
+/// Fails unless every number a step reports, and its observation, is finite.
+fn check_step(r: &mmdegat::env::StepResult) -> Result<(), TestCaseError> {
+    let k = r.info.kpis;
+    let numbers = [
+        r.reward,
+        r.parts.efficiency,
+        r.parts.fairness,
+        r.parts.penalty,
+        r.info.slot_bits,
+        r.info.slot_energy_j,
+        k.efficiency_bit_per_j,
+        k.efficiency_norm,
+        k.fairness,
+        k.composite,
+    ];
+    prop_assert!(numbers.iter().all(|x| x.is_finite()), "slot {}: {numbers:?}", r.info.slot);
+    prop_assert!((0.0..=1.0 + 1e-9).contains(&k.fairness), "Jain's index {}", k.fairness);
+    prop_assert!(k.efficiency_norm >= 0.0, "normalised efficiency {}", k.efficiency_norm);
+    prop_assert!(r.obs.image.data.iter().all(|x| x.is_finite()), "image");
+    prop_assert!(r.obs.graph.node_features.iter().flatten().all(|x| x.is_finite()), "node features");
+    prop_assert!(r.obs.graph.edge_features.iter().flatten().all(|x| x.is_finite()), "edge features");
+    Ok(())
+}
+
+/// Up to 3 slots of `config` with random actions (beyond the [-1, 1] clip too), then with
+/// Greedy and with Patrol, each step checked.
+fn run_short_episodes(config: ScenarioConfig, seed: u64) -> Result<(), TestCaseError> {
+    let mut env = Env::new(config).map_err(|e| TestCaseError::fail(format!("a validated config was refused: {e}")))?;
+    let k = env.config().num_uavs;
+    let slots = env.config().episode_slots.min(3);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    env.reset(seed);
+    for _ in 0..slots {
+        let action: Vec<f64> = (0..2 * k).map(|_| rng.random_range(-2.0..2.0)).collect();
+        check_step(&env.step(&action).map_err(|e| TestCaseError::fail(e.to_string()))?)?;
+    }
+    let rules: [Box<dyn Policy>; 2] = [Box::new(Greedy::new()), Box::new(Patrol::new())];
+    for mut policy in rules {
+        let mut obs = env.reset(seed);
+        policy.reset(&env);
+        for _ in 0..slots {
+            let action = policy.act(&env, &obs);
+            let step = env.step(&action).map_err(|e| TestCaseError::fail(format!("{}: {e}", policy.name())))?;
+            check_step(&step)?;
+            obs = step.obs;
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Any scenario that passes validation runs with finite KPIs, rewards and observations; one
+    /// whose fields are all in range and consistent is refused only for a derived quantity.
+    #[test]
+    fn every_scenario_that_passes_validation_gives_finite_kpis_and_rewards(
+        (json, absurd) in scenario_json(),
+        seed in any::<u64>(),
+    ) {
+        match ScenarioConfig::from_json_str(&json.to_string()) {
+            Err(e) => {
+                let msg = e.to_string();
+                prop_assert!(!msg.contains('\n'), "{msg}");
+                if !absurd {
+                    prop_assert!(matches!(e, ConfigError::Derived { .. }), "in range, yet refused: {msg}");
+                }
+            }
+            Ok(config) => run_short_episodes(config, seed)?,
+        }
+    }
 }

@@ -4,10 +4,20 @@
 //! references or our stated choices for the rest). A config is read from JSON; missing fields take their default, unknown
 //! fields are an error, and [`ScenarioConfig::validate`] rejects physically meaningless values with a
 //! [`ConfigError`] naming the offending field.
+//!
+//! Every float field has a documented range ([`FLOAT_FIELDS`]), and the quantities derived from
+//! several fields (the hover power, a slot's most energy, the SNR and rate directly below a UAV,
+//! the efficiency normaliser eps_max, an episode's most bits and energy) must come out finite and
+//! positive, so that no finite config that passes validation can reach a NaN or infinite KPI or
+//! reward (property-tested in `tests/hostile_input.rs`).
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+
+use super::channel::Channel;
+use super::energy::Propulsion;
+use super::kpi::max_efficiency;
 
 /// Why a configuration was rejected. Every variant that concerns one field names it.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +29,17 @@ pub enum ConfigError {
         field: String,
         /// What is wrong with it.
         reason: String,
+    },
+    /// A quantity derived from several fields is not finite and positive: the fields are each in
+    /// range, but their combination is not (e.g. a rate that rounds to 0 bit/s).
+    #[error("the scenario's {quantity} is {value:e}, it must be finite and > 0; it follows from {inputs}")]
+    Derived {
+        /// The quantity, with its unit.
+        quantity: &'static str,
+        /// The fields it is computed from.
+        inputs: &'static str,
+        /// Its value.
+        value: f64,
     },
     /// The JSON could not be parsed into a config; `field` is known when one field is to blame.
     #[error("malformed config{}: {message}", field.as_ref().map(|f| format!(" field `{f}`")).unwrap_or_default())]
@@ -62,6 +83,73 @@ pub const MAX_SUBCHANNELS: usize = 1024;
 /// one record per slot.
 pub const MAX_EPISODE_SLOTS: usize = 100_000;
 
+/// One float field of [`ScenarioConfig`] and its accepted range, inclusive at both ends.
+#[derive(Debug, Clone, Copy)]
+pub struct FloatField {
+    /// The field's JSON name.
+    pub name: &'static str,
+    /// The smallest accepted value.
+    pub min: f64,
+    /// The largest accepted value.
+    pub max: f64,
+    get: fn(&ScenarioConfig) -> f64,
+}
+
+impl FloatField {
+    /// The field's value in `config`.
+    pub fn value(&self, config: &ScenarioConfig) -> f64 {
+        (self.get)(config)
+    }
+}
+
+/// Every float field of [`ScenarioConfig`] with its accepted range (NaN and infinity are never
+/// accepted). The ranges hold every physically meaningful value with a wide margin (the defaults
+/// are Table I and PARAMETERS.md) and keep every product and power the simulator forms far from
+/// overflow and underflow; zero is allowed only where it means "none" (drag, charging, a weight).
+/// Relations between fields are checked besides (R_cov > h, dt = dt_m + dt_s, the hotspot margin
+/// at most L / 2, the stations' placement) and so are the derived quantities
+/// ([`ConfigError::Derived`]).
+pub const FLOAT_FIELDS: [FloatField; 38] = [
+    FloatField { name: "area_side_m", min: 10.0, max: 1e5, get: |c| c.area_side_m },
+    FloatField { name: "uav_altitude_m", min: 1.0, max: 1e4, get: |c| c.uav_altitude_m },
+    FloatField { name: "coverage_radius_m", min: 1.0, max: 1e5, get: |c| c.coverage_radius_m },
+    FloatField { name: "max_speed_mps", min: 0.1, max: 100.0, get: |c| c.max_speed_mps },
+    FloatField { name: "charging_radius_m", min: 0.1, max: 1e5, get: |c| c.charging_radius_m },
+    FloatField { name: "min_energy_fraction", min: 0.0, max: 1.0, get: |c| c.min_energy_fraction },
+    FloatField { name: "slot_duration_s", min: 1e-3, max: 3600.0, get: |c| c.slot_duration_s },
+    FloatField { name: "movement_duration_s", min: 1e-3, max: 3600.0, get: |c| c.movement_duration_s },
+    FloatField { name: "service_duration_s", min: 1e-3, max: 3600.0, get: |c| c.service_duration_s },
+    FloatField { name: "weight_fairness", min: 0.0, max: 1000.0, get: |c| c.weight_fairness },
+    FloatField { name: "weight_efficiency", min: 0.0, max: 1000.0, get: |c| c.weight_efficiency },
+    FloatField { name: "penalty_weight", min: -1000.0, max: 0.0, get: |c| c.penalty_weight },
+    FloatField { name: "blade_profile_power_w", min: 1e-3, max: 1e6, get: |c| c.blade_profile_power_w },
+    FloatField { name: "induced_power_w", min: 1e-3, max: 1e6, get: |c| c.induced_power_w },
+    FloatField { name: "rotor_tip_speed_mps", min: 1.0, max: 1000.0, get: |c| c.rotor_tip_speed_mps },
+    FloatField { name: "hover_induced_velocity_mps", min: 1e-3, max: 100.0, get: |c| c.hover_induced_velocity_mps },
+    FloatField { name: "fuselage_drag_ratio", min: 0.0, max: 10.0, get: |c| c.fuselage_drag_ratio },
+    FloatField { name: "air_density_kg_m3", min: 0.0, max: 10.0, get: |c| c.air_density_kg_m3 },
+    FloatField { name: "rotor_solidity", min: 0.0, max: 1.0, get: |c| c.rotor_solidity },
+    FloatField { name: "rotor_disc_area_m2", min: 0.0, max: 1000.0, get: |c| c.rotor_disc_area_m2 },
+    FloatField { name: "los_a", min: 1e-3, max: 100.0, get: |c| c.los_a },
+    FloatField { name: "los_b", min: 1e-3, max: 10.0, get: |c| c.los_b },
+    FloatField { name: "path_loss_exponent_los", min: 1.0, max: 8.0, get: |c| c.path_loss_exponent_los },
+    FloatField { name: "path_loss_exponent_nlos", min: 1.0, max: 8.0, get: |c| c.path_loss_exponent_nlos },
+    FloatField { name: "carrier_frequency_hz", min: 1e6, max: 3e11, get: |c| c.carrier_frequency_hz },
+    FloatField { name: "transmit_power_w", min: 1e-6, max: 1e4, get: |c| c.transmit_power_w },
+    FloatField { name: "tx_antenna_gain", min: 1e-3, max: 1e3, get: |c| c.tx_antenna_gain },
+    FloatField { name: "rx_antenna_gain", min: 1e-3, max: 1e3, get: |c| c.rx_antenna_gain },
+    FloatField { name: "noise_psd_dbm_per_hz", min: -250.0, max: -100.0, get: |c| c.noise_psd_dbm_per_hz },
+    FloatField { name: "subchannel_bandwidth_hz", min: 1.0, max: 1e10, get: |c| c.subchannel_bandwidth_hz },
+    FloatField { name: "snr_gap_db", min: -50.0, max: 0.0, get: |c| c.snr_gap_db },
+    FloatField { name: "battery_capacity_j", min: 1.0, max: 1e12, get: |c| c.battery_capacity_j },
+    FloatField { name: "charging_power_at_altitude_w", min: 0.0, max: 1e9, get: |c| c.charging_power_at_altitude_w },
+    FloatField { name: "image_user_sigma_m", min: 1e-3, max: 1e6, get: |c| c.image_user_sigma_m },
+    FloatField { name: "throughput_ref_floor_bits", min: 1e-3, max: 1e18, get: |c| c.throughput_ref_floor_bits },
+    FloatField { name: "hotspot_sigma_m", min: 1e-3, max: 1e6, get: |c| c.hotspot_sigma_m },
+    FloatField { name: "hotspot_fraction", min: 0.0, max: 1.0, get: |c| c.hotspot_fraction },
+    FloatField { name: "hotspot_margin_m", min: 0.0, max: 1e5, get: |c| c.hotspot_margin_m },
+];
+
 /// The reward's fairness term r_F(t), the paper's "instantaneous (per-timeslot) version" of
 /// Jain's index (Section III-E), which it does not define further.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
@@ -79,6 +167,7 @@ pub enum FairnessReward {
 }
 
 /// All constants of one scenario. Field names carry their unit; each doc comment names its source.
+/// [`FLOAT_FIELDS`] gives the accepted range of each float field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ScenarioConfig {
@@ -275,59 +364,48 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { field: field.into(), reason: reason.into() }
 }
 
-/// Checks that `value` is finite and strictly positive.
-fn positive(field: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
+/// A number as a person writes it: plain for moderate magnitudes, `1e-6` or `1.7e308` otherwise.
+fn number(x: f64) -> String {
+    if x == 0.0 || (1e-3..=1e5).contains(&x.abs()) {
+        format!("{x}")
     } else {
-        Err(invalid(field, format!("must be finite and > 0 (got {value})")))
-    }
-}
-
-/// Checks that `value` is finite and not negative.
-fn non_negative(field: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("must be finite and >= 0 (got {value})")))
-    }
-}
-
-/// Checks that `value` is finite.
-fn finite(field: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("must be finite (got {value})")))
-    }
-}
-
-/// Checks that a count is at least one.
-fn at_least_one(field: &str, value: usize) -> Result<(), ConfigError> {
-    if value >= 1 {
-        Ok(())
-    } else {
-        Err(invalid(field, "must be at least 1"))
+        format!("{x:e}")
     }
 }
 
 /// Checks that a count lies in `1..=max`: the upper bounds keep a user's config from asking for
 /// more memory than the process can allocate, which would abort it instead of giving an error.
 fn count(field: &str, value: usize, max: usize) -> Result<(), ConfigError> {
-    at_least_one(field, value)?;
-    if value <= max {
-        Ok(())
-    } else {
+    if value == 0 {
+        Err(invalid(field, "must be at least 1"))
+    } else if value > max {
         Err(invalid(field, format!("must be at most {max} (got {value})")))
+    } else {
+        Ok(())
     }
 }
 
-/// Checks that `value` lies in the closed unit interval.
-fn fraction(field: &str, value: f64) -> Result<(), ConfigError> {
-    if (0.0..=1.0).contains(&value) {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("must lie in [0, 1] (got {value})")))
+/// The error of the first value that is not finite and positive, as a [`ConfigError::Derived`].
+fn derived(checks: &[(&'static str, &'static str, f64)]) -> Result<(), ConfigError> {
+    match checks.iter().find(|(_, _, v)| !(v.is_finite() && *v > 0.0)) {
+        Some(&(quantity, inputs, value)) => Err(ConfigError::Derived { quantity, inputs, value }),
+        None => Ok(()),
+    }
+}
+
+impl ConfigError {
+    /// The error with its field named from the enclosing object, e.g. `scenario.num_uavs` for a
+    /// scenario inside a training config.
+    pub fn within(self, parent: &str) -> Self {
+        match self {
+            ConfigError::Invalid { field, reason } => {
+                ConfigError::Invalid { field: format!("{parent}.{field}"), reason }
+            }
+            ConfigError::Parse { field: Some(field), message } => {
+                ConfigError::Parse { field: Some(format!("{parent}.{field}")), message }
+            }
+            other => other,
+        }
     }
 }
 
@@ -374,33 +452,38 @@ impl ScenarioConfig {
 
     /// Rejects values without physical meaning, naming the first offending field.
     ///
-    /// Beyond signs and finiteness: the slot must be exactly the movement plus the service phase;
-    /// R_cov must exceed the altitude (otherwise nobody can ever be covered); every station must lie
-    /// in the area, and stations must be at least 2 R_cg apart so that charging zones are disjoint
-    /// (a UAV charges from exactly one station). The last rule bounds how many stations fit.
+    /// Every float field must lie in its range of [`FLOAT_FIELDS`]. Beyond that: the slot must be
+    /// exactly the movement plus the service phase; R_cov must exceed the altitude (otherwise
+    /// nobody can ever be covered); every station must lie in the area, and stations must be at
+    /// least 2 R_cg apart so that charging zones are disjoint (a UAV charges from exactly one
+    /// station). The last rule bounds how many stations fit.
     ///
     /// Sizes have upper bounds so that a config never asks for more memory than the process can
     /// allocate: K <= [`MAX_UAVS`], N <= [`MAX_USERS`], M <= [`MAX_STATIONS`], hotspots <=
     /// [`MAX_HOTSPOTS`], N_s <= [`MAX_SUBCHANNELS`], T_max <= [`MAX_EPISODE_SLOTS`], image side <=
     /// [`MAX_IMAGE_CELLS`].
+    ///
+    /// Last, the derived quantities must be finite and positive ([`ConfigError::Derived`]).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        positive("area_side_m", self.area_side_m)?;
+        for f in &FLOAT_FIELDS {
+            let v = f.value(self);
+            if !(f.min..=f.max).contains(&v) {
+                let range = format!("[{}, {}]", number(f.min), number(f.max));
+                return Err(invalid(f.name, format!("must lie in {range} (got {})", number(v))));
+            }
+        }
         count("num_uavs", self.num_uavs, MAX_UAVS)?;
         count("num_users", self.num_users, MAX_USERS)?;
-        positive("uav_altitude_m", self.uav_altitude_m)?;
-        positive("coverage_radius_m", self.coverage_radius_m)?;
+        count("episode_slots", self.episode_slots, MAX_EPISODE_SLOTS)?;
+        count("num_subchannels", self.num_subchannels, MAX_SUBCHANNELS)?;
+        count("image_cells", self.image_cells, MAX_IMAGE_CELLS)?;
+        count("hotspot_count", self.hotspot_count, MAX_HOTSPOTS)?;
         if self.coverage_radius_m <= self.uav_altitude_m {
             return Err(invalid(
                 "coverage_radius_m",
                 format!("must exceed uav_altitude_m = {} (got {})", self.uav_altitude_m, self.coverage_radius_m),
             ));
         }
-        positive("max_speed_mps", self.max_speed_mps)?;
-        positive("charging_radius_m", self.charging_radius_m)?;
-        fraction("min_energy_fraction", self.min_energy_fraction)?;
-        positive("slot_duration_s", self.slot_duration_s)?;
-        positive("movement_duration_s", self.movement_duration_s)?;
-        positive("service_duration_s", self.service_duration_s)?;
         let phases = self.movement_duration_s + self.service_duration_s;
         if (phases - self.slot_duration_s).abs() > 1e-9 * self.slot_duration_s {
             return Err(invalid(
@@ -408,49 +491,63 @@ impl ScenarioConfig {
                 format!("must equal movement_duration_s + service_duration_s = {phases}"),
             ));
         }
-        count("episode_slots", self.episode_slots, MAX_EPISODE_SLOTS)?;
-        non_negative("weight_fairness", self.weight_fairness)?;
-        non_negative("weight_efficiency", self.weight_efficiency)?;
-        finite("penalty_weight", self.penalty_weight)?;
-        if self.penalty_weight > 0.0 {
-            return Err(invalid("penalty_weight", "must be <= 0 (a penalty)"));
-        }
-        positive("blade_profile_power_w", self.blade_profile_power_w)?;
-        positive("induced_power_w", self.induced_power_w)?;
-        positive("rotor_tip_speed_mps", self.rotor_tip_speed_mps)?;
-        positive("hover_induced_velocity_mps", self.hover_induced_velocity_mps)?;
-        non_negative("fuselage_drag_ratio", self.fuselage_drag_ratio)?;
-        non_negative("air_density_kg_m3", self.air_density_kg_m3)?;
-        non_negative("rotor_solidity", self.rotor_solidity)?;
-        non_negative("rotor_disc_area_m2", self.rotor_disc_area_m2)?;
-        positive("los_a", self.los_a)?;
-        positive("los_b", self.los_b)?;
-        positive("path_loss_exponent_los", self.path_loss_exponent_los)?;
-        positive("path_loss_exponent_nlos", self.path_loss_exponent_nlos)?;
-        positive("carrier_frequency_hz", self.carrier_frequency_hz)?;
-        positive("transmit_power_w", self.transmit_power_w)?;
-        count("num_subchannels", self.num_subchannels, MAX_SUBCHANNELS)?;
-        positive("tx_antenna_gain", self.tx_antenna_gain)?;
-        positive("rx_antenna_gain", self.rx_antenna_gain)?;
-        finite("noise_psd_dbm_per_hz", self.noise_psd_dbm_per_hz)?;
-        positive("subchannel_bandwidth_hz", self.subchannel_bandwidth_hz)?;
-        finite("snr_gap_db", self.snr_gap_db)?;
-        positive("battery_capacity_j", self.battery_capacity_j)?;
-        non_negative("charging_power_at_altitude_w", self.charging_power_at_altitude_w)?;
-        count("image_cells", self.image_cells, MAX_IMAGE_CELLS)?;
-        positive("image_user_sigma_m", self.image_user_sigma_m)?;
-        positive("throughput_ref_floor_bits", self.throughput_ref_floor_bits)?;
-        count("hotspot_count", self.hotspot_count, MAX_HOTSPOTS)?;
-        positive("hotspot_sigma_m", self.hotspot_sigma_m)?;
-        fraction("hotspot_fraction", self.hotspot_fraction)?;
-        non_negative("hotspot_margin_m", self.hotspot_margin_m)?;
         if 2.0 * self.hotspot_margin_m > self.area_side_m {
             return Err(invalid(
                 "hotspot_margin_m",
                 format!("must be at most area_side_m / 2 = {}", self.area_side_m / 2.0),
             ));
         }
-        self.validate_stations()
+        self.validate_stations()?;
+        self.validate_derived()
+    }
+
+    /// The quantities the simulator derives from several fields, each finite and positive.
+    ///
+    /// The per-field ranges keep most of them so on their own; what they cannot rule out is a
+    /// combination whose SNR is so low that the rate directly below a UAV rounds to 0 bit/s,
+    /// which would make eps_max 0 and the normalised efficiency 0 / 0. The bounds on an
+    /// episode's bits and energy keep Jain's index (a sum of squares) and the totals finite.
+    fn validate_derived(&self) -> Result<(), ConfigError> {
+        let channel = Channel::new(self);
+        let propulsion = Propulsion::new(self);
+        let hover_w = propulsion.hover_power_w();
+        // A bound of P(v) on [0, V_max]: each term of eq. (8) at its largest there (the induced
+        // term falls with speed from P_I, the others rise).
+        let v = self.max_speed_mps;
+        let parasite = 0.5 * self.fuselage_drag_ratio * self.air_density_kg_m3 * self.rotor_solidity;
+        let peak_w = self.blade_profile_power_w * (1.0 + 3.0 * v * v / self.rotor_tip_speed_mps.powi(2))
+            + self.induced_power_w
+            + parasite * self.rotor_disc_area_m2 * v * v * v;
+        let slot_energy_j = peak_w * self.movement_duration_s + hover_w * self.service_duration_s;
+        let snr = channel.snr(0.0);
+        let rate_bps = channel.rate_bps(snr);
+        let eps_max = max_efficiency(self, &channel, &propulsion);
+        let slots = self.episode_slots as f64;
+        let uavs = self.num_uavs as f64;
+        // Every link's rate is at most R(0) (SNR falls with distance) and a UAV serves at most
+        // N_s users a slot.
+        let episode_bits = uavs * self.num_subchannels as f64 * rate_bps * self.service_duration_s * slots;
+        let jain_sum_sq = episode_bits * episode_bits * self.num_users as f64;
+        // A subnormal eps_max would divide into an infinite normalised efficiency.
+        let eps_max = if eps_max.is_normal() { eps_max } else { 0.0 };
+        const POWER: &str = "blade_profile_power_w, induced_power_w, rotor_tip_speed_mps, \
+                             hover_induced_velocity_mps, the drag fields and max_speed_mps";
+        const LINK: &str = "transmit_power_w, num_subchannels, the antenna gains, carrier_frequency_hz, \
+                            noise_psd_dbm_per_hz, subchannel_bandwidth_hz, uav_altitude_m, the path-loss fields \
+                            and snr_gap_db";
+        derived(&[
+            ("hover power P(0) in W", "blade_profile_power_w and induced_power_w", hover_w),
+            ("most energy of a slot in J", POWER, slot_energy_j),
+            ("most energy of an episode in J", "a slot's, num_uavs and episode_slots", uavs * slot_energy_j * slots),
+            ("SNR directly below a UAV", LINK, snr),
+            ("rate directly below a UAV R(0) in bit/s", LINK, rate_bps),
+            ("efficiency normaliser eps_max in bit/J", "R(0), num_subchannels, the durations and P(0)", eps_max),
+            (
+                "most bits of an episode squared times N (Jain's index)",
+                "R(0), num_uavs, num_users, num_subchannels, service_duration_s and episode_slots",
+                jain_sum_sq,
+            ),
+        ])
     }
 
     fn validate_stations(&self) -> Result<(), ConfigError> {
@@ -510,7 +607,66 @@ mod tests {
         match err {
             ConfigError::Invalid { field, .. } => Some(field),
             ConfigError::Parse { field, .. } => field,
-            ConfigError::Io { .. } => None,
+            ConfigError::Io { .. } | ConfigError::Derived { .. } => None,
+        }
+    }
+
+    #[test]
+    fn every_float_field_has_a_range_holding_its_default() {
+        let default = ScenarioConfig::default();
+        let json = serde_json::to_value(&default).unwrap();
+        let floats: Vec<&str> =
+            json.as_object().unwrap().iter().filter(|(_, v)| v.is_f64()).map(|(k, _)| k.as_str()).collect();
+        let names: Vec<&str> = FLOAT_FIELDS.iter().map(|f| f.name).collect();
+        assert_eq!(floats.len(), names.len(), "float fields {floats:?}, ranges {names:?}");
+        for f in &FLOAT_FIELDS {
+            // The getter reads the field it is named for.
+            assert_eq!(json[f.name].as_f64(), Some(f.value(&default)), "{}", f.name);
+            assert!(f.min <= f.value(&default) && f.value(&default) <= f.max, "{}", f.name);
+        }
+    }
+
+    #[test]
+    fn a_rate_that_rounds_to_zero_is_refused_though_every_field_is_in_range() {
+        // The weakest link the ranges allow: SNR about 1e-50 directly below, gap -50 dB.
+        let c = ScenarioConfig {
+            uav_altitude_m: 1e4,
+            coverage_radius_m: 2e4,
+            path_loss_exponent_los: 8.0,
+            path_loss_exponent_nlos: 8.0,
+            transmit_power_w: 1e-6,
+            tx_antenna_gain: 1e-3,
+            rx_antenna_gain: 1e-3,
+            carrier_frequency_hz: 3e11,
+            noise_psd_dbm_per_hz: -100.0,
+            subchannel_bandwidth_hz: 1e10,
+            snr_gap_db: -50.0,
+            ..ScenarioConfig::default()
+        };
+        let msg = c.validate().unwrap_err().to_string();
+        assert!(msg.contains("rate directly below a UAV") && msg.contains("snr_gap_db"), "{msg}");
+        // The same geometry with the default link budget delivers bits.
+        let c = ScenarioConfig { uav_altitude_m: 1e4, coverage_radius_m: 2e4, ..ScenarioConfig::default() };
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn finite_but_absurd_physics_names_the_field_and_its_range() {
+        let cases: [(&str, f64); 8] = [
+            ("blade_profile_power_w", 1.7e308),
+            ("snr_gap_db", 1e300),
+            ("path_loss_exponent_nlos", 0.0),
+            ("path_loss_exponent_los", -2.0),
+            ("tx_antenna_gain", 1e200),
+            ("rx_antenna_gain", 0.0),
+            ("noise_psd_dbm_per_hz", 400.0),
+            ("air_density_kg_m3", -1.0),
+        ];
+        for (field, value) in cases {
+            let err = ScenarioConfig::from_json_str(&format!(r#"{{"{field}": {value:e}}}"#)).unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.contains("must lie in ["), "{field}: {msg}");
+            assert_eq!(field_of(err).as_deref(), Some(field));
         }
     }
 

@@ -198,7 +198,7 @@ impl std::fmt::Debug for Trainer {
 impl Trainer {
     /// A fresh run.
     pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
-        config.scenario.validate()?;
+        config.scenario.validate().map_err(|e| e.within("scenario"))?;
         config.ppo.validate()?;
         // Each field on its own before the checks of how model and scenario fit together.
         config.model.validate()?;
