@@ -219,10 +219,10 @@ fn finite_but_absurd_physics_is_refused_naming_the_field() {
         let file = config_file(&dir, &format!("train{i}.json"), &with("mm-degat", &["scenario", field], json!(value)));
         let needle = format!("`scenario.{field}`: must lie in [");
         fails_naming(&dir, &["train", "--config", &file, "--out", &run_s, "--quiet"], &needle);
-        // In a scenario file, by its name.
+        // In a scenario file, by its name, after the file's.
         let scenario = Value::Object([(field.to_owned(), json!(value))].into_iter().collect());
         let file = config_file(&dir, &format!("scenario{i}.json"), &scenario);
-        let needle = format!("invalid config field `{field}`: must lie in [");
+        let needle = format!("{file}: invalid config field `{field}`: must lie in [");
         fails_naming(&dir, &["trace", "--config", &file, "--steps", "2", "--out", &trace_s], &needle);
     }
     // Every field in range, but a link so weak that the rate below a UAV rounds to 0 bit/s:
@@ -370,4 +370,47 @@ proptest! {
             Ok(config) => run_short_episodes(config, seed)?,
         }
     }
+}
+
+#[test]
+fn type_errors_and_unknown_fields_name_their_path_line_and_column() {
+    let dir = scratch("paths");
+    let run = dir.join("run").display().to_string();
+    // (the changed value in a valid training config, its path, what the message says of it)
+    let cases: [(&[&str], Value, &str); 5] = [
+        (&["ppo", "learning_rate"], json!("NaN"), r#"invalid type: string "NaN", expected f64"#),
+        (&["model", "cnn", "channels"], json!([4, "eight", 8]), r#"invalid type: string "eight", expected usize"#),
+        (&["scenario", "num_users"], json!(-3), "invalid value: integer `-3`, expected usize"),
+        (&["ppo", "learning_rat"], json!(0.1), "unknown field `learning_rat`"),
+        (&["scenario", "stations"], json!([[1.0, 2.0], [3.0, null]]), "invalid type: null, expected f64"),
+    ];
+    for (i, (path, value, message)) in cases.into_iter().enumerate() {
+        let config = with("mm-degat", path, value);
+        let file = config_file(&dir, &format!("train{i}.json"), &config);
+        let text = std::fs::read_to_string(&file).unwrap();
+        // The line of the changed value, counted here from the file itself.
+        let key = format!("\"{}\"", path.last().unwrap());
+        let line = text.lines().position(|l| l.contains(&key)).unwrap() + 1;
+        let field = match path.join(".").as_str() {
+            "model.cnn.channels" => "model.cnn.channels[1]".to_owned(),
+            "scenario.stations" => "scenario.stations[1][1]".to_owned(),
+            p => p.to_owned(),
+        };
+        let err = fails_naming(&dir, &["train", "--config", &file, "--out", &run], &format!("{file}: "));
+        assert!(err.contains(&format!("{field}: {message}")), "{err}");
+        // A list spans several lines: its element sits on the list's line or below.
+        let at = err.rsplit("at line ").next().unwrap();
+        let got: usize = at.split(' ').next().unwrap().parse().unwrap();
+        assert!(got >= line && got < line + 12, "{err}: line {got}, the value is on line {line} or just below");
+    }
+    // A scenario file read by train, eval and trace.
+    let file = config_file(&dir, "scenario.json", &json!({"num_users": 10, "max_speed_mps": "fast"}));
+    let needle =
+        format!("{file}: malformed config field `max_speed_mps`: invalid type: string \"fast\", expected f64 at line");
+    fails_naming(&dir, &["train", "--config", &file, "--out", &run], &needle);
+    fails_naming(&dir, &["eval", "--policy", "greedy", "--config", &file], &needle);
+    fails_naming(&dir, &["trace", "--config", &file, "--out", "t.jsonl"], &needle);
+    let file = config_file(&dir, "unknown.json", &json!({"num_users": 10, "num_uav": 3}));
+    fails_naming(&dir, &["trace", "--config", &file, "--out", "t.jsonl"], "`num_uav`: unknown field `num_uav`");
+    assert!(!dir.join("run").exists() && !dir.join("t.jsonl").exists());
 }

@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-use crate::env::ScenarioConfig;
+use crate::env::{ConfigError, ScenarioConfig};
 use crate::experiment::presets::{model_config, parse_model, parse_scenario, ReproPreset, TINY_IMAGE};
 use crate::experiment::run::{self, TrainJob};
-use crate::experiment::{read_text, ExpError};
+use crate::experiment::{parse_json, read_text, ExpError};
 use crate::rl::{DistMode, TrainConfig};
 
 use super::CliError;
@@ -82,21 +82,21 @@ enum ConfigFile {
     Scenario(Box<ScenarioConfig>),
 }
 
+/// Reads `--config`: a full training config when it has a `scenario`, `model` or `ppo` key, a
+/// scenario config otherwise. A value of the wrong type or an unknown field is named by its path
+/// in the file, with the line and column.
 fn read_config_file(path: &std::path::Path) -> Result<ConfigFile, CliError> {
     let text = read_text(path)?;
-    let malformed = |what, message: String| ExpError::Malformed {
-        path: path.display().to_string(),
-        what,
-        message: message.replace('\n', " "),
-    };
+    let malformed = |what, message: String| ExpError::Malformed { path: path.display().to_string(), what, message };
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| malformed("config (not JSON)", e.to_string()))?;
     if value.get("scenario").is_some() || value.get("model").is_some() || value.get("ppo").is_some() {
-        let config: TrainConfig =
-            serde_json::from_value(value).map_err(|e| malformed("training config", e.to_string()))?;
+        // Parsed from the text, not from `value`, so that errors keep their line and column.
+        let config: TrainConfig = parse_json(text.as_bytes()).map_err(|m| malformed("training config", m))?;
         Ok(ConfigFile::Train(Box::new(config)))
     } else {
-        let config = ScenarioConfig::from_json_str(&text).map_err(|e| malformed("scenario config", e.to_string()))?;
+        let config = ScenarioConfig::from_json_str(&text)
+            .map_err(|e| ConfigError::File { path: path.display().to_string(), source: Box::new(e) })?;
         Ok(ConfigFile::Scenario(Box::new(config)))
     }
 }

@@ -41,13 +41,22 @@ pub enum ConfigError {
         /// Its value.
         value: f64,
     },
-    /// The JSON could not be parsed into a config; `field` is known when one field is to blame.
+    /// The JSON could not be parsed into a config; `field` is the path of the value to blame
+    /// (`max_speed_mps`, `stations[2]`) when the parser could tell.
     #[error("malformed config{}: {message}", field.as_ref().map(|f| format!(" field `{f}`")).unwrap_or_default())]
     Parse {
-        /// The field whose value could not be read, when the error concerns a single field.
+        /// The path of the value that could not be read, when the error concerns one value.
         field: Option<String>,
-        /// The parser's message.
+        /// The parser's message, with the line and column.
         message: String,
+    },
+    /// An error in the config file `path`.
+    #[error("{path}: {source}")]
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        source: Box<ConfigError>,
     },
     /// The config file could not be read.
     #[error("cannot read config {path}: {source}")]
@@ -412,42 +421,33 @@ impl ConfigError {
 impl ScenarioConfig {
     /// Parses a JSON object; missing fields take their default. The result is validated.
     ///
-    /// When one field's value has the wrong type or sign (e.g. `"num_users": -3`), the error names
-    /// it: each given field is tried alone on top of the defaults, because serde's own message for a
-    /// bad value does not say which field it was.
+    /// A value of the wrong type or sign (e.g. `"num_users": -3`) and an unknown field are
+    /// errors naming the field's path (`serde_path_to_error`) and the line and column.
     pub fn from_json_str(json: &str) -> Result<Self, ConfigError> {
-        let value: serde_json::Value =
-            serde_json::from_str(json).map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
-        let serde_json::Value::Object(given) = value else {
+        // serde would also read a struct from a list of its fields in order; a config names them.
+        if !json.trim_start().starts_with('{') {
             return Err(ConfigError::Parse { field: None, message: "expected a JSON object".into() });
-        };
-        let defaults = serde_json::to_value(Self::default())
-            .map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
-        let serde_json::Value::Object(defaults) = defaults else {
-            return Err(ConfigError::Parse { field: None, message: "defaults did not serialise to an object".into() });
-        };
-        for (key, val) in &given {
-            if !defaults.contains_key(key) {
-                return Err(ConfigError::Parse { field: Some(key.clone()), message: "unknown field".into() });
-            }
-            let mut probe = defaults.clone();
-            probe.insert(key.clone(), val.clone());
-            if let Err(e) = serde_json::from_value::<Self>(serde_json::Value::Object(probe)) {
-                return Err(ConfigError::Parse { field: Some(key.clone()), message: e.to_string() });
-            }
         }
-        let config: Self = serde_json::from_value(serde_json::Value::Object(given))
-            .map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
+        let de = &mut serde_json::Deserializer::from_str(json);
+        let config: Self = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
+            let path = e.path().to_string();
+            // A syntax error has no field to blame, only the line and column.
+            let field = (e.inner().is_data() && path != ".").then_some(path);
+            ConfigError::Parse { field, message: e.into_inner().to_string() }
+        })?;
+        // Text after the object is an error, as `serde_json::from_str` has it.
+        de.end().map_err(|e| ConfigError::Parse { field: None, message: e.to_string() })?;
         config.validate()?;
         Ok(config)
     }
 
-    /// Reads and validates a JSON config file.
+    /// Reads and validates a JSON config file; every error names the file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path)
             .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
         Self::from_json_str(&text)
+            .map_err(|e| ConfigError::File { path: path.display().to_string(), source: Box::new(e) })
     }
 
     /// Rejects values without physical meaning, naming the first offending field.
@@ -607,6 +607,7 @@ mod tests {
         match err {
             ConfigError::Invalid { field, .. } => Some(field),
             ConfigError::Parse { field, .. } => field,
+            ConfigError::File { source, .. } => field_of(*source),
             ConfigError::Io { .. } | ConfigError::Derived { .. } => None,
         }
     }

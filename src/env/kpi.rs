@@ -38,6 +38,7 @@ pub fn max_efficiency(config: &ScenarioConfig, channel: &Channel, propulsion: &P
 
 /// The running KPIs of an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Kpis {
     /// Eq. (18): total bits / total propulsion energy so far, bit/J.
     pub efficiency_bit_per_j: f64,

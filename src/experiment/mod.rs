@@ -105,14 +105,28 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(io_err(path))
 }
 
-/// Parses the JSON file `path` as a `T`, naming `what` in the error.
+/// Parses JSON as a `T`. A value of the wrong type and an unknown field are named by their
+/// path in the document (`ppo.learning_rate`, `model.cnn.channels[1]`, `scenario`), and serde_json's
+/// message ends with the line and column; the message is one line.
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> std::result::Result<T, String> {
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    let value = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        // A syntax error has no value to blame, only the line and column.
+        let message = if inner.is_data() && path != "." { format!("{path}: {inner}") } else { inner.to_string() };
+        message.replace('\n', " ")
+    })?;
+    // Text after the document is an error, as `serde_json::from_slice` has it.
+    de.end().map_err(|e| e.to_string())?;
+    Ok(value)
+}
+
+/// Parses the JSON file `path` as a `T`, naming `what`, the file and the value to blame in the
+/// error.
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &'static str) -> Result<T> {
-    let text = read_text(path)?;
-    serde_json::from_str(&text).map_err(|e| ExpError::Malformed {
-        path: path.display().to_string(),
-        what,
-        message: e.to_string().replace('\n', " "),
-    })
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    parse_json(&bytes).map_err(|message| ExpError::Malformed { path: path.display().to_string(), what, message })
 }
 
 /// Pretty JSON of `value` with a trailing newline.

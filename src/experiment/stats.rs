@@ -25,6 +25,7 @@ pub fn t_975(df: usize) -> f64 {
 
 /// Mean and 95% confidence interval of a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Summary {
     /// Sample size.
     pub n: usize,

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 /// Per-feature running mean and variance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunningMeanStd {
     /// Number of samples merged so far.
     pub count: f64,
@@ -70,6 +71,7 @@ impl RunningMeanStd {
 
 /// Scales rewards by the running standard deviation of the discounted return.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RewardScaler {
     /// The discount of the tracked return.
     pub gamma: f64,

@@ -41,6 +41,7 @@ pub fn stream(seed: u64, actor: usize, purpose: Purpose) -> ChaCha8Rng {
 
 /// A ChaCha8 stream's position, so a checkpoint can restore it exactly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RngState {
     /// The 32-byte key.
     pub seed: [u8; 32],

@@ -153,6 +153,7 @@ impl Timing {
 
 /// The state of a run that a checkpoint restores.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainState {
     /// The run's config.
     pub config: TrainConfig,
