@@ -1,7 +1,8 @@
-//! Hostile input: configs and flags a user got wrong. Each must give exit code 1 and a single
-//! `error: ...` line naming the field or flag (never a panic, an allocation abort or a NaN
-//! result), and must write nothing.
+//! Hostile input: configs and flags a user got wrong, and checkpoints that do not fit. Each must
+//! give exit code 1 and a single `error: ...` line naming the field or file (never a panic, an
+//! allocation abort or a NaN result), and must change no file.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -38,6 +39,23 @@ fn one_line_error(out: &Output, what: &str, needle: &str) -> String {
     assert!(!err.contains("panicked"), "{what}: {err}");
     assert!(err.contains(needle), "{what}: `{}` lacks `{needle}`", err.trim_end());
     err
+}
+
+fn run_ok(args: &[&str]) -> Output {
+    let out = bin().args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// Every file of `dir` (not recursive), by name, with its bytes.
+fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+        })
+        .collect()
 }
 
 /// A valid full training config of the small network: 2 UAVs, 10 users, 6-slot episodes.
@@ -413,4 +431,74 @@ fn type_errors_and_unknown_fields_name_their_path_line_and_column() {
     let file = config_file(&dir, "unknown.json", &json!({"num_users": 10, "num_uav": 3}));
     fails_naming(&dir, &["trace", "--config", &file, "--out", "t.jsonl"], "`num_uav`: unknown field `num_uav`");
     assert!(!dir.join("run").exists() && !dir.join("t.jsonl").exists());
+}
+
+/// A finished 2-update run of the small network in `dir/run`: 2-slot episodes, 2 actors.
+fn finished_run(dir: &Path, kind: &str, episodes: u64) -> PathBuf {
+    let mut config = with(kind, &["scenario", "episode_slots"], json!(2));
+    config["episodes"] = json!(episodes);
+    let file = config_file(dir, "config.json", &config);
+    let run = dir.join("run");
+    run_ok(&["train", "--config", &file, "--out", &run.display().to_string(), "--quiet"]);
+    run
+}
+
+#[test]
+fn a_failed_resume_changes_no_file_of_the_run() {
+    let dir = scratch("resume");
+    let run = finished_run(&dir, "mm-degat", 2);
+    let original = snapshot(&run);
+    assert!(original.contains_key("manifest.json") && original.contains_key("curve.svg"));
+    let ckpt = run.join("checkpoint.json");
+    let good: Value = serde_json::from_slice(&original["checkpoint.json"]).unwrap();
+    type Breaker = fn(&mut Value);
+    let cases: [(&str, Breaker); 11] = [
+        ("has shape", |c| {
+            c["network"]["params"][1]["data"].as_array_mut().unwrap().pop();
+        }),
+        ("checkpoint is for", |c| c["config"]["model"]["kind"] = json!("degat-ppo")),
+        ("checkpoint is for", |c| {
+            c["config"]["scenario"]["num_uavs"] = json!(3);
+            c["config"]["model"]["num_uavs"] = json!(3);
+        }),
+        ("network.params[0].data[0]: invalid type: null, expected f32", |c| {
+            c["network"]["params"][0]["data"][0] = Value::Null
+        }),
+        ("value 0 is inf, it must be finite", |c| c["network"]["params"][0]["data"][0] = json!(1e39)),
+        ("adam.v: value 0 is -1.0, it must be finite and >= 0", |c| {
+            c["network"]["adam"]["v"][0]["data"][0] = json!(-1.0)
+        }),
+        ("`scenario.episode_slots`: must be at least 1", |c| c["config"]["scenario"]["episode_slots"] = json!(0)),
+        ("1 actor states for 2 actors", |c| {
+            c["actors"].as_array_mut().unwrap().pop();
+        }),
+        ("env steps after", |c| c["env_steps"] = json!(7)),
+        ("malformed checkpoint: config.ppo.epochs: invalid type: string", |c| {
+            c["config"]["ppo"]["epochs"] = json!("3")
+        }),
+        ("malformed checkpoint: extra: unknown field `extra`", |c| c["extra"] = json!(1)),
+    ];
+    let out = run.display().to_string();
+    let ckpt_s = ckpt.display().to_string();
+    for (needle, break_it) in cases {
+        let mut bad = good.clone();
+        break_it(&mut bad);
+        std::fs::write(&ckpt, serde_json::to_vec(&bad).unwrap()).unwrap();
+        let before = snapshot(&run);
+        let err = fails_naming(&dir, &["train", "--resume", "--out", &out, "--quiet"], needle);
+        assert!(err.starts_with(&format!("error: {ckpt_s}: ")), "{err}");
+        assert!(snapshot(&run) == before, "`{needle}`: the failed resume changed a file of the run");
+    }
+    // eval and trace name the file too.
+    let mut bad = good.clone();
+    bad["network"]["params"][0]["data"][0] = Value::Null;
+    std::fs::write(&ckpt, serde_json::to_vec(&bad).unwrap()).unwrap();
+    for args in [vec!["eval", "--checkpoint", &ckpt_s], vec!["trace", "--checkpoint", &ckpt_s, "--out", "t.jsonl"]] {
+        let err = fails_naming(&dir, &args, &format!("{ckpt_s}: malformed checkpoint: network.params[0].data[0]"));
+        assert!(!err.contains("<memory>"), "{err}");
+    }
+    // The unbroken checkpoint resumes: the refusals above were the breakages'.
+    std::fs::write(&ckpt, &original["checkpoint.json"]).unwrap();
+    run_ok(&["train", "--resume", "--out", &out, "--quiet"]);
+    assert!(snapshot(&run) == original, "resuming a finished run rewrites its files as they were");
 }

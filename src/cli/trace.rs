@@ -9,9 +9,8 @@ use std::path::{Path, PathBuf};
 use crate::env::policy::{Greedy, Patrol, Policy, RandomPolicy};
 use crate::env::trace::{record_episode, Trace};
 use crate::env::ScenarioConfig;
-use crate::experiment::run::read_checkpoint;
-use crate::experiment::ExpError;
-use crate::rl::{ActionMode, Trainer};
+use crate::experiment::run::load_checkpoint;
+use crate::rl::ActionMode;
 
 use super::svg::draw_trace;
 use super::CliError;
@@ -89,11 +88,10 @@ pub fn run(args: &TraceArgs) -> Result<(), CliError> {
     }
     let (mut policy, trained_on) = match &args.checkpoint {
         Some(path) => {
-            let state = read_checkpoint(path)?;
-            let scenario = state.config.scenario.clone();
+            let c = load_checkpoint(path)?;
             let mode = if args.sampled { ActionMode::Sampled } else { ActionMode::Mean };
-            let learned = Trainer::resume(state).map_err(ExpError::from)?.policy().with_mode(mode);
-            (Box::new(learned) as Box<dyn Policy>, Some(scenario))
+            let learned = c.trainer.policy().with_mode(mode);
+            (Box::new(learned) as Box<dyn Policy>, Some(c.config.scenario))
         }
         None if args.sampled => return Err(CliError::Usage("--sampled goes with --checkpoint".into())),
         None => (make_policy(&args.policy, args.seed)?, None),

@@ -181,12 +181,12 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     if args.resume && args.force {
         return Err(ExpError::Usage("give --resume or --force, not both".into()).into());
     }
-    let config = if args.resume { run::read_checkpoint(&out.join(run::CHECKPOINT))?.config } else { resolve(args)? };
+    // With --resume the checkpoint's config is used, checked by the runner before it changes a file.
+    let config = if args.resume { None } else { Some(resolve(args)?) };
     let job = TrainJob {
         config,
         out: out.clone(),
         threads: args.threads,
-        resume: args.resume,
         force: args.force,
         checkpoint_every: args.checkpoint_every,
         max_updates: args.max_updates,

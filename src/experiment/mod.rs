@@ -54,6 +54,15 @@ pub enum ExpError {
     /// Training failed.
     #[error(transparent)]
     Train(#[from] crate::rl::TrainError),
+    /// A training checkpoint parses but does not restore a run (it does not fit its own config,
+    /// or holds values a run cannot continue from).
+    #[error("{path}: {source}")]
+    Checkpoint {
+        /// The checkpoint file.
+        path: String,
+        /// Why it does not restore.
+        source: crate::rl::TrainError,
+    },
     /// The simulator failed.
     #[error(transparent)]
     Env(#[from] crate::env::EnvError),

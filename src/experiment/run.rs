@@ -15,7 +15,10 @@
 //!
 //! `--resume` restores the checkpoint, cuts every CSV back to the checkpoint's update count (rows
 //! written after the last checkpoint are replayed), and continues: the final files are the
-//! bytes an uninterrupted run writes. An evaluation writes `eval.json` (its own manifest, the
+//! bytes an uninterrupted run writes. The checkpoint is checked in full against its config, and
+//! the CSVs are read, before any file of the run changes, so a checkpoint that does not fit
+//! leaves the directory as it was; a fresh run likewise validates its config before `--force`
+//! clears the previous run. An evaluation writes `eval.json` (its own manifest, the
 //! per-episode KPIs and their summaries) into its output directory.
 
 use std::fs::OpenOptions;
@@ -32,7 +35,7 @@ use crate::env::{Env, Greedy, Patrol, Policy, RandomPolicy, ScenarioConfig};
 use crate::rl::{ActionMode, LearnedPolicy, TrainConfig, TrainState, Trainer, UpdateReport};
 
 use super::stats::Summary;
-use super::{io_err, read_json, read_text, sha256_hex, to_json, write_atomic, ExpError, Result};
+use super::{io_err, parse_json, read_text, sha256_hex, to_json, write_atomic, ExpError, Result};
 
 /// The resolved config.
 pub const CONFIG: &str = "config.json";
@@ -64,14 +67,13 @@ const TIMING_HEADER: &str = "update,inference_s,env_s,update_s,total_s";
 /// How to run one training job.
 #[derive(Debug, Clone)]
 pub struct TrainJob {
-    /// The run's config (ignored with `resume`: the checkpoint's is used).
-    pub config: TrainConfig,
+    /// The config of a fresh run; `None` continues the run in `out` from its checkpoint (whose
+    /// config is used).
+    pub config: Option<TrainConfig>,
     /// The run directory.
     pub out: PathBuf,
     /// Rayon threads.
     pub threads: usize,
-    /// Continue from `out/checkpoint.json`.
-    pub resume: bool,
     /// Overwrite a previous run in `out`.
     pub force: bool,
     /// Write the checkpoint every this many updates (and at the end).
@@ -151,7 +153,7 @@ pub fn existing_run_file(dir: &Path) -> Option<&'static str> {
     RUN_FILES.into_iter().find(|f| dir.join(f).exists())
 }
 
-/// Refuses an occupied `dir` unless `force` (then clears the run files); creates it.
+/// Refuses an occupied `dir` unless `force`, then clears the run files.
 fn claim_dir(dir: &Path, force: bool) -> Result<()> {
     if let Some(file) = existing_run_file(dir) {
         if !force {
@@ -164,7 +166,7 @@ fn claim_dir(dir: &Path, force: bool) -> Result<()> {
             }
         }
     }
-    std::fs::create_dir_all(dir).map_err(io_err(dir))
+    Ok(())
 }
 
 /// A rayon pool of `threads` threads.
@@ -175,11 +177,14 @@ pub fn pool(threads: usize) -> Result<rayon::ThreadPool> {
         .map_err(|e| ExpError::Usage(format!("cannot start {threads} threads: {e}")))
 }
 
-/// Keeps the header and the rows whose first column (the update) is at most `update`.
-fn truncate_csv(path: &Path, header: &str, update: u64) -> Result<()> {
+/// The header and the rows of the CSV `path` whose first column (the update) is at most
+/// `update`; nothing is written. A last row without its newline is dropped: a killed writer
+/// can leave one torn anywhere, even within its update number.
+fn truncated_csv(path: &Path, header: &str, update: u64) -> Result<String> {
     let text = if path.exists() { read_text(path)? } else { String::new() };
     let mut out = format!("{header}\n");
-    for line in text.lines().skip(1) {
+    let whole_rows = text.split_inclusive('\n').filter_map(|l| l.strip_suffix('\n'));
+    for line in whole_rows.skip(1) {
         let u = line.split(',').next().and_then(|f| f.parse::<u64>().ok());
         match u {
             Some(u) if u <= update => {
@@ -196,7 +201,7 @@ fn truncate_csv(path: &Path, header: &str, update: u64) -> Result<()> {
             }
         }
     }
-    write_atomic(path, out.as_bytes())
+    Ok(out)
 }
 
 fn append(path: &Path, text: &str) -> Result<()> {
@@ -267,9 +272,73 @@ fn write_checkpoint(trainer: &Trainer, dir: &Path) -> Result<()> {
     write_atomic(&dir.join(CHECKPOINT), json.as_bytes())
 }
 
-/// Reads a checkpoint file.
-pub fn read_checkpoint(path: &Path) -> Result<TrainState> {
-    read_json(path, "checkpoint")
+/// A training checkpoint, read and restored.
+#[derive(Debug)]
+pub struct LoadedCheckpoint {
+    /// The run's config.
+    pub config: TrainConfig,
+    /// The file's bytes, to hash or to compare.
+    pub bytes: Vec<u8>,
+    /// The run, restored and checked in full ([`Trainer::resume`]).
+    pub trainer: Trainer,
+}
+
+/// Reads the training checkpoint `path` and restores its run; every error names the file (and
+/// the value to blame, for one that does not parse). Nothing is written.
+pub fn load_checkpoint(path: &Path) -> Result<LoadedCheckpoint> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let state: TrainState = parse_json(&bytes).map_err(|message| ExpError::Malformed {
+        path: path.display().to_string(),
+        what: "checkpoint",
+        message,
+    })?;
+    let config = state.config.clone();
+    let trainer =
+        Trainer::resume(state).map_err(|source| ExpError::Checkpoint { path: path.display().to_string(), source })?;
+    Ok(LoadedCheckpoint { config, bytes, trainer })
+}
+
+/// The CSVs of the run in `dir`, each with its contents cut back to `update`; nothing is written.
+fn cut_csvs(dir: &Path, update: u64) -> Result<Vec<(PathBuf, String)>> {
+    [(METRICS, METRICS_HEADER), (EPISODES, EPISODES_HEADER), (TIMING, TIMING_HEADER)]
+        .into_iter()
+        .map(|(f, header)| {
+            let p = dir.join(f);
+            truncated_csv(&p, header, update).map(|text| (p, text))
+        })
+        .collect()
+}
+
+/// Opens the run in `dir` for `--resume`: checks everything, then cuts the CSVs back and
+/// removes the finished run's curve and manifest.
+fn resume_run(dir: &Path) -> Result<Trainer> {
+    let path = dir.join(CHECKPOINT);
+    // Checked and read first, so that a checkpoint that does not fit changes no file at all.
+    let checkpoint = load_checkpoint(&path)?;
+    for (p, text) in cut_csvs(dir, checkpoint.trainer.updates_done())? {
+        write_atomic(&p, text.as_bytes())?;
+    }
+    for f in [CURVE, MANIFEST] {
+        let p = dir.join(f);
+        if p.exists() {
+            std::fs::remove_file(&p).map_err(io_err(&p))?;
+        }
+    }
+    Ok(checkpoint.trainer)
+}
+
+/// Opens `dir` for a fresh run of `config`: validates the config, and only then clears a
+/// previous run (with `force`) and writes the config and the CSV headers.
+fn fresh_run(dir: &Path, config: &TrainConfig, force: bool) -> Result<Trainer> {
+    let trainer = Trainer::new(config.clone())?;
+    let config_json = to_json(config)?;
+    claim_dir(dir, force)?;
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    write_atomic(&dir.join(CONFIG), config_json.as_bytes())?;
+    write_atomic(&dir.join(METRICS), format!("{METRICS_HEADER}\n").as_bytes())?;
+    write_atomic(&dir.join(EPISODES), format!("{EPISODES_HEADER}\n").as_bytes())?;
+    write_atomic(&dir.join(TIMING), format!("{TIMING_HEADER}\n").as_bytes())?;
+    Ok(trainer)
 }
 
 fn progress_bar(show: bool, total: u64, done: u64) -> ProgressBar {
@@ -286,27 +355,9 @@ fn progress_bar(show: bool, total: u64, done: u64) -> ProgressBar {
 /// Runs (or resumes) one training job and writes its run directory.
 pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     let dir = &job.out;
-    let mut trainer = if job.resume {
-        let state = read_checkpoint(&dir.join(CHECKPOINT))?;
-        let update = state.update;
-        truncate_csv(&dir.join(METRICS), METRICS_HEADER, update)?;
-        truncate_csv(&dir.join(EPISODES), EPISODES_HEADER, update)?;
-        truncate_csv(&dir.join(TIMING), TIMING_HEADER, update)?;
-        for f in [CURVE, MANIFEST] {
-            let p = dir.join(f);
-            if p.exists() {
-                std::fs::remove_file(&p).map_err(io_err(&p))?;
-            }
-        }
-        Trainer::resume(state)?
-    } else {
-        let trainer = Trainer::new(job.config.clone())?;
-        claim_dir(dir, job.force)?;
-        write_atomic(&dir.join(CONFIG), to_json(&job.config)?.as_bytes())?;
-        write_atomic(&dir.join(METRICS), format!("{METRICS_HEADER}\n").as_bytes())?;
-        write_atomic(&dir.join(EPISODES), format!("{EPISODES_HEADER}\n").as_bytes())?;
-        write_atomic(&dir.join(TIMING), format!("{TIMING_HEADER}\n").as_bytes())?;
-        trainer
+    let mut trainer = match &job.config {
+        Some(config) => fresh_run(dir, config, job.force)?,
+        None => resume_run(dir)?,
     };
     let pool = pool(job.threads)?;
     let total = trainer.total_updates();
@@ -551,17 +602,11 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
     }
     let (model, train_config, method, mut sha) = match &job.policy {
         PolicyChoice::Checkpoint(path) => {
-            let bytes = std::fs::read(path).map_err(io_err(path))?;
-            let state: TrainState = serde_json::from_slice(&bytes).map_err(|e| ExpError::Malformed {
-                path: path.display().to_string(),
-                what: "checkpoint",
-                message: e.to_string(),
-            })?;
-            let config = state.config.clone();
+            let c = load_checkpoint(path)?;
             // The trainer's policy carries the run's observation normalisation, if it used one.
-            let model = Trainer::resume(state)?.policy();
-            let method = config.model.kind.name().to_owned();
-            (Some(model), Some(config), method, vec![(CHECKPOINT.to_owned(), sha256_hex(&bytes))])
+            let model = c.trainer.policy();
+            let method = c.config.model.kind.name().to_owned();
+            (Some(model), Some(c.config), method, vec![(CHECKPOINT.to_owned(), sha256_hex(&c.bytes))])
         }
         PolicyChoice::Greedy => (None, None, "greedy".to_owned(), Vec::new()),
         PolicyChoice::Random => (None, None, "random".to_owned(), Vec::new()),
@@ -617,15 +662,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn truncate_keeps_the_header_and_rows_up_to_the_update() {
+    fn truncation_keeps_the_header_and_rows_up_to_the_update() {
         let dir = std::env::temp_dir().join(format!("mmdegat-truncate-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("m.csv");
         std::fs::write(&p, "update,x\n1,a\n2,b\n3,c\n").unwrap();
-        truncate_csv(&p, "update,x", 2).unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "update,x\n1,a\n2,b\n");
+        assert_eq!(truncated_csv(&p, "update,x", 2).unwrap(), "update,x\n1,a\n2,b\n");
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "update,x\n1,a\n2,b\n3,c\n", "nothing written");
+        std::fs::write(&p, "update,x\n1,a\n2,b\n1").unwrap();
+        assert_eq!(truncated_csv(&p, "update,x", 2).unwrap(), "update,x\n1,a\n2,b\n", "a torn last row");
         std::fs::write(&p, "update,x\nnot-a-number,a\n").unwrap();
-        assert!(truncate_csv(&p, "update,x", 2).unwrap_err().to_string().contains("no update number"));
+        assert!(truncated_csv(&p, "update,x", 2).unwrap_err().to_string().contains("no update number"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

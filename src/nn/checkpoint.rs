@@ -5,8 +5,10 @@
 //! that parses back to the same float, so an `f32` model round-trips bit for bit (tested).
 //! Loading validates the whole file before changing anything: a checkpoint of another model
 //! fails with [`NnError::WrongModel`] naming the first differing parameter, a parameter of the
-//! wrong shape with [`NnError::Shape`], and an unreadable or malformed file with
-//! [`NnError::Io`] / [`NnError::Json`], never a panic.
+//! wrong shape with [`NnError::Shape`], a non-finite weight or moment (JSON's `1e39` reads as an
+//! infinite `f32`) or an invalid optimizer setting with [`NnError::Param`], and an unreadable or
+//! malformed file with [`NnError::Io`] / [`NnError::Json`] naming the value's path in the
+//! document (`params[3].data[17]`), never a panic.
 
 use std::path::Path;
 
@@ -23,6 +25,7 @@ use super::model::{ActorCritic, ModelConfig};
 pub const FORMAT: &str = "mmdegat-checkpoint-1";
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct Entry<T> {
     name: String,
     shape: Vec<usize>,
@@ -30,6 +33,7 @@ struct Entry<T> {
 }
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct AdamState<T> {
     lr: f64,
     beta1: f64,
@@ -41,6 +45,7 @@ struct AdamState<T> {
 }
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct File<T> {
     format: String,
     model: ModelConfig,
@@ -83,11 +88,18 @@ pub fn to_json<T: Real + Serialize>(model: &ActorCritic<T>, adam: Option<&Adam<T
             None => None,
         },
     };
-    serde_json::to_string(&file).map_err(|source| NnError::Json { path: "<memory>".into(), source })
+    serde_json::to_string(&file).map_err(|e| NnError::Json { path: None, message: format!("cannot serialise: {e}") })
 }
 
-/// Checks `entries` against the model's parameters and converts them to tensors.
-fn tensors<T: Real>(model: &ActorCritic<T>, entries: Vec<Entry<T>>, what: &str) -> Result<Vec<Tensor<T>>> {
+/// Checks `entries` against the model's parameters and converts them to tensors. Every value
+/// must be finite, and with `non_negative` (Adam's second moments) also at least 0: either
+/// would turn the first update's weights into NaN.
+fn tensors<T: Real>(
+    model: &ActorCritic<T>,
+    entries: Vec<Entry<T>>,
+    what: &str,
+    non_negative: bool,
+) -> Result<Vec<Tensor<T>>> {
     let store = model.params();
     if entries.len() != store.len() {
         return Err(NnError::Param {
@@ -109,10 +121,50 @@ fn tensors<T: Real>(model: &ActorCritic<T>, entries: Vec<Entry<T>>, what: &str) 
                 let found = if e.shape == value.shape() { vec![e.data.len()] } else { e.shape };
                 return Err(NnError::Shape { name: e.name, expected: value.shape().to_vec(), found });
             }
+            let bad = e.data.iter().position(|x| !x.is_finite() || (non_negative && *x < T::zero()));
+            if let Some(i) = bad {
+                let want = if non_negative { "finite and >= 0" } else { "finite" };
+                return Err(NnError::Param {
+                    name: e.name,
+                    reason: format!("{what}: value {i} is {:?}, it must be {want}", e.data[i]),
+                });
+            }
             Tensor::from_shape_vec(e.shape, e.data)
                 .map_err(|err| NnError::Param { name: e.name, reason: err.to_string() })
         })
         .collect()
+}
+
+/// The optimizer settings a checkpoint may hold: the ranges `Adam` divides and takes powers by.
+fn check_adam_settings<T>(a: &AdamState<T>) -> Result<()> {
+    let settings = [
+        ("lr", a.lr, a.lr.is_finite() && a.lr >= 0.0, "finite and >= 0"),
+        ("beta1", a.beta1, (0.0..1.0).contains(&a.beta1), "in [0, 1)"),
+        ("beta2", a.beta2, (0.0..1.0).contains(&a.beta2), "in [0, 1)"),
+        ("eps", a.eps, a.eps.is_finite() && a.eps > 0.0, "finite and > 0"),
+    ];
+    match settings.into_iter().find(|(_, _, ok, _)| !ok) {
+        Some((name, value, _, want)) => {
+            Err(NnError::Param { name: format!("<adam.{name}>"), reason: format!("is {value}, it must be {want}") })
+        }
+        None => Ok(()),
+    }
+}
+
+/// The message of a checkpoint that does not parse: the path of the value to blame (under
+/// `at`, where the checkpoint sits in its document) and the parser's message.
+fn parse_message(e: serde_path_to_error::Error<serde_json::Error>, at: &str) -> String {
+    let path = e.path().to_string();
+    let inner = e.into_inner();
+    if !inner.is_data() {
+        return inner.to_string();
+    }
+    match (at, path.as_str()) {
+        ("", ".") => inner.to_string(),
+        ("", p) => format!("{p}: {inner}"),
+        (at, ".") => format!("{at}: {inner}"),
+        (at, p) => format!("{at}.{p}: {inner}"),
+    }
 }
 
 /// Loads JSON text written by [`to_json`] into `model` (and `adam`, which then requires the
@@ -122,8 +174,29 @@ pub fn from_json<T: Real + DeserializeOwned>(
     model: &mut ActorCritic<T>,
     adam: Option<&mut Adam<T>>,
 ) -> Result<()> {
-    let file: File<T> =
-        serde_json::from_str(text).map_err(|source| NnError::Json { path: "<memory>".into(), source })?;
+    let de = &mut serde_json::Deserializer::from_str(text);
+    let file: File<T> = serde_path_to_error::deserialize(&mut *de)
+        .map_err(|e| NnError::Json { path: None, message: parse_message(e, "") })?;
+    de.end().map_err(|e| NnError::Json { path: None, message: e.to_string() })?;
+    install(file, model, adam)
+}
+
+/// [`from_json`] for a checkpoint already parsed as a JSON value, found at `at` in its document
+/// (`network` in a training checkpoint): a value of the wrong type is named by its path there.
+pub fn from_value<T: Real + DeserializeOwned>(
+    value: serde_json::Value,
+    at: &str,
+    model: &mut ActorCritic<T>,
+    adam: Option<&mut Adam<T>>,
+) -> Result<()> {
+    let file: File<T> = serde_path_to_error::deserialize(value)
+        .map_err(|e| NnError::Json { path: None, message: parse_message(e, at) })?;
+    install(file, model, adam)
+}
+
+/// Checks a parsed checkpoint against `model` (and `adam`) and installs it; nothing changes
+/// unless everything fits.
+fn install<T: Real>(file: File<T>, model: &mut ActorCritic<T>, adam: Option<&mut Adam<T>>) -> Result<()> {
     if file.format != FORMAT {
         return Err(NnError::Param { name: "<format>".into(), reason: format!("unknown format {:?}", file.format) });
     }
@@ -142,11 +215,12 @@ pub fn from_json<T: Real + DeserializeOwned>(
             param,
         });
     }
-    let params = tensors(model, file.params, "params")?;
+    let params = tensors(model, file.params, "params", false)?;
     let state = match (adam.is_some(), file.adam) {
         (true, Some(a)) => {
+            check_adam_settings(&a)?;
             let settings = (a.lr, a.beta1, a.beta2, a.eps, a.t);
-            Some((tensors(model, a.m, "adam.m")?, tensors(model, a.v, "adam.v")?, settings))
+            Some((tensors(model, a.m, "adam.m", false)?, tensors(model, a.v, "adam.v", true)?, settings))
         }
         (true, None) => {
             return Err(NnError::Param {
@@ -178,7 +252,7 @@ pub fn load<T: Real + DeserializeOwned>(
     let text =
         std::fs::read_to_string(path).map_err(|source| NnError::Io { path: path.display().to_string(), source })?;
     from_json(&text, model, adam).map_err(|e| match e {
-        NnError::Json { source, .. } => NnError::Json { path: path.display().to_string(), source },
+        NnError::Json { message, .. } => NnError::Json { path: Some(path.display().to_string()), message },
         other => other,
     })
 }
@@ -286,5 +360,38 @@ mod tests {
         let err = from_json(&v.to_string(), &mut degat, None).unwrap_err();
         assert!(err.to_string().contains("degat.l1.b"), "{err}");
         assert_eq!(degat.params(), &before);
+    }
+
+    #[test]
+    fn non_finite_values_and_bad_optimizer_state_fail_naming_the_value_and_change_nothing() {
+        let a = model(ModelKind::GcnPpo, 1);
+        let opt = Adam::new(a.params(), 1e-3);
+        let good: serde_json::Value = serde_json::from_str(&to_json(&a, Some(&opt)).unwrap()).unwrap();
+        let name = a.params().names()[0].clone();
+        type Breaker = fn(&mut serde_json::Value);
+        let cases: [(Breaker, &str); 5] = [
+            // 1e39 is past f32's range: serde reads it as infinity.
+            (|v| v["params"][0]["data"][2] = serde_json::json!(1e39), "params: value 2 is inf, it must be finite"),
+            (|v| v["adam"]["v"][0]["data"][0] = serde_json::json!(-1.0), "adam.v: value 0 is -1.0"),
+            (|v| v["adam"]["beta1"] = serde_json::json!(1.0), "<adam.beta1>"),
+            (|v| v["params"][0]["data"][0] = serde_json::Value::Null, "at.params[0].data[0]: invalid type: null"),
+            (|v| v["adam"]["extra"] = serde_json::json!(0), "at.adam.extra: unknown field `extra`"),
+        ];
+        let mut b = model(ModelKind::GcnPpo, 2);
+        let mut opt_b = Adam::new(b.params(), 0.5);
+        let (before, before_opt) = (b.params().clone(), opt_b.clone());
+        for (break_it, needle) in cases {
+            let mut v = good.clone();
+            break_it(&mut v);
+            let err = from_value(v, "at", &mut b, Some(&mut opt_b)).unwrap_err().to_string();
+            assert!(err.contains(needle), "`{err}` lacks `{needle}`");
+            if needle.starts_with("params") {
+                assert!(err.contains(&name), "{err}");
+            }
+            assert_eq!(b.params(), &before);
+            assert_eq!(opt_b, before_opt);
+        }
+        from_value(good, "at", &mut b, Some(&mut opt_b)).unwrap();
+        assert_eq!(b.params(), a.params());
     }
 }

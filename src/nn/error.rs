@@ -60,12 +60,13 @@ pub enum NnError {
         source: std::io::Error,
     },
     /// A checkpoint that is not valid JSON of the expected form.
-    #[error("{path}: malformed checkpoint: {source}")]
+    #[error("{}malformed checkpoint: {message}", path.as_ref().map(|p| format!("{p}: ")).unwrap_or_default())]
     Json {
-        /// The file concerned (or `<memory>`).
-        path: String,
-        /// The parser's error.
-        source: serde_json::Error,
+        /// The file concerned, when the checkpoint was read from one; a caller that parsed the
+        /// text itself names the file around this error.
+        path: Option<String>,
+        /// The parser's message, with the path of the value to blame.
+        message: String,
     },
 }
 

@@ -30,6 +30,24 @@ impl RunningMeanStd {
         RunningMeanStd { count: 0.0, mean: vec![0.0; dim], var: vec![1.0; dim] }
     }
 
+    /// Checks statistics read from a checkpoint: `dim` features, a finite count >= 0, finite
+    /// means and finite variances >= 0 (anything else would normalise into NaN).
+    pub fn check(&self, dim: usize) -> Result<(), String> {
+        if self.mean.len() != dim || self.var.len() != dim {
+            return Err(format!("{} means and {} variances for {dim} features", self.mean.len(), self.var.len()));
+        }
+        if !(self.count.is_finite() && self.count >= 0.0) {
+            return Err(format!("count {} must be finite and >= 0", self.count));
+        }
+        if let Some(m) = self.mean.iter().find(|m| !m.is_finite()) {
+            return Err(format!("mean {m} must be finite"));
+        }
+        match self.var.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            Some(v) => Err(format!("variance {v} must be finite and >= 0")),
+            None => Ok(()),
+        }
+    }
+
     /// Merges a batch of samples, each a row of `dim` features, given as one flat slice.
     pub fn update(&mut self, rows: &[f64]) {
         let dim = self.mean.len();
@@ -85,6 +103,20 @@ impl RewardScaler {
     /// A scaler for `envs` parallel environments.
     pub fn new(envs: usize, gamma: f64) -> Self {
         RewardScaler { gamma, returns: vec![0.0; envs], stats: RunningMeanStd::new(1) }
+    }
+
+    /// Checks a scaler read from a checkpoint against the run's discount and environment count.
+    pub fn check(&self, gamma: f64, envs: usize) -> Result<(), String> {
+        if self.gamma != gamma {
+            return Err(format!("discount {} differs from the run's gamma {gamma}", self.gamma));
+        }
+        if self.returns.len() != envs {
+            return Err(format!("{} returns for {envs} environments", self.returns.len()));
+        }
+        if let Some(r) = self.returns.iter().find(|r| !r.is_finite()) {
+            return Err(format!("return {r} must be finite"));
+        }
+        self.stats.check(1)
     }
 
     /// Scales a rollout of environment `env` in place: `rewards[t]` is the reward of step t and
@@ -174,5 +206,23 @@ mod tests {
             let var = col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / col.len() as f64;
             assert!(mean.abs() < 1e-5 && (var - 1.0).abs() < 1e-4, "mean {mean} var {var}");
         }
+    }
+
+    #[test]
+    fn checks_refuse_statistics_that_would_normalise_into_nan() {
+        let good = RunningMeanStd::new(3);
+        good.check(3).unwrap();
+        assert!(good.check(2).unwrap_err().contains("for 2 features"));
+        let broken: [fn(&mut RunningMeanStd); 3] =
+            [|s| s.var[1] = -1.0, |s| s.mean[0] = f64::INFINITY, |s| s.count = f64::NAN];
+        for break_it in broken {
+            let mut s = good.clone();
+            break_it(&mut s);
+            assert!(s.check(3).is_err(), "{s:?}");
+        }
+        let scaler = RewardScaler::new(1, 0.99);
+        scaler.check(0.99, 1).unwrap();
+        assert!(scaler.check(0.9, 1).unwrap_err().contains("discount"));
+        assert!(scaler.check(0.99, 2).unwrap_err().contains("1 returns for 2"));
     }
 }

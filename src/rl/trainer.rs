@@ -544,17 +544,56 @@ impl Trainer {
     }
 
     /// Continues a run from its state: the result is bit-identical to never having stopped.
+    ///
+    /// The whole state is checked before it is used, so that a checkpoint that parses but does
+    /// not fit is an error here rather than a NaN or a panic later: the config (as for a fresh
+    /// run), the update and step counts, one state per actor on that actor's own random streams,
+    /// the network and optimizer (names, shapes, finite values; [`crate::nn::checkpoint`]), and
+    /// the normalisation statistics the config asks for.
     pub fn resume(state: TrainState) -> Result<Self, TrainError> {
         let mut t = Trainer::new(state.config.clone())?;
-        if state.actors.len() != t.actors.len() {
-            return Err(TrainError::Checkpoint(format!(
-                "{} actor states for {} actors",
-                state.actors.len(),
-                t.actors.len()
-            )));
+        let bad = TrainError::Checkpoint;
+        let actors = t.actors.len();
+        if state.actors.len() != actors {
+            return Err(bad(format!("{} actor states for {actors} actors", state.actors.len())));
         }
-        let net = serde_json::to_string(&state.network).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-        crate::nn::checkpoint::from_json(&net, &mut t.model, Some(&mut t.adam))?;
+        let total = t.total_updates();
+        if state.update > total {
+            return Err(bad(format!("update {} is past the run's {total} updates", state.update)));
+        }
+        // Every update steps every actor `rollout_steps` times.
+        let steps = state.update * (actors * t.rollout_steps) as u64;
+        if state.env_steps != steps {
+            return Err(bad(format!("{} env steps after {} updates, expected {steps}", state.env_steps, state.update)));
+        }
+        for (i, (a, (_, _, streams))) in t.actors.iter().zip(&state.actors).enumerate() {
+            // Each stream is the actor's own (key and id from the run seed); only the position moves.
+            let own = [RngState::of(&a.episode_rng), RngState::of(&a.action_rng), RngState::of(&a.shuffle_rng)];
+            if own.iter().zip(streams).any(|(o, s)| (o.seed, o.stream) != (s.seed, s.stream)) {
+                return Err(bad(format!("actors[{i}]: random streams of another seed or actor")));
+            }
+        }
+        let gamma = state.config.ppo.gamma;
+        match (&state.reward_scalers, state.config.ppo.normalize_reward) {
+            (Some(scalers), true) => {
+                if scalers.len() != actors {
+                    return Err(bad(format!("{} reward scalers for {actors} actors", scalers.len())));
+                }
+                for (i, s) in scalers.iter().enumerate() {
+                    s.check(gamma, 1).map_err(|e| bad(format!("reward_scalers[{i}]: {e}")))?;
+                }
+            }
+            (None, false) => {}
+            (_, on) => return Err(bad(format!("reward_scalers must be given exactly when normalize_reward is {on}"))),
+        }
+        match (&state.obs_norm, state.config.ppo.normalize_obs) {
+            (Some(stats), true) => {
+                stats.check(crate::env::observation::NODE_FEATURES).map_err(|e| bad(format!("obs_norm: {e}")))?
+            }
+            (None, false) => {}
+            (_, on) => return Err(bad(format!("obs_norm must be given exactly when normalize_obs is {on}"))),
+        }
+        crate::nn::checkpoint::from_value(state.network, "network", &mut t.model, Some(&mut t.adam))?;
         for (a, (episodes, seed, [ep, act, sh])) in t.actors.iter_mut().zip(state.actors) {
             a.episodes = episodes;
             a.episode_rng = ep.restore();
@@ -564,13 +603,6 @@ impl Trainer {
             a.begin(seed);
         }
         if let Some(scalers) = state.reward_scalers {
-            if scalers.len() != t.actors.len() {
-                return Err(TrainError::Checkpoint(format!(
-                    "{} reward scalers for {} actors",
-                    scalers.len(),
-                    t.actors.len()
-                )));
-            }
             t.actors.iter_mut().zip(scalers).for_each(|(a, s)| a.reward_scaler = Some(s));
         }
         t.update = state.update;
