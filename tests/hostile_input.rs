@@ -1,10 +1,12 @@
-//! Hostile input: configs and flags a user got wrong, and checkpoints that do not fit. Each must
-//! give exit code 1 and a single `error: ...` line naming the field or file (never a panic, an
-//! allocation abort or a NaN result), and must change no file.
+//! Hostile input: configs and flags a user got wrong, checkpoints that do not fit, and two
+//! processes on one run directory. Each must give exit code 1 and a single `error: ...` line
+//! naming the field, file or directory (never a panic, an allocation abort or a NaN result), and
+//! must change no file.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use mmdegat::env::config::FLOAT_FIELDS;
 use mmdegat::env::{ConfigError, Env, Greedy, Patrol, Policy, ScenarioConfig};
@@ -501,4 +503,83 @@ fn a_failed_resume_changes_no_file_of_the_run() {
     std::fs::write(&ckpt, &original["checkpoint.json"]).unwrap();
     run_ok(&["train", "--resume", "--out", &out, "--quiet"]);
     assert!(snapshot(&run) == original, "resuming a finished run rewrites its files as they were");
+}
+
+/// Waits until `cond` holds, for at most a minute.
+fn wait_for(what: &str, cond: impl Fn() -> bool) {
+    let start = Instant::now();
+    while !cond() {
+        assert!(start.elapsed() < Duration::from_secs(60), "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn one_process_writes_a_run_directory_and_a_killed_ones_lock_does_not_block_resume() {
+    let dir = scratch("lock");
+    let mut config = with("gcn-ppo", &["scenario", "episode_slots"], json!(2));
+    // Far more updates than the test waits for: the run is killed.
+    config["episodes"] = json!(1_000_000);
+    let file = config_file(&dir, "config.json", &config);
+    let run = dir.join("run");
+    let out = run.display().to_string();
+    let mut first = bin()
+        .args(["train", "--config", &file, "--out", &out, "--quiet", "--checkpoint-every", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = first.id();
+    let lock = run.join("mmdegat.lock");
+    wait_for("the first run's lock and checkpoint", || {
+        std::fs::read_to_string(&lock).is_ok_and(|s| s.trim() == pid.to_string())
+            && run.join("checkpoint.json").exists()
+    });
+    let busy = format!("{out} is in use by another mmdegat process (pid {pid})");
+    fails_naming(&dir, &["train", "--resume", "--out", &out, "--quiet"], &busy);
+    fails_naming(&dir, &["train", "--config", &file, "--out", &out, "--force", "--quiet"], &busy);
+    fails_naming(&dir, &["train", "--config", &file, "--out", &out, "--quiet"], "already holds a run");
+    assert!(run.join("config.json").exists(), "--force cleared a run another process is writing");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // The killed process's pid is still in the file, but its lock went with it.
+    assert_eq!(std::fs::read_to_string(&lock).unwrap().trim(), pid.to_string());
+    run_ok(&["train", "--resume", "--out", &out, "--quiet", "--max-updates", "2"]);
+    let state: Value = serde_json::from_slice(&std::fs::read(run.join("checkpoint.json")).unwrap()).unwrap();
+    let updates = state["update"].as_u64().unwrap() as usize;
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 1 + updates, "one metrics row per update");
+    let rows: Vec<usize> = metrics.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(rows, (1..=updates).collect::<Vec<_>>(), "rows in update order, none twice");
+}
+
+#[test]
+fn of_three_runs_started_at_once_on_one_directory_exactly_one_writes_it() {
+    let dir = scratch("three");
+    let mut config = with("gcn-ppo", &["scenario", "episode_slots"], json!(2));
+    config["episodes"] = json!(3);
+    let file = config_file(&dir, "config.json", &config);
+    let out = dir.join("run").display().to_string();
+    let children: Vec<_> = (0..3)
+        .map(|_| {
+            bin()
+                .args(["train", "--config", &file, "--out", &out, "--quiet"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let outputs: Vec<Output> = children.into_iter().map(|c| c.wait_with_output().unwrap()).collect();
+    assert_eq!(outputs.iter().filter(|o| o.status.success()).count(), 1, "exactly one run succeeds");
+    for o in outputs.iter().filter(|o| !o.status.success()) {
+        let err = String::from_utf8_lossy(&o.stderr);
+        let refused = err.contains("is in use by another mmdegat process") || err.contains("already holds a run");
+        assert!(refused, "{err}");
+        one_line_error(o, "a second writer", "error: ");
+    }
+    let read = |f: &str| std::fs::read_to_string(dir.join("run").join(f)).unwrap();
+    // 3 episodes of 2 slots per actor, one update each; 2 actors finish an episode per update.
+    assert_eq!(read("metrics.csv").lines().count(), 1 + 3);
+    assert_eq!(read("episodes.csv").lines().count(), 1 + 6);
 }

@@ -63,6 +63,14 @@ pub enum ExpError {
         /// Why it does not restore.
         source: crate::rl::TrainError,
     },
+    /// Another process holds the run directory's lock.
+    #[error("{dir} is in use by another mmdegat process ({})", pid.map_or("pid unknown".to_owned(), |p| format!("pid {p}")))]
+    Busy {
+        /// The run directory.
+        dir: String,
+        /// The holder's process id, as it wrote it into the lock file.
+        pid: Option<u32>,
+    },
     /// The simulator failed.
     #[error(transparent)]
     Env(#[from] crate::env::EnvError),

@@ -11,6 +11,7 @@
 //! curve.svg        accumulated reward per episode (Fig. 3 style), when the run is finished
 //! manifest.json    crate version, git commit, config, seeds, threads, SHA-256 of the
 //!                  checkpoint and the CSVs, when the run is finished
+//! mmdegat.lock     the lock of the one process writing the run (its pid while it runs)
 //! ```
 //!
 //! `--resume` restores the checkpoint, cuts every CSV back to the checkpoint's update count (rows
@@ -18,7 +19,12 @@
 //! bytes an uninterrupted run writes. The checkpoint is checked in full against its config, and
 //! the CSVs are read, before any file of the run changes, so a checkpoint that does not fit
 //! leaves the directory as it was; a fresh run likewise validates its config before `--force`
-//! clears the previous run. An evaluation writes `eval.json` (its own manifest, the
+//! clears the previous run.
+//!
+//! One process writes a run directory at a time: it holds an exclusive OS lock on
+//! `mmdegat.lock` for the whole run, and another process is refused with the holder's pid.
+//! The OS releases the lock when its holder ends, however it ends, so a killed run never blocks
+//! its `--resume`. An evaluation writes `eval.json` (its own manifest, the
 //! per-episode KPIs and their summaries) into its output directory.
 
 use std::fs::OpenOptions;
@@ -53,6 +59,10 @@ pub const CURVE: &str = "curve.svg";
 pub const MANIFEST: &str = "manifest.json";
 /// An evaluation's results.
 pub const EVAL: &str = "eval.json";
+
+/// The lock file of a run directory. It is not a run file: `--force` never removes it, since a
+/// process that opened it before the removal would lock a file no other process can see.
+pub const LOCK: &str = "mmdegat.lock";
 
 /// Every file a run may write; any of them in an output directory means it holds a run.
 pub const RUN_FILES: [&str; 8] = [CONFIG, METRICS, EPISODES, CHECKPOINT, TIMING, CURVE, MANIFEST, EVAL];
@@ -153,7 +163,8 @@ pub fn existing_run_file(dir: &Path) -> Option<&'static str> {
     RUN_FILES.into_iter().find(|f| dir.join(f).exists())
 }
 
-/// Refuses an occupied `dir` unless `force`, then clears the run files.
+/// Refuses an occupied `dir` unless `force`, then clears the run files. Called under the
+/// directory's lock, so no other process is writing them.
 fn claim_dir(dir: &Path, force: bool) -> Result<()> {
     if let Some(file) = existing_run_file(dir) {
         if !force {
@@ -167,6 +178,49 @@ fn claim_dir(dir: &Path, force: bool) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The exclusive lock on a run directory, held until dropped.
+///
+/// It is an OS lock on [`LOCK`] (`flock` on Unix), so it is released when the process ends,
+/// however it ends: a killed run leaves no stale lock. The pid written into the file only tells
+/// a refused process who holds it.
+#[derive(Debug)]
+struct RunLock {
+    file: std::fs::File,
+}
+
+impl RunLock {
+    /// Takes the lock of `dir` (which must exist), or fails at once naming the holder.
+    fn acquire(dir: &Path) -> Result<Self> {
+        let path = dir.join(LOCK);
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let pid = std::fs::read_to_string(&path).ok().and_then(|s| s.trim().parse().ok());
+                return Err(ExpError::Busy { dir: dir.display().to_string(), pid });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io_err(&path)(e)),
+        }
+        file.set_len(0).map_err(io_err(&path))?;
+        file.write_all(format!("{}\n", std::process::id()).as_bytes()).map_err(io_err(&path))?;
+        Ok(RunLock { file })
+    }
+}
+
+impl Drop for RunLock {
+    /// Empties the file before the lock goes with it, so that a finished run directory holds the
+    /// same bytes whichever process wrote it. Best effort: a stale pid only misnames a holder.
+    fn drop(&mut self) {
+        let _ = self.file.set_len(0);
+    }
 }
 
 /// A rayon pool of `threads` threads.
@@ -309,12 +363,18 @@ fn cut_csvs(dir: &Path, update: u64) -> Result<Vec<(PathBuf, String)>> {
         .collect()
 }
 
-/// Opens the run in `dir` for `--resume`: checks everything, then cuts the CSVs back and
-/// removes the finished run's curve and manifest.
-fn resume_run(dir: &Path) -> Result<Trainer> {
+/// Opens the run in `dir` for `--resume`: checks everything, takes the lock, then cuts the CSVs
+/// back and removes the finished run's curve and manifest.
+fn resume_run(dir: &Path) -> Result<(Trainer, RunLock)> {
     let path = dir.join(CHECKPOINT);
-    // Checked and read first, so that a checkpoint that does not fit changes no file at all.
-    let checkpoint = load_checkpoint(&path)?;
+    // Checked before the lock is taken, so a checkpoint that does not fit changes no file at all.
+    let checked = load_checkpoint(&path)?;
+    cut_csvs(dir, checked.trainer.updates_done())?;
+    let lock = RunLock::acquire(dir)?;
+    // Another process may have written the run between the check and the lock: then check the
+    // checkpoint as it is now. The CSVs are read again in any case, under the lock.
+    let unchanged = std::fs::read(&path).is_ok_and(|b| b == checked.bytes);
+    let checkpoint = if unchanged { checked } else { load_checkpoint(&path)? };
     for (p, text) in cut_csvs(dir, checkpoint.trainer.updates_done())? {
         write_atomic(&p, text.as_bytes())?;
     }
@@ -324,21 +384,26 @@ fn resume_run(dir: &Path) -> Result<Trainer> {
             std::fs::remove_file(&p).map_err(io_err(&p))?;
         }
     }
-    Ok(checkpoint.trainer)
+    Ok((checkpoint.trainer, lock))
 }
 
-/// Opens `dir` for a fresh run of `config`: validates the config, and only then clears a
-/// previous run (with `force`) and writes the config and the CSV headers.
-fn fresh_run(dir: &Path, config: &TrainConfig, force: bool) -> Result<Trainer> {
+/// Opens `dir` for a fresh run of `config`: validates the config, takes the lock, and only then
+/// clears a previous run (with `force`) and writes the config and the CSV headers.
+fn fresh_run(dir: &Path, config: &TrainConfig, force: bool) -> Result<(Trainer, RunLock)> {
     let trainer = Trainer::new(config.clone())?;
     let config_json = to_json(config)?;
-    claim_dir(dir, force)?;
+    // Refused before anything is created; checked again under the lock.
+    if let (Some(file), false) = (existing_run_file(dir), force) {
+        return Err(ExpError::Occupied(dir.display().to_string(), file.into()));
+    }
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let lock = RunLock::acquire(dir)?;
+    claim_dir(dir, force)?;
     write_atomic(&dir.join(CONFIG), config_json.as_bytes())?;
     write_atomic(&dir.join(METRICS), format!("{METRICS_HEADER}\n").as_bytes())?;
     write_atomic(&dir.join(EPISODES), format!("{EPISODES_HEADER}\n").as_bytes())?;
     write_atomic(&dir.join(TIMING), format!("{TIMING_HEADER}\n").as_bytes())?;
-    Ok(trainer)
+    Ok((trainer, lock))
 }
 
 fn progress_bar(show: bool, total: u64, done: u64) -> ProgressBar {
@@ -355,7 +420,8 @@ fn progress_bar(show: bool, total: u64, done: u64) -> ProgressBar {
 /// Runs (or resumes) one training job and writes its run directory.
 pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     let dir = &job.out;
-    let mut trainer = match &job.config {
+    // The lock is held to the end of this function, over every write of the run.
+    let (mut trainer, _lock) = match &job.config {
         Some(config) => fresh_run(dir, config, job.force)?,
         None => resume_run(dir)?,
     };
