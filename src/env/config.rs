@@ -113,7 +113,7 @@ impl FloatField {
 
 /// Every float field of [`ScenarioConfig`] with its accepted range (NaN and infinity are never
 /// accepted). The ranges hold every physically meaningful value with a wide margin (the defaults
-/// are Table I and PARAMETERS.md) and keep every product and power the simulator forms far from
+/// are Table I and docs/PARAMETERS.md) and keep every product and power the simulator forms far from
 /// overflow and underflow; zero is allowed only where it means "none" (drag, charging, a weight).
 /// Relations between fields are checked besides (R_cov > h, dt = dt_m + dt_s, the hotspot margin
 /// at most L / 2, the stations' placement) and so are the derived quantities
