@@ -1,10 +1,17 @@
-//! Hostile input: configs and flags a user got wrong. Each must give exit code 1 and a single
-//! `error: ...` line naming the field or flag (never a panic or an allocation abort), and must
-//! write nothing.
+//! Hostile input: configs and flags a user got wrong, checkpoints that do not fit, and two
+//! processes on one run directory. Each must give exit code 1 and a single `error: ...` line
+//! naming the field, file or directory (never a panic, an allocation abort or a NaN result), and
+//! must change no file.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
+use mmdegat::env::config::FLOAT_FIELDS;
+use mmdegat::env::{ConfigError, Env, Greedy, Patrol, Policy, ScenarioConfig};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
 use serde_json::{json, Value};
 
 fn bin() -> Command {
@@ -20,15 +27,37 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 /// Runs `args` in `dir`; expects exit code 1 and one `error: ` line on stderr that contains
-/// `needle`.
-fn fails_naming(dir: &Path, args: &[&str], needle: &str) {
-    let out = bin().args(args).current_dir(dir).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-    assert!(err.starts_with("error: "), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-    assert!(err.contains(needle), "{args:?}: `{}` lacks `{needle}`", err.trim_end());
+/// `needle`, and returns that line.
+fn fails_naming(dir: &Path, args: &[&str], needle: &str) -> String {
+    one_line_error(&bin().args(args).current_dir(dir).output().unwrap(), &format!("{args:?}"), needle)
+}
+
+/// Checks that `out` is exit code 1 with one `error: ` line containing `needle`; returns it.
+fn one_line_error(out: &Output, what: &str, needle: &str) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{what}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{what}: {err}");
+    assert!(err.starts_with("error: "), "{what}: {err}");
+    assert!(!err.contains("panicked"), "{what}: {err}");
+    assert!(err.contains(needle), "{what}: `{}` lacks `{needle}`", err.trim_end());
+    err
+}
+
+fn run_ok(args: &[&str]) -> Output {
+    let out = bin().args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// Every file of `dir` (not recursive), by name, with its bytes.
+fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+        })
+        .collect()
 }
 
 /// A valid full training config of the small network: 2 UAVs, 10 users, 6-slot episodes.
@@ -170,4 +199,387 @@ fn a_closed_output_pipe_ends_the_program_quietly_instead_of_a_panic() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert_ne!(out.status.code(), Some(101), "{err}");
+}
+
+/// The file `name` in `dir` holding `config`; its path as a string.
+fn config_file(dir: &Path, name: &str, config: &Value) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, serde_json::to_string_pretty(config).unwrap()).unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn finite_but_absurd_physics_is_refused_naming_the_field() {
+    let dir = scratch("physics");
+    // Each of these used to run and report a NaN KPI with exit code 0.
+    let cases: [(&str, f64); 18] = [
+        ("blade_profile_power_w", 1.7e308),
+        ("induced_power_w", 1e300),
+        ("snr_gap_db", 1e300),
+        ("snr_gap_db", -1e300),
+        ("path_loss_exponent_los", 0.0),
+        ("path_loss_exponent_nlos", 1e10),
+        ("tx_antenna_gain", 1e300),
+        ("rx_antenna_gain", 0.0),
+        ("noise_psd_dbm_per_hz", 1e10),
+        ("carrier_frequency_hz", 1e-300),
+        ("transmit_power_w", -1.0),
+        ("rotor_tip_speed_mps", 1e-300),
+        ("hover_induced_velocity_mps", 0.0),
+        ("los_b", 1e300),
+        ("battery_capacity_j", 1e300),
+        ("weight_fairness", 1e308),
+        ("subchannel_bandwidth_hz", 1e300),
+        ("air_density_kg_m3", -1.0),
+    ];
+    let (run, trace) = (dir.join("run"), dir.join("t.jsonl"));
+    let (run_s, trace_s) = (run.display().to_string(), trace.display().to_string());
+    for (i, (field, value)) in cases.into_iter().enumerate() {
+        // Inside a training config, the field is named by its path there.
+        let file = config_file(&dir, &format!("train{i}.json"), &with("mm-degat", &["scenario", field], json!(value)));
+        let needle = format!("`scenario.{field}`: must lie in [");
+        fails_naming(&dir, &["train", "--config", &file, "--out", &run_s, "--quiet"], &needle);
+        // In a scenario file, by its name, after the file's.
+        let scenario = Value::Object([(field.to_owned(), json!(value))].into_iter().collect());
+        let file = config_file(&dir, &format!("scenario{i}.json"), &scenario);
+        let needle = format!("{file}: invalid config field `{field}`: must lie in [");
+        fails_naming(&dir, &["trace", "--config", &file, "--steps", "2", "--out", &trace_s], &needle);
+    }
+    // Every field in range, but a link so weak that the rate below a UAV rounds to 0 bit/s:
+    // eps_max would be 0 and the normalised efficiency 0 / 0.
+    let weak = json!({
+        "uav_altitude_m": 1e4, "coverage_radius_m": 2e4, "path_loss_exponent_los": 8.0,
+        "path_loss_exponent_nlos": 8.0, "transmit_power_w": 1e-6, "tx_antenna_gain": 1e-3,
+        "rx_antenna_gain": 1e-3, "carrier_frequency_hz": 3e11, "noise_psd_dbm_per_hz": -100.0,
+        "subchannel_bandwidth_hz": 1e10, "snr_gap_db": -50.0
+    });
+    let file = config_file(&dir, "weak.json", &weak);
+    fails_naming(&dir, &["trace", "--config", &file, "--steps", "2", "--out", &trace_s], "rate directly below a UAV");
+    fails_naming(&dir, &["eval", "--policy", "greedy", "--config", &file], "rate directly below a UAV");
+    assert!(!run.exists() && !trace.exists(), "a refused command wrote output");
+}
+
+/// Absurd values for any float field: huge, tiny, zero, negative.
+const ABSURD: [f64; 10] = [f64::MAX, -f64::MAX, 1.7e308, 1e300, -1e300, 1e-300, 5e-324, 0.0, -1.0, 1e20];
+
+/// A value in `[min, max]`: log-uniform when the range is positive, so that every decade is met,
+/// and now and then an end of the range.
+fn in_range(min: f64, max: f64) -> BoxedStrategy<f64> {
+    let inner = if min > 0.0 {
+        (min.ln()..=max.ln()).prop_map(move |x| x.exp().clamp(min, max)).boxed()
+    } else {
+        (min..=max).boxed()
+    };
+    prop_oneof![8 => inner, 1 => Just(min), 1 => Just(max)].boxed()
+}
+
+prop_compose! {
+    /// A scenario config as JSON, and whether it holds absurd values: every float field drawn in
+    /// its documented range and the relations between fields kept (dt = dt_m + dt_s, R_cov > h,
+    /// the hotspot margin at most L / 2, one station in the area), small sizes so that an episode
+    /// is quick, then up to two float fields replaced by an absurd value.
+    fn scenario_json()(
+        floats in FLOAT_FIELDS.iter().map(|f| in_range(f.min, f.max)).collect::<Vec<_>>(),
+        slot in in_range(2e-3, 3600.0),
+        movement_fraction in 0.01f64..0.99,
+        coverage_over_altitude in 1.01f64..10.0,
+        margin_fraction in 0.0f64..=1.0,
+        station in (0.0f64..=1.0, 0.0f64..=1.0),
+        sizes in (1usize..=4, 1usize..=20, 1usize..=4, 1usize..=8, 1usize..=16, 1usize..=4),
+        running in any::<bool>(),
+        absurd in prop::collection::vec((0..FLOAT_FIELDS.len(), prop::sample::select(ABSURD.to_vec())), 0..=2),
+    ) -> (Value, bool) {
+        let mut c = serde_json::Map::new();
+        for (f, v) in FLOAT_FIELDS.iter().zip(floats) {
+            c.insert(f.name.into(), json!(v));
+        }
+        let get = |c: &serde_json::Map<String, Value>, k: &str| c[k].as_f64().unwrap();
+        // Both phases at least their 1 ms minimum, adding up to the slot.
+        let movement = 1e-3 + movement_fraction * (slot - 2e-3);
+        c.insert("slot_duration_s".into(), json!(slot));
+        c.insert("movement_duration_s".into(), json!(movement));
+        c.insert("service_duration_s".into(), json!(slot - movement));
+        let coverage = (get(&c, "uav_altitude_m") * coverage_over_altitude).min(1e5);
+        c.insert("coverage_radius_m".into(), json!(coverage));
+        let side = get(&c, "area_side_m");
+        c.insert("hotspot_margin_m".into(), json!(margin_fraction * (side / 2.0)));
+        c.insert("stations".into(), json!([[station.0 * side, station.1 * side]]));
+        let (k, n, slots, subchannels, cells, hotspots) = sizes;
+        c.insert("num_uavs".into(), json!(k));
+        c.insert("num_users".into(), json!(n));
+        c.insert("episode_slots".into(), json!(slots));
+        c.insert("num_subchannels".into(), json!(subchannels));
+        c.insert("image_cells".into(), json!(cells));
+        c.insert("hotspot_count".into(), json!(hotspots));
+        c.insert("fairness_reward".into(), json!(if running { "running" } else { "increment" }));
+        for &(i, v) in &absurd {
+            c.insert(FLOAT_FIELDS[i].name.into(), json!(v));
+        }
+        (Value::Object(c), !absurd.is_empty())
+    }
+}
+
+/// Fails unless every number a step reports, and its observation, is finite.
+fn check_step(r: &mmdegat::env::StepResult) -> Result<(), TestCaseError> {
+    let k = r.info.kpis;
+    let numbers = [
+        r.reward,
+        r.parts.efficiency,
+        r.parts.fairness,
+        r.parts.penalty,
+        r.info.slot_bits,
+        r.info.slot_energy_j,
+        k.efficiency_bit_per_j,
+        k.efficiency_norm,
+        k.fairness,
+        k.composite,
+    ];
+    prop_assert!(numbers.iter().all(|x| x.is_finite()), "slot {}: {numbers:?}", r.info.slot);
+    prop_assert!((0.0..=1.0 + 1e-9).contains(&k.fairness), "Jain's index {}", k.fairness);
+    prop_assert!(k.efficiency_norm >= 0.0, "normalised efficiency {}", k.efficiency_norm);
+    prop_assert!(r.obs.image.data.iter().all(|x| x.is_finite()), "image");
+    prop_assert!(r.obs.graph.node_features.iter().flatten().all(|x| x.is_finite()), "node features");
+    prop_assert!(r.obs.graph.edge_features.iter().flatten().all(|x| x.is_finite()), "edge features");
+    Ok(())
+}
+
+/// Up to 3 slots of `config` with random actions (beyond the [-1, 1] clip too), then with
+/// Greedy and with Patrol, each step checked.
+fn run_short_episodes(config: ScenarioConfig, seed: u64) -> Result<(), TestCaseError> {
+    let mut env = Env::new(config).map_err(|e| TestCaseError::fail(format!("a validated config was refused: {e}")))?;
+    let k = env.config().num_uavs;
+    let slots = env.config().episode_slots.min(3);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    env.reset(seed);
+    for _ in 0..slots {
+        let action: Vec<f64> = (0..2 * k).map(|_| rng.random_range(-2.0..2.0)).collect();
+        check_step(&env.step(&action).map_err(|e| TestCaseError::fail(e.to_string()))?)?;
+    }
+    let rules: [Box<dyn Policy>; 2] = [Box::new(Greedy::new()), Box::new(Patrol::new())];
+    for mut policy in rules {
+        let mut obs = env.reset(seed);
+        policy.reset(&env);
+        for _ in 0..slots {
+            let action = policy.act(&env, &obs);
+            let step = env.step(&action).map_err(|e| TestCaseError::fail(format!("{}: {e}", policy.name())))?;
+            check_step(&step)?;
+            obs = step.obs;
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Any scenario that passes validation runs with finite KPIs, rewards and observations; one
+    /// whose fields are all in range and consistent is refused only for a derived quantity.
+    #[test]
+    fn every_scenario_that_passes_validation_gives_finite_kpis_and_rewards(
+        (json, absurd) in scenario_json(),
+        seed in any::<u64>(),
+    ) {
+        match ScenarioConfig::from_json_str(&json.to_string()) {
+            Err(e) => {
+                let msg = e.to_string();
+                prop_assert!(!msg.contains('\n'), "{msg}");
+                if !absurd {
+                    prop_assert!(matches!(e, ConfigError::Derived { .. }), "in range, yet refused: {msg}");
+                }
+            }
+            Ok(config) => run_short_episodes(config, seed)?,
+        }
+    }
+}
+
+#[test]
+fn type_errors_and_unknown_fields_name_their_path_line_and_column() {
+    let dir = scratch("paths");
+    let run = dir.join("run").display().to_string();
+    // (the changed value in a valid training config, its path, what the message says of it)
+    let cases: [(&[&str], Value, &str); 5] = [
+        (&["ppo", "learning_rate"], json!("NaN"), r#"invalid type: string "NaN", expected f64"#),
+        (&["model", "cnn", "channels"], json!([4, "eight", 8]), r#"invalid type: string "eight", expected usize"#),
+        (&["scenario", "num_users"], json!(-3), "invalid value: integer `-3`, expected usize"),
+        (&["ppo", "learning_rat"], json!(0.1), "unknown field `learning_rat`"),
+        (&["scenario", "stations"], json!([[1.0, 2.0], [3.0, null]]), "invalid type: null, expected f64"),
+    ];
+    for (i, (path, value, message)) in cases.into_iter().enumerate() {
+        let config = with("mm-degat", path, value);
+        let file = config_file(&dir, &format!("train{i}.json"), &config);
+        let text = std::fs::read_to_string(&file).unwrap();
+        // The line of the changed value, counted here from the file itself.
+        let key = format!("\"{}\"", path.last().unwrap());
+        let line = text.lines().position(|l| l.contains(&key)).unwrap() + 1;
+        let field = match path.join(".").as_str() {
+            "model.cnn.channels" => "model.cnn.channels[1]".to_owned(),
+            "scenario.stations" => "scenario.stations[1][1]".to_owned(),
+            p => p.to_owned(),
+        };
+        let err = fails_naming(&dir, &["train", "--config", &file, "--out", &run], &format!("{file}: "));
+        assert!(err.contains(&format!("{field}: {message}")), "{err}");
+        // A list spans several lines: its element sits on the list's line or below.
+        let at = err.rsplit("at line ").next().unwrap();
+        let got: usize = at.split(' ').next().unwrap().parse().unwrap();
+        assert!(got >= line && got < line + 12, "{err}: line {got}, the value is on line {line} or just below");
+    }
+    // A scenario file read by train, eval and trace.
+    let file = config_file(&dir, "scenario.json", &json!({"num_users": 10, "max_speed_mps": "fast"}));
+    let needle =
+        format!("{file}: malformed config field `max_speed_mps`: invalid type: string \"fast\", expected f64 at line");
+    fails_naming(&dir, &["train", "--config", &file, "--out", &run], &needle);
+    fails_naming(&dir, &["eval", "--policy", "greedy", "--config", &file], &needle);
+    fails_naming(&dir, &["trace", "--config", &file, "--out", "t.jsonl"], &needle);
+    let file = config_file(&dir, "unknown.json", &json!({"num_users": 10, "num_uav": 3}));
+    fails_naming(&dir, &["trace", "--config", &file, "--out", "t.jsonl"], "`num_uav`: unknown field `num_uav`");
+    assert!(!dir.join("run").exists() && !dir.join("t.jsonl").exists());
+}
+
+/// A finished 2-update run of the small network in `dir/run`: 2-slot episodes, 2 actors.
+fn finished_run(dir: &Path, kind: &str, episodes: u64) -> PathBuf {
+    let mut config = with(kind, &["scenario", "episode_slots"], json!(2));
+    config["episodes"] = json!(episodes);
+    let file = config_file(dir, "config.json", &config);
+    let run = dir.join("run");
+    run_ok(&["train", "--config", &file, "--out", &run.display().to_string(), "--quiet"]);
+    run
+}
+
+#[test]
+fn a_failed_resume_changes_no_file_of_the_run() {
+    let dir = scratch("resume");
+    let run = finished_run(&dir, "mm-degat", 2);
+    let original = snapshot(&run);
+    assert!(original.contains_key("manifest.json") && original.contains_key("curve.svg"));
+    let ckpt = run.join("checkpoint.json");
+    let good: Value = serde_json::from_slice(&original["checkpoint.json"]).unwrap();
+    type Breaker = fn(&mut Value);
+    let cases: [(&str, Breaker); 11] = [
+        ("has shape", |c| {
+            c["network"]["params"][1]["data"].as_array_mut().unwrap().pop();
+        }),
+        ("checkpoint is for", |c| c["config"]["model"]["kind"] = json!("degat-ppo")),
+        ("checkpoint is for", |c| {
+            c["config"]["scenario"]["num_uavs"] = json!(3);
+            c["config"]["model"]["num_uavs"] = json!(3);
+        }),
+        ("network.params[0].data[0]: invalid type: null, expected f32", |c| {
+            c["network"]["params"][0]["data"][0] = Value::Null
+        }),
+        ("value 0 is inf, it must be finite", |c| c["network"]["params"][0]["data"][0] = json!(1e39)),
+        ("adam.v: value 0 is -1.0, it must be finite and >= 0", |c| {
+            c["network"]["adam"]["v"][0]["data"][0] = json!(-1.0)
+        }),
+        ("`scenario.episode_slots`: must be at least 1", |c| c["config"]["scenario"]["episode_slots"] = json!(0)),
+        ("1 actor states for 2 actors", |c| {
+            c["actors"].as_array_mut().unwrap().pop();
+        }),
+        ("env steps after", |c| c["env_steps"] = json!(7)),
+        ("malformed checkpoint: config.ppo.epochs: invalid type: string", |c| {
+            c["config"]["ppo"]["epochs"] = json!("3")
+        }),
+        ("malformed checkpoint: extra: unknown field `extra`", |c| c["extra"] = json!(1)),
+    ];
+    let out = run.display().to_string();
+    let ckpt_s = ckpt.display().to_string();
+    for (needle, break_it) in cases {
+        let mut bad = good.clone();
+        break_it(&mut bad);
+        std::fs::write(&ckpt, serde_json::to_vec(&bad).unwrap()).unwrap();
+        let before = snapshot(&run);
+        let err = fails_naming(&dir, &["train", "--resume", "--out", &out, "--quiet"], needle);
+        assert!(err.starts_with(&format!("error: {ckpt_s}: ")), "{err}");
+        assert!(snapshot(&run) == before, "`{needle}`: the failed resume changed a file of the run");
+    }
+    // eval and trace name the file too.
+    let mut bad = good.clone();
+    bad["network"]["params"][0]["data"][0] = Value::Null;
+    std::fs::write(&ckpt, serde_json::to_vec(&bad).unwrap()).unwrap();
+    for args in [vec!["eval", "--checkpoint", &ckpt_s], vec!["trace", "--checkpoint", &ckpt_s, "--out", "t.jsonl"]] {
+        let err = fails_naming(&dir, &args, &format!("{ckpt_s}: malformed checkpoint: network.params[0].data[0]"));
+        assert!(!err.contains("<memory>"), "{err}");
+    }
+    // The unbroken checkpoint resumes: the refusals above were the breakages'.
+    std::fs::write(&ckpt, &original["checkpoint.json"]).unwrap();
+    run_ok(&["train", "--resume", "--out", &out, "--quiet"]);
+    assert!(snapshot(&run) == original, "resuming a finished run rewrites its files as they were");
+}
+
+/// Waits until `cond` holds, for at most a minute.
+fn wait_for(what: &str, cond: impl Fn() -> bool) {
+    let start = Instant::now();
+    while !cond() {
+        assert!(start.elapsed() < Duration::from_secs(60), "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn one_process_writes_a_run_directory_and_a_killed_ones_lock_does_not_block_resume() {
+    let dir = scratch("lock");
+    let mut config = with("gcn-ppo", &["scenario", "episode_slots"], json!(2));
+    // Far more updates than the test waits for: the run is killed.
+    config["episodes"] = json!(1_000_000);
+    let file = config_file(&dir, "config.json", &config);
+    let run = dir.join("run");
+    let out = run.display().to_string();
+    let mut first = bin()
+        .args(["train", "--config", &file, "--out", &out, "--quiet", "--checkpoint-every", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = first.id();
+    let lock = run.join("mmdegat.lock");
+    wait_for("the first run's lock and checkpoint", || {
+        std::fs::read_to_string(&lock).is_ok_and(|s| s.trim() == pid.to_string())
+            && run.join("checkpoint.json").exists()
+    });
+    let busy = format!("{out} is in use by another mmdegat process (pid {pid})");
+    fails_naming(&dir, &["train", "--resume", "--out", &out, "--quiet"], &busy);
+    fails_naming(&dir, &["train", "--config", &file, "--out", &out, "--force", "--quiet"], &busy);
+    fails_naming(&dir, &["train", "--config", &file, "--out", &out, "--quiet"], "already holds a run");
+    assert!(run.join("config.json").exists(), "--force cleared a run another process is writing");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // The killed process's pid is still in the file, but its lock went with it.
+    assert_eq!(std::fs::read_to_string(&lock).unwrap().trim(), pid.to_string());
+    run_ok(&["train", "--resume", "--out", &out, "--quiet", "--max-updates", "2"]);
+    let state: Value = serde_json::from_slice(&std::fs::read(run.join("checkpoint.json")).unwrap()).unwrap();
+    let updates = state["update"].as_u64().unwrap() as usize;
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 1 + updates, "one metrics row per update");
+    let rows: Vec<usize> = metrics.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(rows, (1..=updates).collect::<Vec<_>>(), "rows in update order, none twice");
+}
+
+#[test]
+fn of_three_runs_started_at_once_on_one_directory_exactly_one_writes_it() {
+    let dir = scratch("three");
+    let mut config = with("gcn-ppo", &["scenario", "episode_slots"], json!(2));
+    config["episodes"] = json!(3);
+    let file = config_file(&dir, "config.json", &config);
+    let out = dir.join("run").display().to_string();
+    let children: Vec<_> = (0..3)
+        .map(|_| {
+            bin()
+                .args(["train", "--config", &file, "--out", &out, "--quiet"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let outputs: Vec<Output> = children.into_iter().map(|c| c.wait_with_output().unwrap()).collect();
+    assert_eq!(outputs.iter().filter(|o| o.status.success()).count(), 1, "exactly one run succeeds");
+    for o in outputs.iter().filter(|o| !o.status.success()) {
+        let err = String::from_utf8_lossy(&o.stderr);
+        let refused = err.contains("is in use by another mmdegat process") || err.contains("already holds a run");
+        assert!(refused, "{err}");
+        one_line_error(o, "a second writer", "error: ");
+    }
+    let read = |f: &str| std::fs::read_to_string(dir.join("run").join(f)).unwrap();
+    // 3 episodes of 2 slots per actor, one update each; 2 actors finish an episode per update.
+    assert_eq!(read("metrics.csv").lines().count(), 1 + 3);
+    assert_eq!(read("episodes.csv").lines().count(), 1 + 6);
 }
