@@ -120,9 +120,7 @@ impl ActorHead {
         let action_dim = 2 * num_uavs;
         let d_id = if identity { num_uavs } else { 0 };
         let mlp = match kind {
-            ActorHeadKind::PerUav => {
-                MlpHead::new(store, init, name, d_uav + d_in + d_id, d_hidden, 2, GAIN_ACTOR_OUT)?
-            }
+            ActorHeadKind::PerUav => MlpHead::new(store, init, name, d_uav + d_in + d_id, d_hidden, 2, GAIN_ACTOR_OUT)?,
             ActorHeadKind::Joint => MlpHead::new(store, init, name, d_in, d_hidden, action_dim, GAIN_ACTOR_OUT)?,
         };
         let log_std = store.add(format!("{name}.log_std"), tensor(&[action_dim], &vec![0.0; action_dim]))?;
@@ -264,8 +262,9 @@ mod tests {
         scale: f64,
     ) -> impl Fn(&crate::autodiff::Tensor<f64>) -> crate::autodiff::Tensor<f64> {
         let mut store = ParamStore::<f64>::new();
-        let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", ActorHeadKind::PerUav, 4, 3, 5, 3, true, identity)
-            .unwrap();
+        let actor =
+            ActorHead::new(&mut store, &mut Init::new(1), "actor", ActorHeadKind::PerUav, 4, 3, 5, 3, true, identity)
+                .unwrap();
         let mut g = Gen::new(7);
         let values: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -scale, scale)).collect();
         let fused = g.uniform(&[2, 4], -1.0, 1.0);

@@ -153,7 +153,6 @@ fn bounded_default() -> bool {
     true
 }
 
-
 impl ModelConfig {
     /// The spec's sizes for `kind` with K = 4 UAVs.
     pub fn spec(kind: ModelKind) -> Self {

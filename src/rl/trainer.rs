@@ -237,7 +237,8 @@ impl Trainer {
             )));
         }
         let mut model = ActorCritic::new(config.model, config.seed)?;
-        let log_std = model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
+        let log_std =
+            model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
         model.params_mut().values_mut()[log_std.index()].fill(config.ppo.init_log_std as f32);
         let adam = Adam::new(model.params(), config.ppo.learning_rate);
         let reward_gamma = config.ppo.normalize_reward.then_some(config.ppo.gamma);
