@@ -120,6 +120,17 @@ fn bad_model_scenario_and_ppo_sizes_are_one_line_errors_and_write_nothing() {
         (with("mm-degat", &["scenario", "num_subchannels"], big.clone()), "num_subchannels"),
         (with("mm-degat", &["scenario", "episode_slots"], big), "episode_slots"),
         (with("mm-degat", &["ppo", "actors"], json!(1_000_000)), "actors"),
+        // Each size within its bound, but 256 actors x 500 steps of 1024x1024 images is about
+        // 2 TiB of rollout: refused before anything is allocated.
+        (
+            json!({
+                "scenario": {"num_uavs": 2, "num_users": 10, "episode_slots": 500, "image_cells": 1024},
+                "model": train_config("gcn-ppo")["model"],
+                "ppo": {"actors": 256},
+                "seed": 1, "episodes": 1, "fixed_scenario_seed": null
+            }),
+            "GiB of observations",
+        ),
     ];
     let run = dir.join("run");
     for (i, (config, needle)) in cases.iter().enumerate() {
@@ -582,4 +593,33 @@ fn of_three_runs_started_at_once_on_one_directory_exactly_one_writes_it() {
     // 3 episodes of 2 slots per actor, one update each; 2 actors finish an episode per update.
     assert_eq!(read("metrics.csv").lines().count(), 1 + 3);
     assert_eq!(read("episodes.csv").lines().count(), 1 + 6);
+}
+
+#[test]
+fn the_rollout_memory_bound_is_exact_when_every_uav_links_everything() {
+    // Ranges wide enough that every UAV is linked to every user and every station: the largest
+    // graph, the case observation_bytes bounds.
+    let config = ScenarioConfig {
+        num_uavs: 3,
+        num_users: 20,
+        image_cells: 16,
+        coverage_radius_m: 5000.0,
+        // Stations must lie 2 charging radii apart, so one station, in range of the whole area.
+        stations: vec![[500.0, 500.0]],
+        charging_radius_m: 2000.0,
+        ..ScenarioConfig::default()
+    };
+    let mut env = Env::new(config.clone()).unwrap();
+    let obs = env.reset(1);
+    let g = &obs.graph;
+    let (k, others) = (3, 20 + config.stations.len());
+    assert_eq!(g.num_edges(), (k + others) + 2 * k * others, "not every pair is linked");
+    let held = obs.image.data.len() * 4
+        + g.node_features.len() * std::mem::size_of::<[f32; 8]>()
+        + g.num_edges() * (std::mem::size_of::<[f32; 3]>() + 2 * std::mem::size_of::<usize>());
+    assert_eq!(mmdegat::rl::observation_bytes(&config), held as u64);
+    // Fewer links hold less: the default ranges on the same users.
+    let mut small =
+        Env::new(ScenarioConfig { image_cells: 16, num_uavs: 3, num_users: 20, ..Default::default() }).unwrap();
+    assert!(small.reset(1).graph.num_edges() < g.num_edges());
 }

@@ -31,4 +31,7 @@ pub mod trainer;
 
 pub use config::{DistMode, PpoConfig, PpoConfigError};
 pub use policy::{ActionMode, LearnedPolicy};
-pub use trainer::{Experience, Timing, TrainConfig, TrainError, TrainState, Trainer, UpdateReport};
+pub use trainer::{
+    observation_bytes, Experience, Timing, TrainConfig, TrainError, TrainState, Trainer, UpdateReport,
+    MAX_ROLLOUT_BYTES,
+};

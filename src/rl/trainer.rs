@@ -196,6 +196,21 @@ impl std::fmt::Debug for Trainer {
     }
 }
 
+/// Most bytes the stored rollout of one update may take (16 GiB, so that a run with its network
+/// and tapes stays inside a 24 GiB machine).
+pub const MAX_ROLLOUT_BYTES: u64 = 16 << 30;
+
+/// The most bytes one stored observation of `s` can take: the image, the node features, and the
+/// edges when every UAV is linked to every user and every station (the graph's largest case).
+pub fn observation_bytes(s: &ScenarioConfig) -> u64 {
+    let (k, n, m) = (s.num_uavs as u64, s.num_users as u64, s.stations.len() as u64);
+    let image = 2 * (s.image_cells as u64).pow(2) * 4;
+    let nodes = (k + n + m) * (crate::env::observation::NODE_FEATURES as u64 * 4);
+    let edges = (k + n + m) + 2 * k * (n + m);
+    let per_edge = crate::env::observation::EDGE_FEATURES as u64 * 4 + 2 * std::mem::size_of::<usize>() as u64;
+    image + nodes + edges * per_edge
+}
+
 impl Trainer {
     /// A fresh run.
     pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
@@ -234,6 +249,17 @@ impl Trainer {
         if !slots.is_multiple_of(rollout_steps) {
             return Err(TrainError::Invalid(format!(
                 "rollout_steps {rollout_steps} must divide the episode length {slots}, so updates fall on episode boundaries"
+            )));
+        }
+        // Every actor keeps one observation per step of its segment until the update.
+        let rollout_bytes = (config.ppo.actors * rollout_steps) as u64 * observation_bytes(&config.scenario);
+        if rollout_bytes > MAX_ROLLOUT_BYTES {
+            return Err(TrainError::Invalid(format!(
+                "the rollout of {} actors x {rollout_steps} steps would hold up to {:.1} GiB of observations, more than \
+                 the {} GiB limit: use fewer ppo.actors, a shorter ppo.rollout_steps or a smaller scenario.image_cells",
+                config.ppo.actors,
+                rollout_bytes as f64 / (1u64 << 30) as f64,
+                MAX_ROLLOUT_BYTES >> 30
             )));
         }
         let mut model = ActorCritic::new(config.model, config.seed)?;
