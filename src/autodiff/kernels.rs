@@ -6,7 +6,8 @@
 //! op gets its own monomorphised loop: the op kind is matched once per call, not once per element.
 //!
 //! Each loop runs inside [`wide`], which compiles it a second time for AVX-512 and picks that
-//! copy on CPUs that have it: the crate is built for baseline x86-64 (4-lane SSE2), and the
+//! copy on CPUs that have it, unless `MMDEGAT_NO_AVX512` or `MMDEGAT_PORTABLE` says otherwise
+//! ([`super::isa`]): the crate is built for baseline x86-64 (4-lane SSE2), and the
 //! same loop over 16 lanes is what makes a branch-free `exp` or `tanh` cheap. Vector width does
 //! not change results: Rust never contracts `a * b + c` into an FMA or reorders float
 //! arithmetic, so both copies compute every element with the same operations.
@@ -15,7 +16,7 @@ use rayon::prelude::*;
 
 use super::scalar::Real;
 
-/// Runs `body`, compiled for AVX-512 when this CPU has it (see the module docs).
+/// Runs `body`, compiled for AVX-512 when [`super::isa::Isa::current`] allows it (see the module docs).
 #[inline(always)]
 pub fn wide<R>(body: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
@@ -24,8 +25,10 @@ pub fn wide<R>(body: impl FnOnce() -> R) -> R {
         unsafe fn avx512<R>(body: impl FnOnce() -> R) -> R {
             body()
         }
-        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has the features the copy was compiled for.
+        use super::isa::Isa;
+        if Isa::current() == Isa::Avx512 {
+            // SAFETY: `Isa::current` is never above `Isa::detect`, so the CPU has the features
+            // the copy was compiled for.
             return unsafe { avx512(body) };
         }
     }

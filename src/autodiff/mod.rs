@@ -13,6 +13,8 @@
 //! - [`rowgemm`]: the engine's own matrix kernel for the forward products (each output element an
 //!   in-order FMA chain, so a row's bits never depend on how many rows the product has).
 //! - [`kernels`]: the elementwise loops, also compiled for AVX-512 and picked at run time.
+//! - [`isa`]: which instruction-set copy of those kernels runs (the CPU's best, or lower when
+//!   `MMDEGAT_NO_AVX512` or `MMDEGAT_PORTABLE` is set), decided once per process.
 //! - [`gemm`]: the general strided matrix product (over `matrixmultiply`) for the backward products
 //!   the row kernel does not take.
 //! - [`gradcheck`]: the finite-difference checker every op is tested with, and [`checks`]: the
@@ -36,6 +38,7 @@ pub mod checks;
 pub mod error;
 pub mod gemm;
 pub mod gradcheck;
+pub mod isa;
 pub mod kernels;
 pub mod ops;
 pub mod profile;

@@ -11,9 +11,9 @@
 //! 1), while a batch-1 product skips the repacking a general GEMM library does for every call.
 //!
 //! Data flow of one product: [`gemm_rows`] (or `_acc`, `_at`) -> `split` (halves of whole tiles
-//! across rayon threads, one block per thread) -> `serial` (picks the compiled copy for this
-//! CPU) -> `blocks` (inner dimension in blocks of `KC` steps, then column panels, then row
-//! tiles) -> one register tile. A tile is an `MR x NR` block of `C` (8 rows by 32 columns, two
+//! across rayon threads, one block per thread) -> `serial` (runs the compiled copy that
+//! [`Isa::current`] names) -> `blocks` (inner dimension in blocks of `KC` steps, then column
+//! panels, then row tiles) -> one register tile. A tile is an `MR x NR` block of `C` (8 rows by 32 columns, two
 //! AVX-512 vectors of `f32`; one or two rows take 128 columns) that stays in registers while the
 //! loop walks `k`, loading one row slice of `B` and broadcasting one element of each `A` row per
 //! step. Between inner blocks the partial sums are stored and reloaded, which continues the same
@@ -27,6 +27,7 @@
 //! the same chain. Portably `mul_add` may be a correctly rounded software FMA: the same bits, but
 //! slow on an x86 CPU without FMA (from before about 2013).
 
+use super::isa::Isa;
 use super::scalar::Real;
 
 /// Columns of a register tile.
@@ -37,33 +38,6 @@ const MR: usize = 8;
 /// waking a sleeping rayon worker costs that much, and a batch-1 forward pass is made of such
 /// products.
 const MIN_PARALLEL_WORK: usize = 1 << 21;
-
-/// Which compiled copy of the kernel runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Isa {
-    /// AVX-512F (with FMA).
-    Avx512,
-    /// AVX2 with FMA.
-    Avx2,
-    /// Portable Rust (`mul_add` may be a software FMA).
-    Portable,
-}
-
-impl Isa {
-    /// The best copy this CPU runs.
-    pub(crate) fn detect() -> Isa {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma") {
-                return Isa::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                return Isa::Avx2;
-            }
-        }
-        Isa::Portable
-    }
-}
 
 /// `c = a b` with `a [m, k]`, `b [k, n]`, `c [m, n]`, all row-major and contiguous; `c` is
 /// overwritten. Splits across the current rayon pool when the product is large enough.
@@ -137,7 +111,7 @@ fn run<T: Real>(
         }
         return;
     }
-    let job = Job { isa: Isa::detect(), k, rs, cs, accumulate };
+    let job = Job { isa: Isa::current(), k, rs, cs, accumulate };
     let out = Out { ptr: c.as_mut_ptr(), n };
     let threads = rayon::current_num_threads();
     if threads == 1 || m * n * k < MIN_PARALLEL_WORK {
@@ -230,14 +204,14 @@ fn serial<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => {
             if let (Some(a), Some(b), Some(c)) = (as_f32(a), as_f32(b), Out::as_f32(c)) {
-                // SAFETY: `Isa::detect` found AVX-512F and FMA on this CPU.
+                // SAFETY: `Isa::current` is never above `Isa::detect`, which found AVX-512F and FMA.
                 unsafe { serial_avx512_f32(job, a, b, c, m, j0, j1) }
             } else {
                 // SAFETY: as above.
                 unsafe { serial_avx512(job, a, b, c, m, j0, j1) }
             }
         }
-        // SAFETY: `Isa::detect` found AVX2 and FMA on this CPU.
+        // SAFETY: `Isa::current` is never above `Isa::detect`, which found AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { serial_avx2(job, a, b, c, m, j0, j1) },
         _ => blocks::<T, Chain>(job, a, b, c, m, j0, j1),

@@ -94,7 +94,7 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Print the crate version and the paper it reproduces.
+    /// Print the crate version, the paper it reproduces and the kernels' instruction set.
     Info,
     /// Check every autodiff op's gradient against central finite differences (f64).
     Gradcheck(gradcheck::Args),
@@ -134,6 +134,14 @@ pub fn run() -> Result<(), CliError> {
                 "mmdegat {}: reproduces \"A Multi-Modal DRL Framework for Fair and Efficient \
                  Multi-UAV Communication Coverage\" (MM-DEGAT)",
                 env!("CARGO_PKG_VERSION")
+            );
+            let isa = crate::autodiff::isa::Isa::current();
+            println!(
+                "kernels: {} (this CPU's best: {}; {}=1 or {}=1 lower it, results do not change)",
+                isa.name(),
+                crate::autodiff::isa::Isa::detect().name(),
+                crate::autodiff::isa::NO_AVX512_VAR,
+                crate::autodiff::isa::PORTABLE_VAR
             );
             Ok(())
         }
