@@ -220,8 +220,15 @@ fn patrol_is_evaluated_and_reported_as_a_reference_not_a_paper_row() {
     assert_eq!(csv.lines().filter(|l| l.contains(",patrol,")).count(), 2, "{csv}");
 }
 
-const RUN_FILES: [&str; 6] =
-    ["config.json", "metrics.csv", "episodes.csv", "checkpoint.json", "curve.svg", "manifest.json"];
+const RUN_FILES: [&str; 7] = [
+    "config.json",
+    "metrics.csv",
+    "episodes.csv",
+    "checkpoint.json",
+    "checkpoint_hashes.csv",
+    "curve.svg",
+    "manifest.json",
+];
 
 #[test]
 fn resume_gives_the_files_of_an_uninterrupted_run() {
@@ -234,7 +241,7 @@ fn resume_gives_the_files_of_an_uninterrupted_run() {
     assert!(String::from_utf8_lossy(&stopped.stdout).contains("2/3 updates"));
     assert!(!part.join("manifest.json").exists(), "a stopped run has no manifest");
     // A crash after the checkpoint leaves rows of an update the checkpoint does not hold.
-    for f in ["metrics.csv", "episodes.csv"] {
+    for f in ["metrics.csv", "episodes.csv", "checkpoint_hashes.csv"] {
         let mut text = read(&part.join(f));
         text.push_str("3,999,garbage\n");
         std::fs::write(part.join(f), text).unwrap();

@@ -7,11 +7,20 @@
 //! metrics.csv      one row per PPO update (losses, diagnostics, mean episode KPIs)
 //! episodes.csv     one row per finished training episode (reward parts and KPIs)
 //! checkpoint.json  the TrainState: every `checkpoint_every` updates and at the end, atomically
+//! checkpoint_hashes.csv  the SHA-256 the checkpoint has after update u, for every power of two
+//!                  u and the last update, whatever `checkpoint_every` is (see below)
 //! timing.csv       wall-clock seconds per update (the only file that is not reproducible)
 //! curve.svg        accumulated reward per episode (Fig. 3 style), when the run is finished
-//! manifest.json    crate version, git commit, config, seeds, threads, SHA-256 of the
-//!                  checkpoint and the CSVs, when the run is finished
+//! manifest.json    crate version, git commit, kernel instruction set, config, seeds, threads,
+//!                  SHA-256 of the checkpoint, the config and the CSVs, and the checkpoint hashes
+//!                  of `checkpoint_hashes.csv`, when the run is finished
 //! ```
+//!
+//! The checkpoint hashes at fixed update counts let `mmdegat verify --max-updates N` check a long
+//! run by re-running only its first updates: the checkpoint a run stopped after update u writes
+//! must hash to what the full run recorded at u. Powers of two make the points independent of
+//! every flag (checkpoint cadence, interruptions) and cost one serialisation each, about
+//! log2(updates) in all, while leaving a point within a factor of two of any prefix.
 //!
 //! `--resume` restores the checkpoint, cuts every CSV back to the checkpoint's update count (rows
 //! written after the last checkpoint are replayed), and continues: the final files are the
@@ -50,9 +59,12 @@ pub const CURVE: &str = "curve.svg";
 pub const MANIFEST: &str = "manifest.json";
 /// An evaluation's results.
 pub const EVAL: &str = "eval.json";
+/// The checkpoint's SHA-256 after update u, for the updates [`is_hash_point`] picks.
+pub const CHECKPOINT_HASHES: &str = "checkpoint_hashes.csv";
 
 /// Every file a run may write; any of them in an output directory means it holds a run.
-pub const RUN_FILES: [&str; 8] = [CONFIG, METRICS, EPISODES, CHECKPOINT, TIMING, CURVE, MANIFEST, EVAL];
+pub const RUN_FILES: [&str; 9] =
+    [CONFIG, METRICS, EPISODES, CHECKPOINT, CHECKPOINT_HASHES, TIMING, CURVE, MANIFEST, EVAL];
 
 const METRICS_HEADER: &str = "update,env_steps,learning_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,\
 grad_norm,explained_variance,gate_graph,gate_image,epochs_run,episodes,mean_reward,mean_fairness,mean_efficiency_norm,\
@@ -60,6 +72,13 @@ mean_composite";
 const EPISODES_HEADER: &str = "update,actor,episode,seed,reward,reward_efficiency,reward_fairness,penalty,\
 efficiency_bit_per_j,efficiency_norm,fairness,composite";
 const TIMING_HEADER: &str = "update,inference_s,env_s,update_s,total_s";
+const CHECKPOINT_HASHES_HEADER: &str = "update,checkpoint_sha256";
+
+/// Whether the checkpoint's hash after `update` (of `total`) is recorded: every power of two
+/// and the last update.
+pub fn is_hash_point(update: u64, total: u64) -> bool {
+    update.is_power_of_two() || update == total
+}
 
 /// How to run one training job.
 #[derive(Debug, Clone)]
@@ -105,6 +124,10 @@ pub struct Manifest {
     pub crate_version: String,
     /// The commit of the checkout the binary was built in, when there is one.
     pub git_commit: Option<String>,
+    /// The instruction-set copy of the kernels that ran (`avx512`, `avx2` or `portable`, see
+    /// [`crate::autodiff::isa`]); absent from manifests written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub isa: Option<String>,
     /// Rayon threads (results do not depend on it).
     pub threads: usize,
     /// The run seed.
@@ -117,6 +140,11 @@ pub struct Manifest {
     pub scenario: Option<ScenarioConfig>,
     /// SHA-256 of each written (or evaluated) file, by name.
     pub sha256: Vec<(String, String)>,
+    /// Training runs: the checkpoint's SHA-256 after update u, for each u that [`is_hash_point`]
+    /// picks (ascending), as in `checkpoint_hashes.csv`; empty for evaluations and for runs
+    /// written before it was recorded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub checkpoint_sha256_at: Vec<(u64, String)>,
 }
 
 impl Manifest {
@@ -125,12 +153,14 @@ impl Manifest {
             command: command.into(),
             crate_version: env!("CARGO_PKG_VERSION").into(),
             git_commit: git_commit(),
+            isa: Some(crate::autodiff::isa::Isa::current().name().into()),
             threads,
             seed,
             episode_seeds: Vec::new(),
             train_config: None,
             scenario: None,
             sha256: Vec::new(),
+            checkpoint_sha256_at: Vec::new(),
         }
     }
 }
@@ -138,7 +168,7 @@ impl Manifest {
 /// The git commit of the checkout the running binary was built in (`git rev-parse HEAD` in the
 /// executable's directory, e.g. `target/release`), if it is one and git is installed; the
 /// working directory does not matter.
-fn git_commit() -> Option<String> {
+pub fn git_commit() -> Option<String> {
     let exe = std::env::current_exe().ok()?;
     let dir = exe.parent()?;
     let out = std::process::Command::new("git").arg("-C").arg(dir).args(["rev-parse", "HEAD"]).output().ok()?;
@@ -175,9 +205,9 @@ pub fn pool(threads: usize) -> Result<rayon::ThreadPool> {
         .map_err(|e| ExpError::Usage(format!("cannot start {threads} threads: {e}")))
 }
 
-/// Keeps the header and the rows whose first column (the update) is at most `update`.
-fn truncate_csv(path: &Path, header: &str, update: u64) -> Result<()> {
-    let text = if path.exists() { read_text(path)? } else { String::new() };
+/// `header` and the rows of `text` (after its header line) whose first column, the update, is at
+/// most `update`; `path` names the file in the error about a row without an update number.
+pub fn csv_rows_up_to(text: &str, header: &str, update: u64, path: &Path) -> Result<String> {
     let mut out = format!("{header}\n");
     for line in text.lines().skip(1) {
         let u = line.split(',').next().and_then(|f| f.parse::<u64>().ok());
@@ -190,13 +220,35 @@ fn truncate_csv(path: &Path, header: &str, update: u64) -> Result<()> {
             None => {
                 return Err(ExpError::Malformed {
                     path: path.display().to_string(),
-                    what: "metrics CSV",
+                    what: "run CSV",
                     message: format!("row `{line}` has no update number"),
                 })
             }
         }
     }
-    write_atomic(path, out.as_bytes())
+    Ok(out)
+}
+
+/// Keeps the header and the rows whose first column (the update) is at most `update`.
+fn truncate_csv(path: &Path, header: &str, update: u64) -> Result<()> {
+    let text = if path.exists() { read_text(path)? } else { String::new() };
+    write_atomic(path, csv_rows_up_to(&text, header, update, path)?.as_bytes())
+}
+
+/// The rows of `checkpoint_hashes.csv` as (update, hash) pairs.
+fn read_checkpoint_hashes(path: &Path) -> Result<Vec<(u64, String)>> {
+    let text = read_text(path)?;
+    text.lines()
+        .skip(1)
+        .map(|line| match line.split_once(',').and_then(|(u, h)| Some((u.parse::<u64>().ok()?, h))) {
+            Some((u, h)) if h.len() == 64 => Ok((u, h.to_owned())),
+            _ => Err(ExpError::Malformed {
+                path: path.display().to_string(),
+                what: "checkpoint hashes",
+                message: format!("row `{line}` is not `update,sha256`"),
+            }),
+        })
+        .collect()
 }
 
 fn append(path: &Path, text: &str) -> Result<()> {
@@ -261,10 +313,14 @@ fn episode_rows(r: &UpdateReport) -> String {
         .collect()
 }
 
-fn write_checkpoint(trainer: &Trainer, dir: &Path) -> Result<()> {
+/// The bytes `checkpoint.json` holds for the trainer's present state.
+fn checkpoint_json(trainer: &Trainer) -> Result<String> {
     let state = trainer.state()?;
-    let json = serde_json::to_string(&state).map_err(|e| ExpError::Serialise(format!("checkpoint: {e}")))?;
-    write_atomic(&dir.join(CHECKPOINT), json.as_bytes())
+    serde_json::to_string(&state).map_err(|e| ExpError::Serialise(format!("checkpoint: {e}")))
+}
+
+fn write_checkpoint(trainer: &Trainer, dir: &Path) -> Result<()> {
+    write_atomic(&dir.join(CHECKPOINT), checkpoint_json(trainer)?.as_bytes())
 }
 
 /// Reads a checkpoint file.
@@ -292,6 +348,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
         truncate_csv(&dir.join(METRICS), METRICS_HEADER, update)?;
         truncate_csv(&dir.join(EPISODES), EPISODES_HEADER, update)?;
         truncate_csv(&dir.join(TIMING), TIMING_HEADER, update)?;
+        truncate_csv(&dir.join(CHECKPOINT_HASHES), CHECKPOINT_HASHES_HEADER, update)?;
         for f in [CURVE, MANIFEST] {
             let p = dir.join(f);
             if p.exists() {
@@ -306,6 +363,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
         write_atomic(&dir.join(METRICS), format!("{METRICS_HEADER}\n").as_bytes())?;
         write_atomic(&dir.join(EPISODES), format!("{EPISODES_HEADER}\n").as_bytes())?;
         write_atomic(&dir.join(TIMING), format!("{TIMING_HEADER}\n").as_bytes())?;
+        write_atomic(&dir.join(CHECKPOINT_HASHES), format!("{CHECKPOINT_HASHES_HEADER}\n").as_bytes())?;
         trainer
     };
     let pool = pool(job.threads)?;
@@ -325,8 +383,18 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
             let t = trainer.last_timing();
             let timing = format!("{},{},{},{},{}\n", r.update, t.inference_s, t.env_s, t.update_s, t.total());
             append(&dir.join(TIMING), &timing)?;
-            if r.update % job.checkpoint_every.max(1) == 0 {
-                write_checkpoint(&trainer, dir)?;
+            let cadence = r.update % job.checkpoint_every.max(1) == 0;
+            let point = is_hash_point(r.update, total);
+            if cadence || point {
+                let json = checkpoint_json(&trainer)?;
+                // The hash row goes first: a crash before the checkpoint is written leaves a row
+                // past the last checkpoint, which `--resume` cuts and replays like the CSVs'.
+                if point {
+                    append(&dir.join(CHECKPOINT_HASHES), &format!("{},{}\n", r.update, sha256_hex(json.as_bytes())))?;
+                }
+                if cadence {
+                    write_atomic(&dir.join(CHECKPOINT), json.as_bytes())?;
+                }
             }
             bar.set_position(r.update);
             if let Some(e) = r.episodes.last() {
@@ -352,10 +420,11 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
         super::plot::run_curve(&curves, &dir.join(CURVE), &format!("{} training", trainer.config().model.kind))?;
         let mut m = Manifest::new("train", job.threads, trainer.config().seed);
         m.train_config = Some(trainer.config().clone());
-        for f in [CHECKPOINT, CONFIG, METRICS, EPISODES] {
+        for f in [CHECKPOINT, CONFIG, METRICS, EPISODES, CHECKPOINT_HASHES] {
             let bytes = std::fs::read(dir.join(f)).map_err(io_err(&dir.join(f)))?;
             m.sha256.push((f.into(), sha256_hex(&bytes)));
         }
+        m.checkpoint_sha256_at = read_checkpoint_hashes(&dir.join(CHECKPOINT_HASHES))?;
         write_atomic(&dir.join(MANIFEST), to_json(&m)?.as_bytes())?;
     }
     let steps_per_s = (steps - first_steps) as f64 / start.elapsed().as_secs_f64().max(1e-9);
