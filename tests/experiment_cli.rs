@@ -129,6 +129,8 @@ fn train_checkpoint_eval_report_end_to_end() {
     run_ok(&["report", &runs.display().to_string(), "--out", &report_arg]);
     let md = read(&report_dir.join("REPORT.md"));
     let csv = read(&report_dir.join("per_seed.csv"));
+    // Runs outside the report's directory are named as given in its verify commands.
+    assert!(md.contains(&format!("**Verifying it.** `mmdegat verify {}` re-runs", runs.display())), "{md}");
 
     // Recompute the table from the per-seed CSV.
     let mut per: BTreeMap<String, Vec<[f64; 3]>> = BTreeMap::new();

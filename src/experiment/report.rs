@@ -9,9 +9,12 @@
 //!     MM-DEGAT with 1 actor against N actors --> fig3_*.svg
 //! ```
 //!
-//! The paper's numbers ([`super::paper`]) sit in their own columns beside ours. Runs are
-//! sorted by scenario, method and seed, and no path or time is written, so the same run files
-//! give the same report bytes wherever they lie.
+//! The paper's numbers ([`super::paper`]) sit in their own columns beside ours. Under each table
+//! is the `mmdegat verify` command that re-checks the runs behind it ([`super::verify`]). Runs
+//! are sorted by scenario, method and seed, no time is written, and the only paths are those
+//! commands' directories, relative to the report's own directory when the runs lie under it
+//! (as `reproduce` puts them), so the same run files give the same report bytes wherever the
+//! tree lies.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -92,26 +95,86 @@ type MethodKey = (usize, String);
 struct Found {
     evals: Vec<EvalResult>,
     trains: Vec<TrainRun>,
+    /// Where each evaluation lies: its scenario's name, the input it was found under, its
+    /// directory (in scan order, not the sorted order of `evals`).
+    eval_dirs: Vec<(String, usize, PathBuf)>,
+    /// Where each training run lies: the input it was found under, its directory.
+    train_dirs: Vec<(usize, PathBuf)>,
 }
 
-fn scan(dir: &Path, found: &mut Found) -> Result<()> {
+/// Scans `dir`, which lies under input number `input`.
+fn scan(dir: &Path, input: usize, found: &mut Found) -> Result<()> {
     let mut entries: Vec<PathBuf> =
         std::fs::read_dir(dir).map_err(io_err(dir))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     for p in entries {
         if p.is_dir() {
-            scan(&p, found)?;
+            scan(&p, input, found)?;
         } else if p.file_name().is_some_and(|n| n == EVAL) {
-            found.evals.push(read_json(&p, "evaluation")?);
+            let e: EvalResult = read_json(&p, "evaluation")?;
+            found.eval_dirs.push((e.scenario.clone(), input, dir.to_path_buf()));
+            found.evals.push(e);
         } else if p.file_name().is_some_and(|n| n == MANIFEST) {
             let m: Manifest = read_json(&p, "manifest")?;
             if let (true, Some(config)) = (m.command == "train", m.train_config) {
                 let curve = read_episode_curve(&dir.join(EPISODES))?;
                 found.trains.push(TrainRun { config, curve });
+                found.train_dirs.push((input, dir.to_path_buf()));
             }
         }
     }
     Ok(())
+}
+
+/// How the report names directories in its `mmdegat verify` commands.
+struct Places {
+    /// The input directories, as given.
+    inputs: Vec<PathBuf>,
+    /// The directory paths are shown relative to (canonical), when it exists.
+    base: Option<PathBuf>,
+}
+
+impl Places {
+    /// `path` relative to the base when it lies under it (`.` for the base itself), else as
+    /// given; quoted for a POSIX shell when it holds anything but letters, digits and `_.-/`.
+    fn show(&self, path: &Path) -> String {
+        let relative =
+            self.base.as_ref().and_then(|b| Some(path.canonicalize().ok()?.strip_prefix(b).ok()?.to_path_buf()));
+        let text = match relative {
+            Some(r) if r.as_os_str().is_empty() => ".".to_owned(),
+            Some(r) => r.display().to_string(),
+            None => path.display().to_string(),
+        };
+        if text.chars().all(|c| c.is_ascii_alphanumeric() || "_.-/".contains(c)) {
+            text
+        } else {
+            format!("'{}'", text.replace('\'', r"'\''"))
+        }
+    }
+
+    /// `mmdegat verify` with, for each input, the deepest directory that holds all of `dirs`
+    /// found under it (`dirs`: input number, directory).
+    fn command<'a>(&self, dirs: impl Iterator<Item = (usize, &'a Path)>) -> String {
+        let mut common: BTreeMap<usize, PathBuf> = BTreeMap::new();
+        for (input, dir) in dirs {
+            let shared = match common.get(&input) {
+                Some(c) => c.components().zip(dir.components()).take_while(|(a, b)| a == b).map(|(a, _)| a).collect(),
+                None => dir.to_path_buf(),
+            };
+            common.insert(input, shared);
+        }
+        let args: Vec<String> = common.values().map(|p| self.show(p)).collect();
+        format!("mmdegat verify {}", args.join(" "))
+    }
+
+    /// Whether the report's only input is the `runs` directory beside it, the layout
+    /// `reproduce` writes and `mmdegat verify` rebuilds the report from.
+    fn is_reproduce_layout(&self) -> bool {
+        match (&self.inputs[..], &self.base) {
+            ([input], Some(base)) => input.canonicalize().is_ok_and(|i| i == base.join(super::plan::RUNS)),
+            _ => false,
+        }
+    }
 }
 
 /// Scenario sort key: the paper's table order first (Table III, then IV), others after.
@@ -175,9 +238,15 @@ pub struct ReportOutcome {
 
 /// Aggregates every run under `inputs` into `out`.
 pub fn report(inputs: &[PathBuf], out: &Path) -> Result<ReportOutcome> {
+    build(inputs, out, out)
+}
+
+/// Aggregates every run under `inputs` into `out`, naming directories in the verify commands as
+/// a report in `shown_from` would: `mmdegat verify` rebuilds a report elsewhere to compare it.
+pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<ReportOutcome> {
     let mut found = Found::default();
-    for dir in inputs {
-        scan(dir, &mut found)?;
+    for (i, dir) in inputs.iter().enumerate() {
+        scan(dir, i, &mut found)?;
     }
     if found.evals.is_empty() {
         let names: Vec<String> = inputs.iter().map(|p| p.display().to_string()).collect();
@@ -225,7 +294,8 @@ pub fn report(inputs: &[PathBuf], out: &Path) -> Result<ReportOutcome> {
 
     let pictures = draw_curves(&found, out)?;
     files.extend(pictures.iter().map(|(_, f)| f.clone()));
-    let md = markdown(&found, &rows, &pictures);
+    let places = Places { inputs: inputs.to_vec(), base: shown_from.canonicalize().ok() };
+    let md = markdown(&found, &rows, &pictures, &places);
     write_atomic(&out.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_owned());
     Ok(ReportOutcome { rows, files })
@@ -378,7 +448,7 @@ fn inside(ours: &Summary, paper: f64) -> Option<bool> {
     ours.ci95.map(|ci| (ours.mean - paper).abs() <= ci)
 }
 
-fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> String {
+fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: &Places) -> String {
     let mut md = String::from("# MM-DEGAT reproduction report\n\n");
     let _ = writeln!(
         md,
@@ -391,6 +461,28 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
         found.evals.len(),
         found.trains.len()
     );
+    let every = places.command(places.inputs.iter().enumerate().map(|(i, p)| (i, p.as_path())));
+    let (command, rebuilds) = if places.is_reproduce_layout() {
+        ("mmdegat verify .".to_owned(), ", run in this report's directory,")
+    } else {
+        (every, "")
+    };
+    let _ = writeln!(
+        md,
+        "**Verifying it.** `{command}`{rebuilds} re-runs every run behind this report from the config and \
+         seed its manifest records, in a temporary directory, and compares every recorded SHA-256 \
+         (checkpoints, configs, CSVs, evaluations){}; `--max-updates N` re-runs each training only up to \
+         its last recorded checkpoint hash at or before update N. Under each table is the command for \
+         the runs behind it.\n",
+        if rebuilds.is_empty() { "" } else { ", then rebuilds this report and compares it too" }
+    );
+    // Every training table and picture is made of all the training runs.
+    let trainings = places.command(found.train_dirs.iter().map(|(i, d)| (*i, d.as_path())));
+    let verify_trainings = |md: &mut String, before: &str| {
+        if !found.train_dirs.is_empty() {
+            let _ = writeln!(md, "{before}Verify these training runs: `{trainings}`.");
+        }
+    };
     md.push_str("## Training budgets\n\n| Scenario | Method | Seeds | Actors | Episodes per actor | T_max (slots) | Network d_model | Image |\n|---|---|---|---|---|---|---|---|\n");
     let mut budgets: BTreeMap<(ScenarioKey, MethodKey, usize), (usize, &TrainConfig)> = BTreeMap::new();
     for t in &found.trains {
@@ -411,6 +503,7 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
             c.scenario.image_cells
         );
     }
+    verify_trainings(&mut md, "\n");
     let reduced = found.trains.iter().any(|t| {
         t.config.episodes < 2500
             || t.config.ppo.actors < 15 && t.config.ppo.actors != 1
@@ -433,36 +526,42 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
          the same layouts with sampled actions, as the training episodes act; both are legitimate \
          readings of a stochastic policy, and `per_seed.csv` has all three KPIs of both.\n",
     );
-    let mut scenario = String::new();
-    for r in rows {
-        if r.scenario != scenario {
-            scenario = r.scenario.clone();
-            let table = paper::PAPER_ROWS
-                .iter()
-                .find(|p| p.num_uavs == r.num_uavs && p.num_users == r.num_users)
-                .map_or_else(|| "not in the paper".to_owned(), |p| format!("paper Table {}", p.table));
-            let _ = writeln!(
-                md,
-                "\n### {} ({} UAVs, {} users; {table})\n\n| Method | Seeds | Fair. (ours) | Eff. (ours) | Comp. (ours) | Comp. (sampled) | Fair. (paper) | Eff. (paper) | Comp. (paper) |\n|---|---|---|---|---|---|---|---|---|",
-                r.scenario, r.num_uavs, r.num_users
-            );
-        }
-        let p = r.paper;
+    for table_rows in rows.chunk_by(|a, b| a.scenario == b.scenario) {
+        let r = &table_rows[0];
+        let table = paper::PAPER_ROWS
+            .iter()
+            .find(|p| p.num_uavs == r.num_uavs && p.num_users == r.num_users)
+            .map_or_else(|| "not in the paper".to_owned(), |p| format!("paper Table {}", p.table));
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            display_name(&r.method),
-            r.seeds.len(),
-            r.fairness.display(3),
-            r.efficiency.display(4),
-            r.composite.display(3),
-            r.sampled.as_ref().map_or_else(|| "—".to_owned(), |x| x[2].display(3)),
-            paper_cell(p.map(|v| v[0]), 3),
-            paper_cell(p.map(|v| v[1]), 4),
-            paper_cell(p.map(|v| v[2]), 3)
+            "\n### {} ({} UAVs, {} users; {table})\n\n| Method | Seeds | Fair. (ours) | Eff. (ours) | Comp. (ours) | Comp. (sampled) | Fair. (paper) | Eff. (paper) | Comp. (paper) |\n|---|---|---|---|---|---|---|---|---|",
+            r.scenario, r.num_uavs, r.num_users
         );
+        for r in table_rows {
+            let p = r.paper;
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                display_name(&r.method),
+                r.seeds.len(),
+                r.fairness.display(3),
+                r.efficiency.display(4),
+                r.composite.display(3),
+                r.sampled.as_ref().map_or_else(|| "—".to_owned(), |x| x[2].display(3)),
+                paper_cell(p.map(|v| v[0]), 3),
+                paper_cell(p.map(|v| v[1]), 4),
+                paper_cell(p.map(|v| v[2]), 3)
+            );
+        }
+        let evaluations = found.eval_dirs.iter().filter(|(s, _, _)| *s == r.scenario);
+        let _ =
+            writeln!(md, "\nVerify this table: `{}`.", places.command(evaluations.map(|(_, i, d)| (*i, d.as_path()))));
     }
-    md.push_str(&did_it_learn(found));
+    let learned = did_it_learn(found);
+    if !learned.is_empty() {
+        md.push_str(&learned);
+        verify_trainings(&mut md, "\n");
+    }
     md.push_str("\n## Where our numbers differ from the paper's\n\n");
     md.push_str(&differences(rows));
     md.push_str(
@@ -482,6 +581,7 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)]) -> Strin
         for (caption, file) in pictures {
             let _ = writeln!(md, "![{caption}]({file})\n");
         }
+        verify_trainings(&mut md, "");
     }
     md
 }
@@ -648,6 +748,17 @@ mod tests {
         assert_eq!(moving_average(&[2.0, 4.0], 1), vec![2.0, 4.0]);
         assert_eq!(smoothing_window(10), 1);
         assert_eq!(smoothing_window(120), 6);
+    }
+
+    #[test]
+    fn verify_commands_name_the_deepest_shared_directory_per_input() {
+        let places = Places { inputs: vec![PathBuf::from("a"), PathBuf::from("x")], base: None };
+        let dirs = [(0, "a/k3n100/mm-degat/seed1"), (0, "a/k3n100/greedy/seed2"), (1, "x/k4n100/greedy/seed1")];
+        let command = places.command(dirs.iter().map(|(i, d)| (*i, Path::new(d))));
+        assert_eq!(command, "mmdegat verify a/k3n100 x/k4n100/greedy/seed1");
+        // Outside the base, paths are shown as given, quoted when a shell would split them.
+        assert_eq!(places.show(Path::new("my runs/it's")), r"'my runs/it'\''s'");
+        assert_eq!(places.show(Path::new("/tmp/runs-1/k4_n.x")), "/tmp/runs-1/k4_n.x");
     }
 
     #[test]
