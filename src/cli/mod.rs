@@ -9,6 +9,7 @@ pub mod reproduce;
 mod svg;
 pub mod trace;
 pub mod train;
+pub mod verify;
 
 use clap::{Parser, Subcommand};
 
@@ -64,6 +65,14 @@ pub enum CliError {
         /// The drawing backend's message.
         message: String,
     },
+    /// `verify` found differences (each named on its own line of stdout).
+    #[error("{differing} of {total} verified differ")]
+    Differs {
+        /// Targets with a difference.
+        differing: usize,
+        /// Targets verified.
+        total: usize,
+    },
 }
 
 /// Parses a thread count for clap: 0 is refused here, as `bench` does, because rayon reads 0
@@ -110,6 +119,8 @@ pub enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Aggregate finished run directories into REPORT.md.
     Report(report::ReportArgs),
+    /// Re-run finished runs (or a whole reproduction) from their manifests; compare every hash.
+    Verify(verify::VerifyArgs),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
@@ -150,5 +161,6 @@ pub fn run() -> Result<(), CliError> {
         Command::Eval(args) => eval::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Report(args) => report::run(&args),
+        Command::Verify(args) => verify::run(&args),
     }
 }

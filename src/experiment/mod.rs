@@ -4,6 +4,7 @@
 //! presets (quick/study/paper) --plan--> jobs (one `mmdegat train`/`eval` line each)
 //!   --run (local, or a Slurm array)--> run directories (config, metrics, checkpoint, manifest, eval)
 //!   --report--> REPORT.md, per-seed CSV, summary JSON, learning-curve SVGs
+//!   --verify--> each run re-run from its manifest in a temporary directory, hashes compared
 //! ```
 //!
 //! - [`presets`]: the three reproduction sizes, the methods and how a run's config is built.
@@ -13,6 +14,7 @@
 //! - [`report`]: aggregation of finished run directories into REPORT.md, CSV and JSON.
 //! - [`plot`]: learning curves as SVG (plotters).
 //! - [`paper`]: the paper's Table III and IV numbers, as data.
+//! - [`verify`]: re-runs finished runs from their manifests and compares every recorded hash.
 //!
 //! Everything a run writes except `timing.csv` and the progress bar is a function of its config
 //! and seed, so the same inputs give byte-identical files.
@@ -24,6 +26,7 @@ pub mod presets;
 pub mod report;
 pub mod run;
 pub mod stats;
+pub mod verify;
 
 use std::path::Path;
 
