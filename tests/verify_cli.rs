@@ -125,7 +125,7 @@ fn a_reproduction_verifies_and_every_change_is_named_with_both_hashes() {
     let portable = run_ok(bin().args(["verify", &out_s]).env("MMDEGAT_PORTABLE", "1"));
     assert_eq!(text(&portable.stdout), stdout);
     if made_with != "portable" {
-        let note = format!("note: run with the {made_with} kernels; this binary runs the portable kernels");
+        let note = format!("to verify: ran with the {made_with} kernels; this binary runs the portable kernels");
         assert!(text(&portable.stderr).contains(&note), "{}", text(&portable.stderr));
     }
 

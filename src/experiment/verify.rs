@@ -213,7 +213,7 @@ pub fn notes(targets: &[Target]) -> Vec<String> {
             }
             if let Some(recorded) = m.isa.as_deref().filter(|&r| r != isa) {
                 lines.insert(format!(
-                    "run with the {recorded} kernels; this binary runs the {isa} kernels (results do not depend on them)"
+                    "ran with the {recorded} kernels; this binary runs the {isa} kernels (results do not depend on them)"
                 ));
             }
         }
@@ -221,7 +221,7 @@ pub fn notes(targets: &[Target]) -> Vec<String> {
             *counts.entry(l).or_default() += 1;
         }
     }
-    counts.into_iter().map(|(line, n)| format!("{line} ({n} of {} to verify)", targets.len())).collect()
+    counts.into_iter().map(|(line, n)| format!("{n} of {} to verify: {line}", targets.len())).collect()
 }
 
 /// Refuses `--max-updates N` when a training run recorded no checkpoint hash at or before N
