@@ -135,6 +135,21 @@ fn a_reproduction_verifies_and_every_change_is_named_with_both_hashes() {
         format!("DIFFERS {run_s}: {file} recorded {recorded} got {got} ({source})")
     };
 
+    // A manifest from another crate version is said to be so before anything runs, and still
+    // verifies (the version is provenance, not a result).
+    {
+        let _m = Changed::new(run.join("manifest.json"), |b| {
+            let mut m: Value = serde_json::from_slice(b).unwrap();
+            m["crate_version"] = Value::from("0.0.0-older");
+            *b = serde_json::to_vec_pretty(&m).unwrap();
+        });
+        let out = run_ok(bin().args(["verify", &run_s]));
+        let stderr = text(&out.stderr);
+        let note = "note: 1 of 1 to verify: written by mmdegat 0.0.0-older at ";
+        assert!(stderr.starts_with(note), "{stderr}");
+        assert!(stderr.contains(&format!("; this binary is mmdegat {} at ", env!("CARGO_PKG_VERSION"))), "{stderr}");
+        assert_eq!(text(&out.stdout), format!("ok {run_s}\n"));
+    }
     // One byte of a CSV: named among the whole reproduction's lines, every other line ok.
     {
         let metrics = Changed::new(run.join("metrics.csv"), |b| bump_digit(b, |n| n));
