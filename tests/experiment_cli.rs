@@ -2,6 +2,8 @@
 //! bit-identical resume, the plan of the paper preset, and bad input (one-line errors, non-zero
 //! exit, nothing overwritten).
 
+mod common;
+use common::snapshot;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -278,16 +280,6 @@ fn fails_with_one_line(args: &[&str]) -> String {
     assert!(err.starts_with("error: "), "{args:?}: {err}");
     assert!(!err.contains("panicked"), "{args:?}: {err}");
     err
-}
-
-fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| {
-            let p = e.unwrap().path();
-            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
-        })
-        .collect()
 }
 
 #[test]

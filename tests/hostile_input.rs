@@ -3,7 +3,8 @@
 //! naming the field, file or directory (never a panic, an allocation abort or a NaN result), and
 //! must change no file.
 
-use std::collections::BTreeMap;
+mod common;
+use common::snapshot;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -47,17 +48,6 @@ fn run_ok(args: &[&str]) -> Output {
     let out = bin().args(args).output().unwrap();
     assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
     out
-}
-
-/// Every file of `dir` (not recursive), by name, with its bytes.
-fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| {
-            let p = e.unwrap().path();
-            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
-        })
-        .collect()
 }
 
 /// A valid full training config of the small network: 2 UAVs, 10 users, 6-slot episodes.
