@@ -337,3 +337,47 @@ fn bad_verify_input_is_a_one_line_error() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// With rollout segments shorter than the episode (here 2 updates per 6-slot episode) a
+/// checkpoint only exists between episodes: the hash points, `--max-updates` and the cadence all
+/// fall on episode boundaries, and a stopped and resumed run ends with the uninterrupted bytes.
+#[test]
+fn rollout_segments_shorter_than_an_episode_checkpoint_on_episode_boundaries() {
+    let dir = scratch("segments");
+    let first = dir.join("first");
+    run_ok(&mut train(&first, "1", &[]));
+    let mut config = json(&first.join("config.json"));
+    config["ppo"]["rollout_steps"] = Value::from(3);
+    config["episodes"] = Value::from(5);
+    let config_path = dir.join("segments.json");
+    std::fs::write(&config_path, serde_json::to_vec_pretty(&config).unwrap()).unwrap();
+    let segments = |out: &Path, extra: &[&str]| {
+        let mut c = bin();
+        c.args(["train", "--quiet", "--checkpoint-every", "3", "--config"]).arg(&config_path).arg("--out").arg(out);
+        c.args(extra);
+        c
+    };
+
+    let run = dir.join("run");
+    let run_s = run.display().to_string();
+    run_ok(&mut segments(&run, &[]));
+    let manifest = json(&run.join("manifest.json"));
+    let points: Vec<u64> =
+        manifest["checkpoint_sha256_at"].as_array().unwrap().iter().map(|p| p[0].as_u64().unwrap()).collect();
+    assert_eq!(points, [2, 4, 8, 10], "after 1, 2 and 4 episodes, and the last update");
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 1 + 10, "10 updates of 3 slots each");
+
+    // Asked to stop after 3 updates, the run goes on to the boundary at 4.
+    let stopped = dir.join("stopped");
+    run_ok(&mut segments(&stopped, &["--max-updates", "3"]));
+    let at4 = manifest["checkpoint_sha256_at"][1][1].as_str().unwrap().to_owned();
+    assert_eq!(sha(&std::fs::read(stopped.join("checkpoint.json")).unwrap()), at4);
+    run_ok(bin().args(["train", "--quiet", "--checkpoint-every", "3", "--resume", "--out"]).arg(&stopped));
+    for f in ["checkpoint.json", "metrics.csv", "episodes.csv", "checkpoint_hashes.csv"] {
+        assert_eq!(std::fs::read(stopped.join(f)).unwrap(), std::fs::read(run.join(f)).unwrap(), "{f}");
+    }
+    let out = run_ok(bin().args(["verify", &run_s, "--max-updates", "5"]));
+    assert_eq!(text(&out.stdout), format!("ok {run_s} (training re-run to update 4 of 10)\n"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

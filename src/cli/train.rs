@@ -57,10 +57,11 @@ pub struct TrainArgs {
     /// Overwrite a previous run in --out.
     #[arg(long)]
     pub force: bool,
-    /// Write the checkpoint every this many updates (and at the end).
+    /// Write the checkpoint every this many updates, at the next episode boundary (and at the end).
     #[arg(long, default_value_t = 10)]
     pub checkpoint_every: u64,
-    /// Stop after this many updates (checkpoint written); continue later with --resume.
+    /// Stop after this many updates, or at the next episode boundary after them (checkpoint
+    /// written); continue later with --resume.
     #[arg(long)]
     pub max_updates: Option<u64>,
     /// No progress bar.

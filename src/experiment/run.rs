@@ -6,9 +6,11 @@
 //! config.json      the resolved TrainConfig (written first)
 //! metrics.csv      one row per PPO update (losses, diagnostics, mean episode KPIs)
 //! episodes.csv     one row per finished training episode (reward parts and KPIs)
-//! checkpoint.json  the TrainState: every `checkpoint_every` updates and at the end, atomically
-//! checkpoint_hashes.csv  the SHA-256 the checkpoint has after update u, for every power of two
-//!                  u and the last update, whatever `checkpoint_every` is (see below)
+//! checkpoint.json  the TrainState: every `checkpoint_every` updates (at the first episode
+//!                  boundary at or after each multiple) and at the end, atomically
+//! checkpoint_hashes.csv  the SHA-256 the checkpoint has after update u, for every u that ends a
+//!                  power-of-two number of episodes and the last update, whatever
+//!                  `checkpoint_every` is (see below)
 //! timing.csv       wall-clock seconds per update (the only file that is not reproducible)
 //! curve.svg        accumulated reward per episode (Fig. 3 style), when the run is finished
 //! manifest.json    crate version, git commit, kernel instruction set, config, seeds, threads,
@@ -19,7 +21,9 @@
 //!
 //! The checkpoint hashes at fixed update counts let `mmdegat verify --max-updates N` check a long
 //! run by re-running only its first updates: the checkpoint a run stopped after update u writes
-//! must hash to what the full run recorded at u. Powers of two make the points independent of
+//! must hash to what the full run recorded at u. A checkpoint holds no half-run episode, so the
+//! points, the cadence and `--max-updates` all fall on episode boundaries (every update is one when
+//! `rollout_steps` is the whole episode, the default). Powers of two make the points independent of
 //! every flag (checkpoint cadence, interruptions) and cost one serialisation each, about
 //! log2(updates) in all, while leaving a point within a factor of two of any prefix.
 //!
@@ -87,10 +91,12 @@ efficiency_bit_per_j,efficiency_norm,fairness,composite";
 const TIMING_HEADER: &str = "update,inference_s,env_s,update_s,total_s";
 const CHECKPOINT_HASHES_HEADER: &str = "update,checkpoint_sha256";
 
-/// Whether the checkpoint's hash after `update` (of `total`) is recorded: every power of two
-/// and the last update.
-pub fn is_hash_point(update: u64, total: u64) -> bool {
-    update.is_power_of_two() || update == total
+/// Whether the checkpoint's hash after `update` (of `total`, `per_episode` updates to an episode)
+/// is recorded: after every power-of-two number of episodes per actor, and after the last update.
+/// A checkpoint exists only on an episode boundary, so with one update per episode (the default
+/// `rollout_steps`) these are the powers of two of the update count.
+pub fn is_hash_point(update: u64, total: u64, per_episode: u64) -> bool {
+    update.is_multiple_of(per_episode) && ((update / per_episode).is_power_of_two() || update == total)
 }
 
 /// How to run one training job.
@@ -105,9 +111,10 @@ pub struct TrainJob {
     pub threads: usize,
     /// Overwrite a previous run in `out`.
     pub force: bool,
-    /// Write the checkpoint every this many updates (and at the end).
+    /// Write the checkpoint every this many updates, at the next episode boundary (and at the end).
     pub checkpoint_every: u64,
-    /// Stop after this many updates in this invocation (checkpoint written; resume later).
+    /// Stop after this many updates in this invocation, or at the next episode boundary after them
+    /// (checkpoint written; resume later).
     pub max_updates: Option<u64>,
     /// Draw a progress bar on stderr.
     pub progress: bool,
@@ -495,8 +502,14 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     let first_steps = trainer.env_steps();
     let mut steps = first_steps;
     let mut done_here = 0;
+    // A checkpoint can only be taken between episodes, so the cadence and `--max-updates` are
+    // met at the first episode boundary at or after their update count.
+    let per_episode = trainer.updates_per_episode();
+    let mut last_checkpoint = trainer.updates_done();
+    let every = job.checkpoint_every.max(1);
     pool.install(|| -> Result<()> {
-        while !trainer.is_done() && job.max_updates.is_none_or(|m| done_here < m) {
+        while !trainer.is_done() && !(job.max_updates.is_some_and(|m| done_here >= m) && trainer.on_episode_boundary())
+        {
             let r = trainer.update()?;
             done_here += 1;
             steps = r.env_steps;
@@ -505,8 +518,8 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
             let t = trainer.last_timing();
             let timing = format!("{},{},{},{},{}\n", r.update, t.inference_s, t.env_s, t.update_s, t.total());
             append(&dir.join(TIMING), &timing)?;
-            let cadence = r.update % job.checkpoint_every.max(1) == 0;
-            let point = is_hash_point(r.update, total);
+            let cadence = trainer.on_episode_boundary() && r.update / every > last_checkpoint / every;
+            let point = is_hash_point(r.update, total, per_episode);
             if cadence || point {
                 let json = checkpoint_json(&trainer)?;
                 // The hash row goes first: a crash before the checkpoint is written leaves a row
@@ -516,6 +529,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
                 }
                 if cadence {
                     write_atomic(&dir.join(CHECKPOINT), json.as_bytes())?;
+                    last_checkpoint = r.update;
                 }
             }
             bar.set_position(r.update);

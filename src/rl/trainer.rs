@@ -308,10 +308,20 @@ impl Trainer {
         self.env_steps
     }
 
+    /// Updates per episode: `episode_slots / rollout_steps` (a whole number, checked in [`Self::new`]).
+    pub fn updates_per_episode(&self) -> u64 {
+        (self.config.scenario.episode_slots / self.rollout_steps) as u64
+    }
+
     /// Updates the whole run takes: every actor runs `episodes` episodes.
     pub fn total_updates(&self) -> u64 {
-        let per_episode = (self.config.scenario.episode_slots / self.rollout_steps) as u64;
-        self.config.episodes as u64 * per_episode
+        self.config.episodes as u64 * self.updates_per_episode()
+    }
+
+    /// Whether the last update ended on an episode boundary, the only place a checkpoint
+    /// ([`Self::state`]) can be taken: every actor's environment is between episodes.
+    pub fn on_episode_boundary(&self) -> bool {
+        self.update.is_multiple_of(self.updates_per_episode())
     }
 
     /// Whether the run is finished.
