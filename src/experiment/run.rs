@@ -508,8 +508,11 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     let mut last_checkpoint = trainer.updates_done();
     let every = job.checkpoint_every.max(1);
     pool.install(|| -> Result<()> {
-        while !trainer.is_done() && !(job.max_updates.is_some_and(|m| done_here >= m) && trainer.on_episode_boundary())
-        {
+        loop {
+            let stop_here = job.max_updates.is_some_and(|m| done_here >= m) && trainer.on_episode_boundary();
+            if trainer.is_done() || stop_here {
+                break;
+            }
             let r = trainer.update()?;
             done_here += 1;
             steps = r.env_steps;
