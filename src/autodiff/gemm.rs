@@ -1,7 +1,8 @@
 //! The general matrix product: `C = A B + beta C` on 2-D views of any strides, split across
 //! rayon threads. The engine's own row kernel ([`super::rowgemm`]) does the forward products
-//! and most weight gradients; this one is for the products whose operands are strided views
-//! (`G B^T` with few rows, a convolution's `g cols^T`, narrow weight gradients).
+//! and most weight gradients; this one is for the matmul backward's products whose operands are
+//! strided views (`G B^T` with few rows, narrow weight gradients `A^T G`). Convolutions do not use
+//! it: they run on their own kernels (`ops/conv.rs`).
 //!
 //! Large products are cut into blocks of rows of `C` (or, when `C` has few rows, blocks of
 //! columns), halved recursively with `rayon::join` so that work stealing spreads them over

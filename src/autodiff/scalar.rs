@@ -1,7 +1,11 @@
 //! The float type the engine is generic over.
 //!
-//! Training runs in `f32`; gradient checks run the very same code in `f64`, so the checked
-//! implementation *is* the one that trains. [`Real`] gathers the bounds both need.
+//! Training runs in `f32`; gradient checks run the very same op code in `f64`, so the checked
+//! forward and backward formulas *are* the ones that train. The one place the two types part is
+//! the elementary function under `exp` and `tanh` ([`Real::exp_fast`], [`Real::tanh_fast`]): `f64`
+//! calls libm so the checks see the reference function, `f32` uses faster forms (the vectorisable
+//! polynomial [`exp_f32`], within 2 ulp, and a `tanh` built from `exp`; both tested against libm
+//! below). [`Real`] gathers the bounds both need.
 
 use std::fmt::{Debug, Display};
 use std::iter::Sum;

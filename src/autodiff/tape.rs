@@ -389,12 +389,6 @@ impl<T: Real> Tape<T> {
         self.nodes[v.0].value.shape()
     }
 
-    /// Takes a variable's value out of the tape (leaving an empty array), e.g. to keep a
-    /// network output after an inference pass without copying it.
-    pub fn take_value(&mut self, v: Var) -> Tensor<T> {
-        std::mem::replace(&mut self.nodes[v.0].value, ArrayD::zeros(IxDyn(&[0])))
-    }
-
     /// Whether a gradient flows to this variable.
     pub fn requires_grad(&self, v: Var) -> bool {
         self.nodes[v.0].requires_grad
@@ -502,7 +496,7 @@ impl<T: Real> Tape<T> {
 
     /// The one dispatch from an op to its backward function (each next to its forward).
     fn backward_node(&mut self, i: usize, g: &Tensor<T>, grads: &mut [Option<Tensor<T>>]) {
-        let mut acc = Grads { nodes: &self.nodes, grads, pool: &mut self.pool };
+        let mut acc = GradSlots { nodes: &self.nodes, grads, pool: &mut self.pool };
         let node = &self.nodes[i];
         let y = &node.value;
         match &node.op {
@@ -539,13 +533,13 @@ impl<T: Real> Tape<T> {
 
 /// What a backward function sees: the recorded values (read-only) and the gradient slots it
 /// accumulates into.
-pub(crate) struct Grads<'a, T: Real> {
+pub(crate) struct GradSlots<'a, T: Real> {
     nodes: &'a [Node<T>],
     grads: &'a mut [Option<Tensor<T>>],
     pool: &'a mut BufferPool<T>,
 }
 
-impl<'a, T: Real> Grads<'a, T> {
+impl<'a, T: Real> GradSlots<'a, T> {
     /// The forward value of `v` (borrowed from the tape, not from `self`, so it can be held
     /// while gradient slots are written).
     pub(crate) fn value(&self, v: Var) -> &'a Tensor<T> {
@@ -576,7 +570,7 @@ impl<'a, T: Real> Grads<'a, T> {
     }
 
     /// A zero-filled scratch buffer of `len` elements from the pool (give it back with
-    /// [`Grads::recycle_vec`]).
+    /// [`GradSlots::recycle_vec`]).
     pub(crate) fn buffer(&mut self, len: usize) -> Vec<T> {
         self.pool.zeros(len)
     }
@@ -605,7 +599,7 @@ impl<'a, T: Real> Grads<'a, T> {
         }
     }
 
-    /// The value of `read` together with the gradient slot of `write` (see [`Grads::slot`]).
+    /// The value of `read` together with the gradient slot of `write` (see [`GradSlots::slot`]).
     pub(crate) fn value_and_slot(&mut self, read: Var, write: Var) -> (&Tensor<T>, &mut Tensor<T>) {
         self.slot(write);
         let nodes = self.nodes;

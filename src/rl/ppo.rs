@@ -136,7 +136,9 @@ pub fn ppo_loss(
     Ok((loss, stats))
 }
 
-/// Normalises advantages to zero mean and unit standard deviation (per minibatch, as CleanRL).
+/// Normalises advantages to zero mean and unit standard deviation per minibatch, as CleanRL
+/// does, except that the standard deviation is the population one (divided by n; CleanRL's
+/// `torch.std` divides by n - 1, a factor sqrt(n / (n - 1)), 3 % at a minibatch of 16).
 pub fn normalize_advantages(adv: &[f64]) -> Vec<f32> {
     let n = adv.len().max(1) as f64;
     let mean = adv.iter().sum::<f64>() / n;

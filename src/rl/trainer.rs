@@ -85,6 +85,9 @@ pub enum TrainError {
     /// A checkpoint could not be parsed.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// A parallel actor panicked while it held the shared learner (a bug, not a bad setting).
+    #[error("an actor thread panicked while holding the learner; the run cannot go on")]
+    LearnerPoisoned,
 }
 
 impl From<RolloutError> for TrainError {
@@ -525,7 +528,7 @@ impl Trainer {
             .map(|actor| {
                 // SyncWeights (Alg. 2 line 3): whatever the learner holds right now.
                 let (model, adam) = {
-                    let l = learner.lock().map_err(|_| TrainError::Invalid("learner lock poisoned".into()))?;
+                    let l = learner.lock().map_err(|_| TrainError::LearnerPoisoned)?;
                     (l.model.clone(), l.adam.clone())
                 };
                 let mut rt = RolloutTime::default();
@@ -536,7 +539,7 @@ impl Trainer {
                     (0..cfg.epochs).map(|_| shuffled(d.traj.len(), &mut actor[0].shuffle_rng)).collect();
                 let (g, acc) = local_epochs(&model, &adam, &d, &orders, &cfg)?;
                 // SendGradients; the learner steps once it holds U of them (Alg. 3 lines 3-10).
-                let mut l = learner.lock().map_err(|_| TrainError::Invalid("learner lock poisoned".into()))?;
+                let mut l = learner.lock().map_err(|_| TrainError::LearnerPoisoned)?;
                 l.stats.merge(&acc);
                 l.pending.add(&g);
                 if l.pending.count() >= threshold {
@@ -545,7 +548,7 @@ impl Trainer {
                 Ok((d, ro.finished, ro.raw_nodes, rt))
             })
             .collect();
-        let mut l = learner.into_inner().map_err(|_| TrainError::Invalid("learner lock poisoned".into()))?;
+        let mut l = learner.into_inner().map_err(|_| TrainError::LearnerPoisoned)?;
         l.step(cfg.max_grad_norm)?;
         let stats = l.stats;
         let (mut data, mut episodes, mut timing) = (Vec::new(), Vec::new(), Timing::default());

@@ -10,7 +10,7 @@ use ndarray::{Axis, IxDyn, Zip};
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_middle, map2_stretch, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
 /// An elementwise function of two inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -205,7 +205,7 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
 /// Writes one operand's gradient contribution from the expanded operands `(a, b)`.
 type GradKernel<'k, T> = dyn Fn(&[T], &[T], &mut [T]) + 'k;
 
-pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: BinaryKind, g: &Tensor<T>) {
+pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, a: Var, b: Var, kind: BinaryKind, g: &Tensor<T>) {
     let out = g.shape().to_vec();
     let gs = g.as_slice().expect("row-major");
     let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
@@ -213,7 +213,7 @@ pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, kind: Bi
     // d(a op b)/da as a function of (a, b, g), and likewise for b.
     // `uses` says which operands the kernel reads: only those are expanded to the output's size
     // (a broadcast operand it does not read would be copied for nothing).
-    let grad = |acc: &mut Grads<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
+    let grad = |acc: &mut GradSlots<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
         if acc.wants(v) {
             let mut d = acc.overwritten(&out);
             let (mut ba, mut bb) = (Vec::new(), Vec::new());

@@ -25,7 +25,7 @@ use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::wide;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
 /// Images per group for the batch-parallel weight gradient. Fixed (not derived from the thread
 /// count) so the summation order, and therefore every bit of `dW`, never depends on threads.
@@ -165,7 +165,7 @@ impl ConvGeom {
 }
 
 pub(crate) fn backward<T: Real>(
-    acc: &mut Grads<'_, T>,
+    acc: &mut GradSlots<'_, T>,
     x: Var,
     w: Var,
     b: Option<Var>,

@@ -45,7 +45,7 @@ use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::wide;
 use crate::autodiff::ops::index::check_indices;
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Indices, Op, Tape, Tensor, Var};
 
 /// Receiving nodes per parallel chunk. A constant (never derived from the thread count) so
 /// chunk boundaries, and with them the order of every partial sum, are the same on any machine.
@@ -387,7 +387,7 @@ fn add_partials<T: Real>(slot: &mut [T], partials: impl Iterator<Item = Vec<T>>,
 
 /// Accumulates the gradients of `inputs = [zi, zj, e, we, a]` (those that want one) from the
 /// output gradient `g` and the output `y` (the equations of the module docs).
-pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, inputs: [Var; 5], s: &Saved<T>, y: &Tensor<T>, g: &Tensor<T>) {
+pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, inputs: [Var; 5], s: &Saved<T>, y: &Tensor<T>, g: &Tensor<T>) {
     let [zi, zj, e, we, a] = inputs;
     let want = Wants { zi: acc.wants(zi), zj: acc.wants(zj), e: acc.wants(e), we: acc.wants(we), a: acc.wants(a) };
     let (n, d) = (acc.value(zi).shape()[0], acc.value(zi).shape()[1]);

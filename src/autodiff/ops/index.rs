@@ -8,7 +8,7 @@
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Indices, Op, Tape, Tensor, Var};
 
 /// Checks every index is `< bound`.
 pub(crate) fn check_indices(op: &'static str, index: &[usize], bound: usize) -> Result<()> {
@@ -38,13 +38,13 @@ pub(crate) fn gather_rows<T: Real>(src: &[T], index: &[usize], out: &mut [T], rl
     }
 }
 
-pub(crate) fn index_select_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
+pub(crate) fn index_select_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
     let rl = row_len(g.shape());
     let dx = acc.slot(x).as_slice_mut().expect("row-major");
     scatter_rows(g.as_slice().expect("row-major"), index, dx, rl);
 }
 
-pub(crate) fn scatter_add_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
+pub(crate) fn scatter_add_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
     let shape = acc.value(x).shape().to_vec();
     let mut dx = acc.zeros(&shape);
     gather_rows(g.as_slice().expect("row-major"), index, dx.as_slice_mut().expect("row-major"), row_len(&shape));

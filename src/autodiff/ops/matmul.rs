@@ -15,7 +15,7 @@ use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm as par_gemm;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
 #[derive(Clone, Copy)]
 enum Layout {
@@ -51,7 +51,7 @@ fn layout(a: &[usize], b: &[usize]) -> Result<(Layout, Vec<usize>)> {
     }
 }
 
-pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, a: Var, b: Var, g: &Tensor<T>) {
+pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, a: Var, b: Var, g: &Tensor<T>) {
     let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
     let (lay, _) = layout(&sa, &sb).expect("checked in forward");
     // Per product: (batch entries, rows m, inner k, columns n) of `[m, k] x [k, n]`.

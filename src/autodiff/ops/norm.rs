@@ -7,10 +7,10 @@
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
 pub(crate) fn layer_norm_backward<T: Real>(
-    acc: &mut Grads<'_, T>,
+    acc: &mut GradSlots<'_, T>,
     x: Var,
     gamma: Var,
     beta: Var,

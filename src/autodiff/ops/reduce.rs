@@ -5,10 +5,10 @@ use ndarray::{Axis, IxDyn};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
 pub(crate) fn backward<T: Real>(
-    acc: &mut Grads<'_, T>,
+    acc: &mut GradSlots<'_, T>,
     x: Var,
     axes: &[usize],
     keepdim: bool,

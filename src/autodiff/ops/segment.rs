@@ -9,10 +9,10 @@
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::ops::index::{check_indices, row_len};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Indices, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Indices, Op, Tape, Tensor, Var};
 
 pub(crate) fn segment_softmax_backward<T: Real>(
-    acc: &mut Grads<'_, T>,
+    acc: &mut GradSlots<'_, T>,
     x: Var,
     index: &[usize],
     num: usize,

@@ -6,16 +6,16 @@ use ndarray::{Axis, IxDyn, Slice};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
-pub(crate) fn reshape_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, g: &Tensor<T>) {
+pub(crate) fn reshape_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, g: &Tensor<T>) {
     let xs = acc.value(x).shape().to_vec();
     let mut dx = acc.zeros(&xs);
     dx.as_slice_mut().expect("row-major").copy_from_slice(g.as_slice().expect("row-major"));
     acc.add(x, dx);
 }
 
-pub(crate) fn permute_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, axes: &[usize], g: &Tensor<T>) {
+pub(crate) fn permute_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, axes: &[usize], g: &Tensor<T>) {
     let mut inverse = vec![0; axes.len()];
     for (i, &a) in axes.iter().enumerate() {
         inverse[a] = i;
@@ -26,7 +26,7 @@ pub(crate) fn permute_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, axes: &[
     acc.add(x, dx);
 }
 
-pub(crate) fn concat_backward<T: Real>(acc: &mut Grads<'_, T>, xs: &[Var], axis: usize, g: &Tensor<T>) {
+pub(crate) fn concat_backward<T: Real>(acc: &mut GradSlots<'_, T>, xs: &[Var], axis: usize, g: &Tensor<T>) {
     let mut start = 0;
     for &x in xs {
         let len = acc.value(x).shape()[axis];
@@ -40,7 +40,7 @@ pub(crate) fn concat_backward<T: Real>(acc: &mut Grads<'_, T>, xs: &[Var], axis:
     }
 }
 
-pub(crate) fn slice_backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, axis: usize, start: usize, g: &Tensor<T>) {
+pub(crate) fn slice_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, axis: usize, start: usize, g: &Tensor<T>) {
     let len = g.shape()[axis];
     acc.slot(x).slice_axis_mut(Axis(axis), Slice::from(start..start + len)).scaled_add(T::one(), g);
 }

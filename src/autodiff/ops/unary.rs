@@ -5,7 +5,7 @@
 
 use crate::autodiff::kernels::{map1, map2, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Grads, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
 /// An elementwise function of one input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -110,7 +110,7 @@ fn backward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &[T], g: &[T], dx: &
 }
 
 /// `dx += g * f'(x, y)`.
-pub(crate) fn backward<T: Real>(acc: &mut Grads<'_, T>, x: Var, kind: &UnaryKind<T>, y: &Tensor<T>, g: &Tensor<T>) {
+pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, kind: &UnaryKind<T>, y: &Tensor<T>, g: &Tensor<T>) {
     let mut dx = acc.overwritten(g.shape());
     let xs = acc.value(x).as_slice().expect("row-major");
     let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
