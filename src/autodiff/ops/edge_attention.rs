@@ -387,7 +387,13 @@ fn add_partials<T: Real>(slot: &mut [T], partials: impl Iterator<Item = Vec<T>>,
 
 /// Accumulates the gradients of `inputs = [zi, zj, e, we, a]` (those that want one) from the
 /// output gradient `g` and the output `y` (the equations of the module docs).
-pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, inputs: [Var; 5], s: &Saved<T>, y: &Tensor<T>, g: &Tensor<T>) {
+pub(crate) fn backward<T: Real>(
+    acc: &mut GradSlots<'_, T>,
+    inputs: [Var; 5],
+    s: &Saved<T>,
+    y: &Tensor<T>,
+    g: &Tensor<T>,
+) {
     let [zi, zj, e, we, a] = inputs;
     let want = Wants { zi: acc.wants(zi), zj: acc.wants(zj), e: acc.wants(e), we: acc.wants(we), a: acc.wants(a) };
     let (n, d) = (acc.value(zi).shape()[0], acc.value(zi).shape()[1]);

@@ -9,7 +9,14 @@ use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
 
-pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, axis: usize, log: bool, y: &Tensor<T>, g: &Tensor<T>) {
+pub(crate) fn backward<T: Real>(
+    acc: &mut GradSlots<'_, T>,
+    x: Var,
+    axis: usize,
+    log: bool,
+    y: &Tensor<T>,
+    g: &Tensor<T>,
+) {
     let mut dx = acc.zeros(y.shape());
     Zip::from(dx.lanes_mut(Axis(axis))).and(y.lanes(Axis(axis))).and(g.lanes(Axis(axis))).for_each(|mut d, yl, gl| {
         if log {
