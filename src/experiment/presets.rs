@@ -114,8 +114,32 @@ pub fn parse_scenario(s: &str) -> Result<Preset, ExpError> {
 }
 
 /// The name of a scenario by its size, `k{K}n{N}` (the preset names for the paper's four).
+/// Scenarios of one size can differ in any other field; [`scenario_hash`] tells them apart.
 pub fn scenario_name(config: &ScenarioConfig) -> String {
     format!("k{}n{}", config.num_uavs, config.num_users)
+}
+
+/// The canonical JSON of a scenario: compact, keys sorted (serde_json's `Value` keeps its object
+/// keys in a sorted map), so it depends on the values alone, not on the order of the fields in
+/// the struct or in the file it was read from.
+pub fn canonical_json(config: &ScenarioConfig) -> Result<String, ExpError> {
+    serde_json::to_value(config).map(|v| v.to_string()).map_err(|e| ExpError::Serialise(format!("scenario: {e}")))
+}
+
+/// A short stable name of the full scenario config: the first 8 hex digits of the SHA-256 of
+/// its [`canonical_json`]. Two configs that differ in any field (the altitude, the episode length)
+/// get different hashes; 8 digits make an accidental clash among a report's few scenarios
+/// negligible (about n^2 / 2^33).
+pub fn scenario_hash(config: &ScenarioConfig) -> Result<String, ExpError> {
+    let mut hash = super::sha256_hex(canonical_json(config)?.as_bytes());
+    hash.truncate(8);
+    Ok(hash)
+}
+
+/// The scenario as reports and titles show it: `k4n100 (3fa2c1d0)`, the readable name and the
+/// [`scenario_hash`].
+pub fn scenario_label(config: &ScenarioConfig) -> Result<String, ExpError> {
+    Ok(format!("{} ({})", scenario_name(config), scenario_hash(config)?))
 }
 
 /// A reproduction size.
@@ -320,5 +344,26 @@ pub fn model_config(kind: ModelKind, uavs: usize, tiny: bool) -> ModelConfig {
         tiny_model(kind, uavs)
     } else {
         ModelConfig { num_uavs: uavs, ..ModelConfig::spec(kind) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenario_hashes_tell_every_setting_apart_and_ignore_the_order_of_fields() {
+        let base = ScenarioConfig::default();
+        let low = ScenarioConfig { uav_altitude_m: 60.0, ..base.clone() };
+        let (h, h_low) = (scenario_hash(&base).unwrap(), scenario_hash(&low).unwrap());
+        assert_eq!(h.len(), 8);
+        assert!(h.chars().all(|c| c.is_ascii_hexdigit() && !c.is_ascii_uppercase()), "{h}");
+        assert_ne!(h, h_low, "one altitude apart");
+        assert_eq!(scenario_name(&base), scenario_name(&low), "the readable name alone cannot tell them apart");
+        // The same values read in two field orders are one scenario.
+        let a = ScenarioConfig::from_json_str(r#"{"num_uavs": 3, "uav_altitude_m": 80}"#).unwrap();
+        let b = ScenarioConfig::from_json_str(r#"{"uav_altitude_m": 80, "num_uavs": 3}"#).unwrap();
+        assert_eq!(scenario_hash(&a).unwrap(), scenario_hash(&b).unwrap());
+        assert_eq!(scenario_label(&a).unwrap(), format!("k3n100 ({})", scenario_hash(&a).unwrap()));
     }
 }
