@@ -1,10 +1,12 @@
 //! `mmdegat eval`: evaluate a checkpoint or a rule-based policy over evaluation episodes and
-//! print Fairness, Efficiency (normalised) and Composite as mean ± 95% CI (Student t).
+//! print Fairness, Efficiency (normalised) and Composite as mean ± 95% CI (Student t). With
+//! `--out DIR` it writes the result beside the checkpoint's run or into a directory of its own,
+//! named by scenario ([`crate::experiment::run::eval_file`]).
 
 use std::path::PathBuf;
 
 use crate::env::ScenarioConfig;
-use crate::experiment::presets::parse_scenario;
+use crate::experiment::presets::{parse_scenario, scenario_label};
 use crate::experiment::run::{self, EvalJob, EvalResult, EvalSummary, PolicyChoice};
 use crate::experiment::ExpError;
 
@@ -39,10 +41,11 @@ pub struct EvalArgs {
     /// Rayon threads (episodes run in parallel; results do not depend on it).
     #[arg(long, default_value_t = 2, value_parser = super::thread_count)]
     pub threads: usize,
-    /// Write DIR/eval.json.
+    /// Write the evaluation into DIR: eval.json for a rule-based policy or a checkpoint on its
+    /// own scenario, eval_<scenario>_<hash>.json for a checkpoint on another scenario.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Overwrite an existing eval.json.
+    /// Overwrite an existing evaluation file of the same name.
     #[arg(long)]
     pub force: bool,
     /// Print the result as JSON instead of a table.
@@ -90,13 +93,11 @@ pub fn table(r: &EvalResult) -> String {
         ("Composite ", |s| s.composite.display(4)),
         ("Reward    ", |s| s.reward.display(3)),
     ];
-    let mut out = format!(
-        "{} on {} (run seed {}, {} episodes), mean ± 95% CI:\n",
-        r.method,
-        r.scenario,
-        r.seed,
-        r.episodes.len()
-    );
+    // The scenario's hash tells it from others of its size, as the report does.
+    let scenario =
+        r.manifest.scenario.as_ref().and_then(|s| scenario_label(s).ok()).unwrap_or_else(|| r.scenario.clone());
+    let mut out =
+        format!("{} on {} (run seed {}, {} episodes), mean ± 95% CI:\n", r.method, scenario, r.seed, r.episodes.len());
     match &r.sampled {
         None => rows.iter().for_each(|(name, f)| out += &format!("  {name}  {}\n", f(s))),
         Some(sampled) => {

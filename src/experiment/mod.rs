@@ -86,6 +86,25 @@ pub enum ExpError {
     /// The output directory already holds a run.
     #[error("{0} already holds a run ({1}); use --force to overwrite it or --resume to continue it")]
     Occupied(String, String),
+    /// The output directory already holds this evaluation's file (or, for a rule-based policy,
+    /// another run's); `eval` has no `--resume`, so the way out is `--force` or another `--out`.
+    #[error("{dir} already holds {what}; use --force to overwrite it or give another --out")]
+    EvalExists {
+        /// The output directory.
+        dir: String,
+        /// What it holds: the evaluation file, or `a run (FILE)`.
+        what: String,
+    },
+    /// A checkpoint's network cannot read the evaluated scenario's observations.
+    #[error("{path}: checkpoint was trained for {trained}, scenario has {given}")]
+    ScenarioShape {
+        /// The checkpoint.
+        path: String,
+        /// What the network was built for (`K=4 UAVs`).
+        trained: String,
+        /// What the scenario has (`K=3`).
+        given: String,
+    },
     /// A name given on the command line is not known.
     #[error("unknown {what} `{name}` (expected one of: {expected})")]
     Unknown {

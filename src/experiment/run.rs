@@ -33,8 +33,13 @@
 //! One process writes a run directory at a time: it holds an exclusive OS lock on
 //! `mmdegat.lock` for the whole run, and another process is refused with the holder's pid.
 //! The OS releases the lock when its holder ends, however it ends, so a killed run never blocks
-//! its `--resume`. An evaluation writes `eval.json` (its own manifest, the
-//! per-episode KPIs and their summaries) into its output directory.
+//! its `--resume`. An evaluation writes its own manifest, the per-episode KPIs and their
+//! summaries into its output directory: `eval.json` for a rule-based policy and for a checkpoint
+//! on its own training scenario (what `reproduce` and `verify` use), and
+//! `eval_<scenario>_<hash>.json` ([`eval_file`]) for a checkpoint on another scenario, so that
+//! evaluations of one checkpoint on several scenarios lie side by side. Before anything runs,
+//! a checkpoint is refused on a scenario whose observations its network cannot read (another K,
+//! another image size), with one line naming both.
 
 use std::fs::OpenOptions;
 use std::io::Write;
@@ -66,7 +71,9 @@ pub const TIMING: &str = "timing.csv";
 pub const CURVE: &str = "curve.svg";
 /// The manifest.
 pub const MANIFEST: &str = "manifest.json";
-/// An evaluation's results.
+/// An evaluation's results: a rule-based policy's, or a checkpoint's on the scenario it was
+/// trained on. A checkpoint evaluated on another scenario writes [`eval_file`]'s
+/// `eval_<scenario>_<hash>.json` beside it instead.
 pub const EVAL: &str = "eval.json";
 /// The checkpoint's SHA-256 after update u, for the updates [`is_hash_point`] picks.
 pub const CHECKPOINT_HASHES: &str = "checkpoint_hashes.csv";
@@ -188,9 +195,25 @@ pub fn git_commit() -> Option<String> {
     (out.status.success() && !s.is_empty()).then_some(s)
 }
 
-/// The first run file present in `dir`, if any.
-pub fn existing_run_file(dir: &Path) -> Option<&'static str> {
-    RUN_FILES.into_iter().find(|f| dir.join(f).exists())
+/// The first run file present in `dir`, if any: one of [`RUN_FILES`], else the first (by name)
+/// evaluation of a checkpoint on another scenario ([`is_eval_file`]).
+pub fn existing_run_file(dir: &Path) -> Option<String> {
+    RUN_FILES
+        .into_iter()
+        .find(|f| dir.join(f).exists())
+        .map(str::to_owned)
+        .or_else(|| other_evals(dir).into_iter().next())
+}
+
+/// The names of the `eval_*.json` files in `dir`, sorted (none when it cannot be read).
+fn other_evals(dir: &Path) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    let mut names: Vec<String> = entries
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n != EVAL && is_eval_file(n))
+        .collect();
+    names.sort();
+    names
 }
 
 /// Refuses an occupied `dir` unless `force`, then clears the run files. Called under the
@@ -198,9 +221,10 @@ pub fn existing_run_file(dir: &Path) -> Option<&'static str> {
 fn claim_dir(dir: &Path, force: bool) -> Result<()> {
     if let Some(file) = existing_run_file(dir) {
         if !force {
-            return Err(ExpError::Occupied(dir.display().to_string(), file.into()));
+            return Err(ExpError::Occupied(dir.display().to_string(), file));
         }
-        for f in RUN_FILES {
+        // The evaluations of the previous checkpoint on other scenarios go with it.
+        for f in RUN_FILES.into_iter().map(str::to_owned).chain(other_evals(dir)) {
             let p = dir.join(f);
             if p.exists() {
                 std::fs::remove_file(&p).map_err(io_err(&p))?;
@@ -456,7 +480,7 @@ fn fresh_run(dir: &Path, config: &TrainConfig, force: bool) -> Result<(Trainer, 
     let config_json = to_json(config)?;
     // Refused before anything is created; checked again under the lock.
     if let (Some(file), false) = (existing_run_file(dir), force) {
-        return Err(ExpError::Occupied(dir.display().to_string(), file.into()));
+        return Err(ExpError::Occupied(dir.display().to_string(), file));
     }
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let lock = RunLock::acquire(dir)?;
@@ -670,10 +694,49 @@ pub struct EvalJob {
     pub seed: Option<u64>,
     /// Rayon threads (episodes run in parallel; results do not depend on it).
     pub threads: usize,
-    /// Write `out/eval.json` here.
+    /// Write the evaluation file ([`eval_file`]) into this directory.
     pub out: Option<PathBuf>,
-    /// Overwrite a previous `eval.json`.
+    /// Overwrite a previous evaluation file of the same name.
     pub force: bool,
+}
+
+/// The file an evaluation of `scenario` writes: [`EVAL`] for a rule-based policy
+/// (`trained_on` is `None`) and for a checkpoint on the scenario it was trained on, else
+/// `eval_<name>_<hash>.json` with the scenario's [`scenario_name`](super::presets::scenario_name)
+/// and [`scenario_hash`](super::presets::scenario_hash).
+pub fn eval_file(scenario: &ScenarioConfig, trained_on: Option<&ScenarioConfig>) -> Result<String> {
+    match trained_on {
+        Some(own) if own != scenario => Ok(format!(
+            "eval_{}_{}.json",
+            super::presets::scenario_name(scenario),
+            super::presets::scenario_hash(scenario)?
+        )),
+        _ => Ok(EVAL.to_owned()),
+    }
+}
+
+/// Whether a file name is an evaluation's: [`EVAL`] or an [`eval_file`] name `eval_*.json`.
+pub fn is_eval_file(name: &str) -> bool {
+    name == EVAL || name.starts_with("eval_") && name.ends_with(".json")
+}
+
+/// Refuses to evaluate the checkpoint `path`, whose network is `model`, on `scenario` when the
+/// network cannot read that scenario's observations: another number of UAVs K (the actor head
+/// has K outputs) or, for the models with an image, another image size. Without this the
+/// network's first forward pass fails with a low-level batch error.
+fn check_fits(path: &Path, model: &crate::nn::ModelConfig, scenario: &ScenarioConfig) -> Result<()> {
+    let refuse =
+        |trained: String, given: String| ExpError::ScenarioShape { path: path.display().to_string(), trained, given };
+    if model.num_uavs != scenario.num_uavs {
+        return Err(refuse(format!("K={} UAVs", model.num_uavs), format!("K={}", scenario.num_uavs)));
+    }
+    if model.kind.uses_image() && model.cnn.image_size != scenario.image_cells {
+        return Err(refuse(
+            format!("{0}x{0} images", model.cnn.image_size),
+            format!("image_cells={}", scenario.image_cells),
+        ));
+    }
+    Ok(())
 }
 
 /// The evaluation episode seeds of run seed `seed`: `1_000_000 + 1000 seed + i`. Training draws
@@ -727,19 +790,8 @@ pub fn evaluate(
         .collect()
 }
 
-/// Runs an evaluation job; writes `eval.json` when asked.
+/// Runs an evaluation job; writes its [`eval_file`] into `job.out` when asked.
 pub fn eval(job: &EvalJob) -> Result<EvalResult> {
-    if let Some(dir) = &job.out {
-        // A checkpoint's evaluation belongs beside its training run; a rule-based policy's
-        // evaluation needs a directory of its own.
-        let taken = match job.policy {
-            PolicyChoice::Checkpoint(_) => dir.join(EVAL).exists().then_some(EVAL),
-            _ => existing_run_file(dir),
-        };
-        if let (Some(file), false) = (taken, job.force) {
-            return Err(ExpError::Occupied(dir.display().to_string(), file.into()));
-        }
-    }
     let (model, train_config, method, mut sha) = match &job.policy {
         PolicyChoice::Checkpoint(path) => {
             let c = load_checkpoint(path)?;
@@ -758,6 +810,21 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
         (None, None) => ScenarioConfig::default(),
     };
     scenario.validate()?;
+    if let (PolicyChoice::Checkpoint(path), Some(c)) = (&job.policy, &train_config) {
+        check_fits(path, &c.model, &scenario)?;
+    }
+    let file = eval_file(&scenario, train_config.as_ref().map(|c| &c.scenario))?;
+    if let Some(dir) = &job.out {
+        // A checkpoint's evaluations belong beside its training run, one file per scenario; a
+        // rule-based policy's evaluation needs a directory of its own.
+        let taken = match job.policy {
+            PolicyChoice::Checkpoint(_) => dir.join(&file).exists().then(|| file.clone()),
+            _ => existing_run_file(dir).map(|f| if f == EVAL { f } else { format!("a run ({f})") }),
+        };
+        if let (Some(what), false) = (taken, job.force) {
+            return Err(ExpError::EvalExists { dir: dir.display().to_string(), what });
+        }
+    }
     let seed = job.seed.or(train_config.as_ref().map(|c| c.seed)).unwrap_or(1);
     let seeds = job.seeds.clone().unwrap_or_else(|| eval_seeds(seed, job.episodes));
     if seeds.is_empty() {
@@ -792,7 +859,7 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
     };
     if let Some(dir) = &job.out {
         std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-        write_atomic(&dir.join(EVAL), to_json(&result)?.as_bytes())?;
+        write_atomic(&dir.join(&file), to_json(&result)?.as_bytes())?;
     }
     Ok(result)
 }
@@ -813,6 +880,33 @@ mod tests {
         assert_eq!(truncated_csv(&p, "update,x", 2).unwrap(), "update,x\n1,a\n2,b\n", "a torn last row");
         std::fs::write(&p, "update,x\nnot-a-number,a\n").unwrap();
         assert!(truncated_csv(&p, "update,x", 2).unwrap_err().to_string().contains("no update number"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_checkpoint_on_another_scenario_writes_a_file_named_by_it() {
+        let own = ScenarioConfig::default();
+        let low = ScenarioConfig { uav_altitude_m: 60.0, ..own.clone() };
+        assert_eq!(eval_file(&low, None).unwrap(), EVAL, "a rule-based policy");
+        assert_eq!(eval_file(&own, Some(&own)).unwrap(), EVAL, "a checkpoint on its own scenario");
+        let other = eval_file(&low, Some(&own)).unwrap();
+        let hash = other.strip_prefix("eval_k4n100_").and_then(|h| h.strip_suffix(".json")).unwrap_or_default();
+        assert!(hash.len() == 8 && hash.chars().all(|c| c.is_ascii_hexdigit()), "{other}");
+        assert_ne!(other, eval_file(&own, Some(&low)).unwrap(), "each scenario its own file");
+        for name in [EVAL, other.as_str()] {
+            assert!(is_eval_file(name), "{name}");
+        }
+        for name in ["eval.json.tmp", "eval_k4n100_0011aabb.json.tmp", "evaluation.json", "manifest.json"] {
+            assert!(!is_eval_file(name), "{name}");
+        }
+        // Such a file occupies a directory as any run file does, so `train --force` clears it.
+        let dir = std::env::temp_dir().join(format!("mmdegat-eval-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(existing_run_file(&dir), None);
+        std::fs::write(dir.join(&other), "{}").unwrap();
+        assert_eq!(existing_run_file(&dir), Some(other.clone()));
+        claim_dir(&dir, true).unwrap();
+        assert!(!dir.join(&other).exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

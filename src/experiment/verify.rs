@@ -2,12 +2,12 @@
 //!
 //! ```text
 //! DIR... --find (recursive, sorted)--> targets: run directories (a training run's manifest.json
-//!     and/or an eval.json) and reports (REPORT.md beside a runs/ directory)
+//!     and/or evaluations: eval.json, eval_*.json) and reports (REPORT.md beside a runs/ directory)
 //!   --notes--> crate versions, commits and kernel instruction sets that differ from this binary's
 //!   --check, one target at a time-->
 //!     1. the files in DIR against the hashes the manifests recorded (cheap, catches edited files)
-//!     2. the evaluation re-run on DIR's checkpoint (or rule) with the recorded scenario, seed and
-//!        episode seeds; its eval.json, with the provenance fields copied from DIR's, against DIR's
+//!     2. each evaluation re-run on DIR's checkpoint (or rule) with the recorded scenario, seed
+//!        and episode seeds; its file, with the provenance fields copied from DIR's, against DIR's
 //!     3. the training re-run from the recorded config in a temporary directory, against every
 //!        recorded hash; with --max-updates N, only up to the last recorded checkpoint hash at or
 //!        before update N (see [`super::run`]), and the CSVs against DIR's first rows
@@ -40,8 +40,8 @@ pub enum Target {
         dir: PathBuf,
         /// The training run's manifest, when `manifest.json` is there.
         train: Option<Box<Manifest>>,
-        /// The evaluation, when `eval.json` is there.
-        eval: Option<Box<EvalResult>>,
+        /// The evaluations ([`run::is_eval_file`]) by file name, sorted.
+        evals: Vec<(String, EvalResult)>,
     },
     /// A report (`REPORT.md`) built from the `runs/` directory beside it.
     Report {
@@ -63,8 +63,8 @@ impl Target {
     /// The manifests this target holds (training first).
     fn manifests(&self) -> Vec<&Manifest> {
         match self {
-            Target::Run { train, eval, .. } => {
-                train.iter().map(|m| &**m).chain(eval.iter().map(|e| &e.manifest)).collect()
+            Target::Run { train, evals, .. } => {
+                train.iter().map(|m| &**m).chain(evals.iter().map(|(_, e)| &e.manifest)).collect()
             }
             Target::Report { .. } => Vec::new(),
         }
@@ -150,7 +150,7 @@ pub fn find(dirs: &[PathBuf]) -> Result<Search> {
     if search.targets.is_empty() {
         let names: Vec<String> = dirs.iter().map(|p| p.display().to_string()).collect();
         return Err(ExpError::Usage(format!(
-            "nothing to verify under {}: no {MANIFEST} of a finished training run and no {EVAL}",
+            "nothing to verify under {}: no {MANIFEST} of a finished training run and no evaluation ({EVAL}, eval_*.json)",
             names.join(", ")
         )));
     }
@@ -158,7 +158,7 @@ pub fn find(dirs: &[PathBuf]) -> Result<Search> {
 }
 
 fn walk(dir: &Path, search: &mut Search) -> Result<()> {
-    let (manifest, eval) = (dir.join(MANIFEST), dir.join(EVAL));
+    let manifest = dir.join(MANIFEST);
     let train = if manifest.is_file() {
         let m: Manifest = read_json(&manifest, "manifest")?;
         if m.command != "train" || m.train_config.is_none() {
@@ -172,16 +172,21 @@ fn walk(dir: &Path, search: &mut Search) -> Result<()> {
     } else {
         None
     };
-    let eval = if eval.is_file() { Some(Box::new(read_json::<EvalResult>(&eval, "evaluation")?)) } else { None };
-    if train.is_none() && dir.join(CHECKPOINT).is_file() {
-        search.unfinished.push(dir.to_path_buf());
-    }
-    if train.is_some() || eval.is_some() {
-        search.targets.push(Target::Run { dir: dir.to_path_buf(), train, eval });
-    }
     let mut entries: Vec<PathBuf> =
         std::fs::read_dir(dir).map_err(io_err(dir))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
+    let mut evals = Vec::new();
+    for p in entries.iter().filter(|p| p.is_file()) {
+        if let Some(name) = p.file_name().and_then(|n| n.to_str()).filter(|n| run::is_eval_file(n)) {
+            evals.push((name.to_owned(), read_json::<EvalResult>(p, "evaluation")?));
+        }
+    }
+    if train.is_none() && dir.join(CHECKPOINT).is_file() {
+        search.unfinished.push(dir.to_path_buf());
+    }
+    if train.is_some() || !evals.is_empty() {
+        search.targets.push(Target::Run { dir: dir.to_path_buf(), train, evals });
+    }
     for p in entries.iter().filter(|p| p.is_dir()) {
         walk(p, search)?;
     }
@@ -248,7 +253,7 @@ fn prefix_point(m: &Manifest, n: u64) -> Option<&(u64, String)> {
 /// Verifies one target.
 pub fn verify(target: &Target, options: &Options) -> Result<Verdict> {
     match target {
-        Target::Run { dir, train, eval } => verify_run(dir, train.as_deref(), eval.as_deref(), options),
+        Target::Run { dir, train, evals } => verify_run(dir, train.as_deref(), evals, options),
         Target::Report { dir } => verify_report(dir),
     }
 }
@@ -287,17 +292,22 @@ fn compare(file: impl Into<String>, recorded: &str, got: String, source: Source)
     (recorded != got).then(|| Difference { file: file.into(), recorded: recorded.to_owned(), got, source })
 }
 
-fn verify_run(dir: &Path, train: Option<&Manifest>, eval: Option<&EvalResult>, options: &Options) -> Result<Verdict> {
+fn verify_run(
+    dir: &Path,
+    train: Option<&Manifest>,
+    evals: &[(String, EvalResult)],
+    options: &Options,
+) -> Result<Verdict> {
     // 1. The files in DIR, against what was recorded.
-    let recorded_in_dir = train.into_iter().chain(eval.map(|e| &e.manifest)).flat_map(|m| m.sha256.iter());
+    let recorded_in_dir = train.into_iter().chain(evals.iter().map(|(_, e)| &e.manifest)).flat_map(|m| m.sha256.iter());
     for (file, recorded) in recorded_in_dir {
         if let Some(d) = compare(file.as_str(), recorded, hash_of(&dir.join(file)), Source::InDir) {
             return Ok(Verdict::Differs(d));
         }
     }
-    // 2. The evaluation: cheap next to training, so first.
-    if let Some(e) = eval {
-        if let Some(d) = rerun_eval(dir, e, options)? {
+    // 2. The evaluations: cheap next to training, so first.
+    for (file, e) in evals {
+        if let Some(d) = rerun_eval(dir, file, e, options)? {
             return Ok(Verdict::Differs(d));
         }
     }
@@ -361,12 +371,12 @@ fn verify_run(dir: &Path, train: Option<&Manifest>, eval: Option<&EvalResult>, o
     }
 }
 
-/// Re-runs an evaluation as its manifest describes and compares the eval.json it gives with
-/// DIR's. The provenance fields (crate version, commit, instruction set, threads) are DIR's:
+/// Re-runs the evaluation in DIR's `file` as its manifest describes and compares the file it
+/// gives with DIR's. The provenance fields (crate version, commit, instruction set, threads) are DIR's:
 /// they describe how it was made, not what it found.
-fn rerun_eval(dir: &Path, e: &EvalResult, options: &Options) -> Result<Option<Difference>> {
+fn rerun_eval(dir: &Path, file: &str, e: &EvalResult, options: &Options) -> Result<Option<Difference>> {
     let m = &e.manifest;
-    let path = dir.join(EVAL);
+    let path = dir.join(file);
     let malformed = |message: &str| ExpError::Malformed {
         path: path.display().to_string(),
         what: "evaluation",
@@ -392,7 +402,7 @@ fn rerun_eval(dir: &Path, e: &EvalResult, options: &Options) -> Result<Option<Di
     again.manifest.isa.clone_from(&m.isa);
     again.manifest.threads = m.threads;
     let got = sha256_hex(to_json(&again)?.as_bytes());
-    Ok(compare(EVAL, &hash_of(&path), got, Source::ReRun))
+    Ok(compare(file, &hash_of(&path), got, Source::ReRun))
 }
 
 /// Rebuilds the report from DIR/runs and compares every file it writes with DIR's.
