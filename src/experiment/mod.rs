@@ -12,7 +12,7 @@
 //! - [`run`]: the train and eval runners, run directories, atomic checkpoints, manifests.
 //! - [`stats`]: mean and Student-t 95% confidence intervals.
 //! - [`report`]: aggregation of finished run directories into REPORT.md, CSV and JSON.
-//! - [`plot`]: learning curves as SVG (plotters).
+//! - [`plot`]: learning curves and training diagnostics as SVG (plotters).
 //! - [`paper`]: the paper's Table III and IV numbers, as data.
 //! - [`verify`]: re-runs finished runs from their manifests and compares every recorded hash.
 //!

@@ -563,7 +563,14 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     let finished = trainer.is_done();
     if finished {
         let curves = super::report::read_episode_curve(&dir.join(EPISODES))?;
-        super::plot::run_curve(&curves, &dir.join(CURVE), &format!("{} training", trainer.config().model.kind))?;
+        let config = trainer.config();
+        let title = format!(
+            "{} training on {}, seed {}",
+            config.model.kind,
+            super::presets::scenario_label(&config.scenario)?,
+            config.seed
+        );
+        super::plot::run_curve(&curves, &dir.join(CURVE), &title)?;
         let mut m = Manifest::new("train", job.threads, trainer.config().seed);
         m.train_config = Some(trainer.config().clone());
         for f in [CHECKPOINT, CONFIG, METRICS, EPISODES, CHECKPOINT_HASHES] {
