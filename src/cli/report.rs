@@ -1,5 +1,6 @@
 //! `mmdegat report`: aggregate finished run directories (from anywhere) into REPORT.md,
-//! per_seed.csv, summary.json and learning-curve SVGs.
+//! per_seed.csv, summary.json, learning-curve and training-diagnostics SVGs. A result found
+//! twice (the same evaluation in two directories) is counted once, with a note on stderr.
 
 use std::path::PathBuf;
 
@@ -10,7 +11,8 @@ use super::CliError;
 /// Arguments of `mmdegat report`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReportArgs {
-    /// Directories to search (recursively) for eval.json and finished training runs.
+    /// Directories to search (recursively) for evaluations (eval.json, eval_*.json) and finished
+    /// training runs.
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
     /// Where to write the report (default: the first directory).
@@ -22,6 +24,9 @@ pub struct ReportArgs {
 pub fn run(args: &ReportArgs) -> Result<(), CliError> {
     let out = args.out.clone().or_else(|| args.dirs.first().cloned()).unwrap_or_default();
     let outcome = report::report(&args.dirs, &out)?;
+    for note in &outcome.notes {
+        eprintln!("note: {note}");
+    }
     for f in &outcome.files {
         println!("{}", out.join(f).display());
     }

@@ -116,11 +116,14 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
         }
     }
     let outcome = report::report(&[dir.join(RUNS)], &dir)?;
+    for note in &outcome.notes {
+        eprintln!("note: {note}");
+    }
     println!("{}", dir.join(report::REPORT).display());
     for r in &outcome.rows {
         println!(
             "  {} {:<10} composite {} (paper {})",
-            r.scenario,
+            r.label(),
             r.method,
             r.composite.display(3),
             r.paper.map_or("—".to_owned(), |p| format!("{:.3}", p[2]))

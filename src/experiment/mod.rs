@@ -105,6 +105,16 @@ pub enum ExpError {
         /// What the scenario has (`K=3`).
         given: String,
     },
+    /// Two result files give different results for what must be one entry of a report.
+    #[error("{first} and {second} both hold {what}, with different results; report them with separate `mmdegat report` calls or remove one")]
+    Conflict {
+        /// The file found first (inputs in the order given, each in sorted path order).
+        first: String,
+        /// The file found second.
+        second: String,
+        /// The entry: method, scenario and seed.
+        what: String,
+    },
     /// A name given on the command line is not known.
     #[error("unknown {what} `{name}` (expected one of: {expected})")]
     Unknown {

@@ -1,12 +1,18 @@
-//! Aggregates finished run directories into `REPORT.md`, `per_seed.csv`, `summary.json` and
-//! learning-curve SVGs.
+//! Aggregates finished run directories into `REPORT.md`, `per_seed.csv`, `summary.json`,
+//! learning-curve SVGs and one training-diagnostics SVG per training run.
 //!
 //! ```text
-//! every eval.json under the inputs --> one row per (scenario, method, seed) = the mean over
-//!     its evaluation episodes --> per_seed.csv --> mean ± 95% CI over seeds --> the tables
-//! every finished training run (manifest.json + episodes.csv) --> mean reward over actors per
-//!     episode --> per scenario and method, mean and min-max band over seeds --> curves_*.svg;
-//!     MM-DEGAT with 1 actor against N actors --> fig3_*.svg
+//! every eval.json / eval_*.json under the inputs --> keyed by (scenario, method, seed), where
+//!     the scenario is its name and the hash of its full config (k4n100 (3fa2c1d0)) --> repeats
+//!     with the same results counted once (a note), repeats that differ refused --> one row per
+//!     key = the mean over its evaluation episodes --> per_seed.csv --> mean ± 95% CI over seeds
+//!     --> the tables (CIs of fewer than 3 seeds flagged and not compared with the paper)
+//! every finished training run (manifest.json + episodes.csv + metrics.csv) --> keyed by
+//!     (scenario, method, actors, seed), repeats merged or refused alike --> mean reward over
+//!     actors per episode --> per scenario and method, mean and min-max band over seeds -->
+//!     curves_*.svg and the "did it learn?" table; MM-DEGAT with 1 actor against N actors -->
+//!     fig3_*.svg; each run's per-update losses, KL, entropy, explained variance and fusion gate
+//!     --> diagnostics_*.svg
 //! ```
 //!
 //! The paper's numbers ([`super::paper`]) sit in their own columns beside ours. Under each table
@@ -14,21 +20,23 @@
 //! are sorted by scenario, method and seed, no time is written, and the only paths are those
 //! commands' directories, relative to the report's own directory when the runs lie under it
 //! (as `reproduce` puts them), so the same run files give the same report bytes wherever the
-//! tree lies.
+//! tree lies. Pictures are named by the scenario's readable name, with its hash appended only
+//! when two scenarios of the report share the name.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::env::ScenarioConfig;
 use crate::rl::TrainConfig;
 
 use super::paper;
-use super::plot::{curves, Series};
-use super::presets::{scenario_name, Method};
-use super::run::{EvalResult, EvalSummary, Manifest, EPISODES, EVAL, MANIFEST};
-use super::stats::Summary;
+use super::plot::{curves, small_multiples, Panel, Series};
+use super::presets::{scenario_hash, scenario_name, Method};
+use super::run::{is_eval_file, EvalResult, EvalSummary, Manifest, EPISODES, MANIFEST, METRICS};
+use super::stats::{t_975, Summary};
 use super::{io_err, read_json, read_text, to_json, write_atomic, ExpError, Result};
 
 /// The report's Markdown file.
@@ -37,6 +45,11 @@ pub const REPORT: &str = "REPORT.md";
 pub const PER_SEED: &str = "per_seed.csv";
 /// The aggregated table as JSON.
 pub const SUMMARY: &str = "summary.json";
+
+/// The fewest seeds whose 95% CI the report takes at face value. With 2 seeds the interval is
+/// t_{0.975,1} / 2 = 6.35 times the gap between them wide on either side: it says little, and
+/// the report neither counts the paper's value "inside" it nor leaves it unflagged.
+pub const MIN_SEEDS_FOR_CI: usize = 3;
 
 /// One episode index of a learning curve: mean and band.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -78,28 +91,193 @@ fn band(episode: usize, xs: &[f64]) -> CurvePoint {
     }
 }
 
+/// The panels of the training diagnostics: a title, and the `metrics.csv` columns of its lines
+/// with their legend names. The fusion gate (graph and image weight) is MM-DEGAT's alone; the
+/// other models leave its columns empty.
+const DIAGNOSTICS: [(&str, &[(&str, &str)]); 6] = [
+    ("policy loss", &[("policy_loss", "policy loss")]),
+    ("value loss", &[("value_loss", "value loss")]),
+    ("approx KL", &[("approx_kl", "approx KL")]),
+    ("entropy", &[("entropy", "entropy")]),
+    ("explained variance", &[("explained_variance", "explained variance")]),
+    ("fusion gate", &[("gate_graph", "graph weight"), ("gate_image", "image weight")]),
+];
+
+/// A run's training diagnostics from its `metrics.csv`, by update.
+#[derive(Debug, Clone, PartialEq)]
+struct Diagnostics {
+    /// One panel per metric of [`DIAGNOSTICS`] the file logs (a column with at least one value).
+    panels: Vec<Panel>,
+    /// The titles of the metrics it does not log.
+    missing: Vec<&'static str>,
+}
+
+/// Reads the per-update metrics of `metrics.csv` that the diagnostics picture shows. Columns are
+/// found by their header names, so a file of an older layout gives the panels it can; an empty
+/// cell (no gate for this model) is no point, and a cell that is not a number is an error.
+fn read_diagnostics(path: &Path) -> Result<Diagnostics> {
+    let text = read_text(path)?;
+    let bad = |message: String| ExpError::Malformed { path: path.display().to_string(), what: "metrics CSV", message };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name);
+    let update = column("update").ok_or_else(|| bad("no `update` column".into()))?;
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let mut diagnostics = Diagnostics { panels: Vec::new(), missing: Vec::new() };
+    for (title, columns) in DIAGNOSTICS {
+        let mut series = Vec::new();
+        for (name, legend) in columns {
+            let Some(i) = column(name) else { continue };
+            let mut points = Vec::new();
+            for row in &rows {
+                let cell =
+                    |j: usize| row.get(j).copied().ok_or_else(|| bad(format!("row `{}` is short", row.join(","))));
+                let value = cell(i)?;
+                if value.is_empty() {
+                    continue;
+                }
+                let number =
+                    |s: &str| s.parse::<f64>().map_err(|_| bad(format!("`{s}` in column {name} is not a number")));
+                points.push((number(cell(update)?)?, number(value)?));
+            }
+            if !points.is_empty() {
+                series.push((legend.to_string(), points));
+            }
+        }
+        if series.is_empty() {
+            diagnostics.missing.push(title);
+        } else {
+            diagnostics.panels.push(Panel { title: title.to_owned(), lines: series });
+        }
+    }
+    Ok(diagnostics)
+}
+
+/// Sort key of a method: table position, name.
+type MethodKey = (usize, String);
+
+/// A scenario as the report tells scenarios apart: by its full config, through its hash, and
+/// sorted by the paper's table order, K, N, then the hash.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+struct ScenarioId {
+    /// Position in the paper's tables ([`scenario_key`]).
+    order: usize,
+    /// UAVs K.
+    num_uavs: usize,
+    /// Users N.
+    num_users: usize,
+    /// The readable name, `k{K}n{N}`.
+    name: String,
+    /// The [`scenario_hash`] of the full config.
+    hash: String,
+}
+
+impl ScenarioId {
+    fn of(config: &ScenarioConfig) -> Result<Self> {
+        let (order, num_uavs, num_users) = scenario_key(config.num_uavs, config.num_users);
+        Ok(ScenarioId { order, num_uavs, num_users, name: scenario_name(config), hash: scenario_hash(config)? })
+    }
+
+    /// `k4n100 (3fa2c1d0)`.
+    fn label(&self) -> String {
+        format!("{} ({})", self.name, self.hash)
+    }
+}
+
+/// An evaluation found on disk.
+#[derive(Debug, Clone)]
+struct FoundEval {
+    result: EvalResult,
+    scenario: ScenarioId,
+    /// The input directory it was found under (its number).
+    input: usize,
+    /// The evaluation file.
+    file: PathBuf,
+}
+
+impl FoundEval {
+    fn key(&self) -> (ScenarioId, MethodKey, u64) {
+        (self.scenario.clone(), method_key(&self.result.method), self.result.seed)
+    }
+
+    /// The directory the evaluation lies in.
+    fn dir(&self) -> &Path {
+        self.file.parent().unwrap_or(Path::new("."))
+    }
+
+    /// What it is, for notes and errors: `greedy on k4n100 (3fa2c1d0), run seed 1`.
+    fn describe(&self) -> String {
+        format!("{} on {}, run seed {}", self.result.method, self.scenario.label(), self.result.seed)
+    }
+
+    /// The result without the fields that say how it was made (crate version, commit, kernels,
+    /// threads): two evaluations with equal ones found the same.
+    fn findings(&self) -> EvalResult {
+        let mut r = self.result.clone();
+        r.manifest.crate_version.clear();
+        r.manifest.git_commit = None;
+        r.manifest.isa = None;
+        r.manifest.threads = 0;
+        r
+    }
+}
+
 /// A finished training run found on disk.
 #[derive(Debug, Clone)]
 struct TrainRun {
     config: TrainConfig,
+    scenario: ScenarioId,
+    /// The file hashes its manifest records (checkpoint, config, CSVs).
+    sha256: Vec<(String, String)>,
     curve: Vec<CurvePoint>,
+    diagnostics: Diagnostics,
+    /// The input directory it was found under (its number).
+    input: usize,
+    dir: PathBuf,
 }
 
-/// Sort key of a scenario: table position, K, N.
-type ScenarioKey = (usize, usize, usize);
-/// Sort key of a method: table position, name.
-type MethodKey = (usize, String);
+impl TrainRun {
+    fn method(&self) -> &'static str {
+        self.config.model.kind.name()
+    }
+
+    fn single(&self) -> bool {
+        self.config.ppo.actors == 1
+    }
+
+    fn key(&self) -> (ScenarioId, MethodKey, usize, u64) {
+        (self.scenario.clone(), method_key(self.method()), self.config.ppo.actors, self.config.seed)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "the {} training on {} with {} actors, seed {}",
+            self.method(),
+            self.scenario.label(),
+            self.config.ppo.actors,
+            self.config.seed
+        )
+    }
+}
 
 /// Everything found under the input directories.
 #[derive(Debug, Default)]
 struct Found {
-    evals: Vec<EvalResult>,
+    /// Sorted by scenario, method and seed, one per key.
+    evals: Vec<FoundEval>,
+    /// Sorted by scenario, method, actors and seed, one per key.
     trains: Vec<TrainRun>,
-    /// Where each evaluation lies: its scenario's name, the input it was found under, its
-    /// directory (in scan order, not the sorted order of `evals`).
-    eval_dirs: Vec<(String, usize, PathBuf)>,
-    /// Where each training run lies: the input it was found under, its directory.
-    train_dirs: Vec<(usize, PathBuf)>,
+    /// The config of every scenario met.
+    configs: BTreeMap<ScenarioId, ScenarioConfig>,
+    /// The repeats merged, one line each.
+    notes: Vec<String>,
+}
+
+impl Found {
+    /// Every training run's input number and directory, for `mmdegat verify` commands.
+    fn train_dirs(&self) -> impl Iterator<Item = (usize, &Path)> {
+        self.trains.iter().map(|t| (t.input, t.dir.as_path()))
+    }
 }
 
 /// Scans `dir`, which lies under input number `input`.
@@ -110,19 +288,67 @@ fn scan(dir: &Path, input: usize, found: &mut Found) -> Result<()> {
     for p in entries {
         if p.is_dir() {
             scan(&p, input, found)?;
-        } else if p.file_name().is_some_and(|n| n == EVAL) {
-            let e: EvalResult = read_json(&p, "evaluation")?;
-            found.eval_dirs.push((e.scenario.clone(), input, dir.to_path_buf()));
-            found.evals.push(e);
+        } else if p.file_name().and_then(|n| n.to_str()).is_some_and(is_eval_file) {
+            let result: EvalResult = read_json(&p, "evaluation")?;
+            let config = result.manifest.scenario.clone().ok_or_else(|| ExpError::Malformed {
+                path: p.display().to_string(),
+                what: "evaluation",
+                message: "its manifest records no scenario, so it cannot be told from other scenarios of its size"
+                    .into(),
+            })?;
+            let scenario = ScenarioId::of(&config)?;
+            found.configs.entry(scenario.clone()).or_insert(config);
+            found.evals.push(FoundEval { result, scenario, input, file: p });
         } else if p.file_name().is_some_and(|n| n == MANIFEST) {
             let m: Manifest = read_json(&p, "manifest")?;
             if let (true, Some(config)) = (m.command == "train", m.train_config) {
-                let curve = read_episode_curve(&dir.join(EPISODES))?;
-                found.trains.push(TrainRun { config, curve });
-                found.train_dirs.push((input, dir.to_path_buf()));
+                let scenario = ScenarioId::of(&config.scenario)?;
+                found.configs.entry(scenario.clone()).or_insert_with(|| config.scenario.clone());
+                found.trains.push(TrainRun {
+                    scenario,
+                    sha256: m.sha256,
+                    curve: read_episode_curve(&dir.join(EPISODES))?,
+                    diagnostics: read_diagnostics(&dir.join(METRICS))?,
+                    config,
+                    input,
+                    dir: dir.to_path_buf(),
+                });
             }
         }
     }
+    Ok(())
+}
+
+/// Sorts `items` by `key` (stably, so the first found comes first) and keeps one of each key:
+/// a repeat that `same` finds equal to the kept one is dropped with a note, any other repeat is
+/// a [`ExpError::Conflict`] naming both places.
+fn merge_repeats<T, K: Ord>(
+    items: &mut Vec<T>,
+    key: impl Fn(&T) -> K,
+    same: impl Fn(&T, &T) -> bool,
+    place: impl Fn(&T) -> String,
+    describe: impl Fn(&T) -> String,
+    notes: &mut Vec<String>,
+) -> Result<()> {
+    items.sort_by_key(&key);
+    let mut kept: Vec<T> = Vec::with_capacity(items.len());
+    for item in items.drain(..) {
+        match kept.last() {
+            Some(last) if key(last) == key(&item) => {
+                if !same(last, &item) {
+                    return Err(ExpError::Conflict { first: place(last), second: place(&item), what: describe(&item) });
+                }
+                notes.push(format!(
+                    "{} repeats {} ({}, same results): counted once",
+                    place(&item),
+                    place(last),
+                    describe(&item)
+                ));
+            }
+            _ => kept.push(item),
+        }
+    }
+    *items = kept;
     Ok(())
 }
 
@@ -178,7 +404,7 @@ impl Places {
 }
 
 /// Scenario sort key: the paper's table order first (Table III, then IV), others after.
-fn scenario_key(k: usize, n: usize) -> ScenarioKey {
+fn scenario_key(k: usize, n: usize) -> (usize, usize, usize) {
     let order = [(3, 100), (5, 100), (4, 100), (4, 150)];
     (order.iter().position(|&o| o == (k, n)).unwrap_or(order.len()), k, n)
 }
@@ -204,8 +430,11 @@ fn display_name(name: &str) -> String {
 /// One (scenario, method) cell of the tables.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
-    /// Scenario name.
+    /// Scenario name, `k{K}n{N}`.
     pub scenario: String,
+    /// The hash of the scenario's full config ([`scenario_hash`]): rows of one name and different
+    /// hashes are different scenarios.
+    pub scenario_hash: String,
     /// UAVs.
     pub num_uavs: usize,
     /// Users.
@@ -227,6 +456,13 @@ pub struct Row {
     pub paper: Option<[f64; 3]>,
 }
 
+impl Row {
+    /// The scenario as the report shows it, `k4n100 (3fa2c1d0)`.
+    pub fn label(&self) -> String {
+        format!("{} ({})", self.scenario, self.scenario_hash)
+    }
+}
+
 /// What `report` wrote.
 #[derive(Debug, Clone)]
 pub struct ReportOutcome {
@@ -234,6 +470,9 @@ pub struct ReportOutcome {
     pub rows: Vec<Row>,
     /// Files written, relative to the output directory.
     pub files: Vec<String>,
+    /// One line per repeated evaluation or training run that was counted once (same results
+    /// found twice), for the caller to print.
+    pub notes: Vec<String>,
 }
 
 /// Aggregates every run under `inputs` into `out`.
@@ -252,37 +491,51 @@ pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<Report
         let names: Vec<String> = inputs.iter().map(|p| p.display().to_string()).collect();
         return Err(ExpError::NoRuns(names.join(", ")));
     }
+    let mut notes = Vec::new();
+    merge_repeats(
+        &mut found.evals,
+        FoundEval::key,
+        |a, b| a.findings() == b.findings(),
+        |e| e.file.display().to_string(),
+        FoundEval::describe,
+        &mut notes,
+    )?;
+    // The same config trains to the same bytes, so equal configs with equal recorded hashes are
+    // one run found twice; anything else under one key would pass for two seeds.
+    merge_repeats(
+        &mut found.trains,
+        TrainRun::key,
+        |a, b| a.config == b.config && a.sha256 == b.sha256,
+        |t| t.dir.display().to_string(),
+        TrainRun::describe,
+        &mut notes,
+    )?;
+    found.notes = notes;
     std::fs::create_dir_all(out).map_err(io_err(out))?;
-    found.evals.sort_by(|a, b| {
-        (scenario_key(a.num_uavs, a.num_users), method_key(&a.method), a.seed).cmp(&(
-            scenario_key(b.num_uavs, b.num_users),
-            method_key(&b.method),
-            b.seed,
-        ))
-    });
     let mut files = Vec::new();
 
     let mut csv = String::from(
         "scenario,method,seed,episodes,fairness,efficiency,composite,reward,\
-         sampled_fairness,sampled_efficiency,sampled_composite\n",
+         sampled_fairness,sampled_efficiency,sampled_composite,scenario_hash\n",
     );
-    for e in &found.evals {
-        let s = &e.summary;
+    for f in &found.evals {
+        let (e, s) = (&f.result, &f.result.summary);
         let sampled = e.sampled.as_ref().map_or_else(
             || ",,".to_owned(),
             |x| format!("{},{},{}", x.summary.fairness.mean, x.summary.efficiency.mean, x.summary.composite.mean),
         );
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{sampled}",
-            e.scenario,
+            "{},{},{},{},{},{},{},{},{sampled},{}",
+            f.scenario.name,
             e.method,
             e.seed,
             s.fairness.n,
             s.fairness.mean,
             s.efficiency.mean,
             s.composite.mean,
-            s.reward.mean
+            s.reward.mean,
+            f.scenario.hash
         );
     }
     write_atomic(&out.join(PER_SEED), csv.as_bytes())?;
@@ -292,55 +545,62 @@ pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<Report
     write_atomic(&out.join(SUMMARY), to_json(&rows)?.as_bytes())?;
     files.push(SUMMARY.to_owned());
 
-    let pictures = draw_curves(&found, out)?;
+    let stems = file_stems(&found);
+    let pictures = draw_curves(&found, &stems, out)?;
     files.extend(pictures.iter().map(|(_, f)| f.clone()));
+    let diagnostics = draw_diagnostics(&found, &stems, out)?;
+    files.extend(diagnostics.iter().map(|d| d.file.clone()));
     let places = Places { inputs: inputs.to_vec(), base: shown_from.canonicalize().ok() };
-    let md = markdown(&found, &rows, &pictures, &places);
+    let md = markdown(&found, &rows, &pictures, &diagnostics, &places);
     write_atomic(&out.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_owned());
-    Ok(ReportOutcome { rows, files })
+    Ok(ReportOutcome { rows, files, notes: found.notes })
 }
 
-fn table_rows(evals: &[EvalResult]) -> Vec<Row> {
-    let mut rows: Vec<Row> = Vec::new();
-    for e in evals {
-        let same = rows.last().is_some_and(|r| r.scenario == e.scenario && r.method == e.method);
-        if !same {
-            rows.push(Row {
-                scenario: e.scenario.clone(),
-                num_uavs: e.num_uavs,
-                num_users: e.num_users,
-                method: e.method.clone(),
-                seeds: Vec::new(),
-                fairness: Summary::of(&[]),
-                efficiency: Summary::of(&[]),
-                composite: Summary::of(&[]),
-                sampled: None,
-                paper: paper::lookup(e.num_uavs, e.num_users, &e.method)
-                    .map(|p| [p.fairness, p.efficiency, p.composite]),
-            });
-        }
-        if let Some(r) = rows.last_mut() {
-            r.seeds.push(e.seed);
-        }
+/// The part of a picture's file name that names each scenario: its readable name, with its hash
+/// appended when another scenario of the report shares the name (so `curves_k4n100.svg` keeps its
+/// name in the usual case and two configs of one size never write one file).
+fn file_stems(found: &Found) -> BTreeMap<ScenarioId, String> {
+    let mut by_name: BTreeMap<&str, usize> = BTreeMap::new();
+    for id in found.configs.keys() {
+        *by_name.entry(id.name.as_str()).or_default() += 1;
     }
-    for r in &mut rows {
-        let of = |f: fn(&EvalResult) -> f64| {
-            let xs: Vec<f64> =
-                evals.iter().filter(|e| e.scenario == r.scenario && e.method == r.method).map(f).collect();
-            Summary::of(&xs)
-        };
-        r.fairness = of(|e| e.summary.fairness.mean);
-        r.efficiency = of(|e| e.summary.efficiency.mean);
-        r.composite = of(|e| e.summary.composite.mean);
-        let runs: Vec<&EvalResult> =
-            evals.iter().filter(|e| e.scenario == r.scenario && e.method == r.method).collect();
-        if runs.iter().all(|e| e.sampled.is_some()) {
+    found
+        .configs
+        .keys()
+        .map(|id| {
+            let stem = if by_name[id.name.as_str()] > 1 { format!("{}_{}", id.name, id.hash) } else { id.name.clone() };
+            (id.clone(), stem)
+        })
+        .collect()
+}
+
+/// The table rows of the (sorted, merged) evaluations: one per scenario and method.
+fn table_rows(evals: &[FoundEval]) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for group in evals.chunk_by(|a, b| a.scenario == b.scenario && a.result.method == b.result.method) {
+        let (id, e) = (&group[0].scenario, &group[0].result);
+        let runs: Vec<&EvalResult> = group.iter().map(|f| &f.result).collect();
+        let of = |f: fn(&EvalResult) -> f64| Summary::of(&runs.iter().map(|e| f(e)).collect::<Vec<_>>());
+        let sampled = runs.iter().all(|e| e.sampled.is_some()).then(|| {
             let of = |f: fn(&EvalSummary) -> f64| {
                 Summary::of(&runs.iter().filter_map(|e| e.sampled.as_ref().map(|s| f(&s.summary))).collect::<Vec<_>>())
             };
-            r.sampled = Some([of(|s| s.fairness.mean), of(|s| s.efficiency.mean), of(|s| s.composite.mean)]);
-        }
+            [of(|s| s.fairness.mean), of(|s| s.efficiency.mean), of(|s| s.composite.mean)]
+        });
+        rows.push(Row {
+            scenario: id.name.clone(),
+            scenario_hash: id.hash.clone(),
+            num_uavs: e.num_uavs,
+            num_users: e.num_users,
+            method: e.method.clone(),
+            seeds: runs.iter().map(|e| e.seed).collect(),
+            fairness: of(|e| e.summary.fairness.mean),
+            efficiency: of(|e| e.summary.efficiency.mean),
+            composite: of(|e| e.summary.composite.mean),
+            sampled,
+            paper: paper::lookup(e.num_uavs, e.num_users, &e.method).map(|p| [p.fairness, p.efficiency, p.composite]),
+        });
     }
     rows
 }
@@ -375,28 +635,35 @@ fn across_seeds(curves: &[&Vec<CurvePoint>]) -> Vec<CurvePoint> {
         .collect()
 }
 
+/// `1 seed`, `2 seeds`.
+fn seeds(n: usize) -> String {
+    if n == 1 {
+        "1 seed".to_owned()
+    } else {
+        format!("{n} seeds")
+    }
+}
+
 /// Draws one curve picture per scenario and the Fig. 3 comparisons; returns (caption, file).
-fn draw_curves(found: &Found, out: &Path) -> Result<Vec<(String, String)>> {
-    let mut by_scenario: BTreeMap<ScenarioKey, BTreeMap<MethodKey, Vec<&TrainRun>>> = BTreeMap::new();
-    let mut single: BTreeMap<ScenarioKey, Vec<&TrainRun>> = BTreeMap::new();
+fn draw_curves(found: &Found, stems: &BTreeMap<ScenarioId, String>, out: &Path) -> Result<Vec<(String, String)>> {
+    let mut by_scenario: BTreeMap<&ScenarioId, BTreeMap<MethodKey, Vec<&TrainRun>>> = BTreeMap::new();
+    let mut single: BTreeMap<&ScenarioId, Vec<&TrainRun>> = BTreeMap::new();
     for t in &found.trains {
-        let s = &t.config.scenario;
-        let key = scenario_key(s.num_uavs, s.num_users);
-        if t.config.ppo.actors == 1 {
+        if t.single() {
             if t.config.model.kind == crate::nn::ModelKind::MmDegat {
-                single.entry(key).or_default().push(t);
+                single.entry(&t.scenario).or_default().push(t);
             }
         } else {
-            by_scenario.entry(key).or_default().entry(method_key(t.config.model.kind.name())).or_default().push(t);
+            by_scenario.entry(&t.scenario).or_default().entry(method_key(t.method())).or_default().push(t);
         }
     }
     let mut pictures = Vec::new();
-    for (key, methods) in &by_scenario {
-        let name = format!("k{}n{}", key.1, key.2);
+    for (id, methods) in &by_scenario {
+        let (label, stem) = (id.label(), stems.get(*id).cloned().unwrap_or_else(|| id.name.clone()));
         let series: Vec<Series> = methods
             .iter()
             .map(|((_, m), runs)| Series {
-                name: format!("{} ({} seeds)", display_name(m), runs.len()),
+                name: format!("{} ({})", display_name(m), seeds(runs.len())),
                 points: across_seeds(&runs.iter().map(|r| &r.curve).collect::<Vec<_>>()),
             })
             .collect();
@@ -404,37 +671,91 @@ fn draw_curves(found: &Found, out: &Path) -> Result<Vec<(String, String)>> {
         // hand-written ceiling, where they were evaluated on this scenario.
         let refs: Vec<(String, f64)> = [("greedy", "Greedy"), ("patrol", "Patrol, not in the paper")]
             .into_iter()
-            .filter_map(|(method, label)| {
+            .filter_map(|(method, name)| {
                 let rewards: Vec<f64> = found
                     .evals
                     .iter()
-                    .filter(|e| e.method == method && e.scenario == name)
-                    .map(|e| e.summary.reward.mean)
+                    .filter(|e| e.result.method == method && e.scenario == **id)
+                    .map(|e| e.result.summary.reward.mean)
                     .collect();
                 (!rewards.is_empty())
-                    .then(|| (format!("{label} (evaluation mean)"), rewards.iter().sum::<f64>() / rewards.len() as f64))
+                    .then(|| (format!("{name} (evaluation mean)"), rewards.iter().sum::<f64>() / rewards.len() as f64))
             })
             .collect();
-        let file = format!("curves_{name}.svg");
-        let title = format!("{name}: training reward (moving average), mean over seeds, band min-max");
+        let file = format!("curves_{stem}.svg");
+        let title = format!("{label}: training reward (moving average), mean over seeds, band min-max");
         curves(&series, &refs, &out.join(&file), &title)?;
-        pictures.push((format!("Learning curves, {name}"), file));
-        if let (Some(dist), Some(one)) = (methods.get(&method_key("mm-degat")), single.get(key)) {
+        pictures.push((format!("Learning curves, {label}"), file));
+        if let (Some(dist), Some(one)) = (methods.get(&method_key("mm-degat")), single.get(id)) {
             let actors = dist.first().map_or(0, |r| r.config.ppo.actors);
             let series = [
                 Series {
-                    name: format!("distributed, {actors} actors ({} seeds)", dist.len()),
+                    name: format!("distributed, {actors} actors ({})", seeds(dist.len())),
                     points: across_seeds(&dist.iter().map(|r| &r.curve).collect::<Vec<_>>()),
                 },
                 Series {
-                    name: format!("single environment ({} seeds)", one.len()),
+                    name: format!("single environment ({})", seeds(one.len())),
                     points: across_seeds(&one.iter().map(|r| &r.curve).collect::<Vec<_>>()),
                 },
             ];
-            let file = format!("fig3_{name}.svg");
-            curves(&series, &[], &out.join(&file), &format!("{name}: MM-DEGAT, distributed vs single-env (Fig. 3)"))?;
-            pictures.push((format!("Fig. 3 comparison, {name}"), file));
+            let file = format!("fig3_{stem}.svg");
+            curves(&series, &[], &out.join(&file), &format!("{label}: MM-DEGAT, distributed vs single-env (Fig. 3)"))?;
+            pictures.push((format!("Fig. 3 comparison, {label}"), file));
         }
+    }
+    Ok(pictures)
+}
+
+/// One training run's diagnostics picture.
+#[derive(Debug, Clone)]
+struct DiagnosticsPicture {
+    scenario: ScenarioId,
+    method: MethodKey,
+    single: bool,
+    seed: u64,
+    file: String,
+    /// The metrics the run does not log.
+    missing: Vec<&'static str>,
+}
+
+/// The label of a training setup in file names and tables: the method, `-single` with one actor
+/// (as `reproduce` names the Fig. 3 runs).
+fn setup_name(method: &str, single: bool) -> String {
+    if single {
+        format!("{method}-single")
+    } else {
+        method.to_owned()
+    }
+}
+
+/// Draws each training run's per-update diagnostics as small multiples,
+/// `diagnostics_<scenario>_<method>_s<seed>.svg` (unique: the runs are one per key).
+fn draw_diagnostics(
+    found: &Found,
+    stems: &BTreeMap<ScenarioId, String>,
+    out: &Path,
+) -> Result<Vec<DiagnosticsPicture>> {
+    let mut pictures = Vec::new();
+    for t in &found.trains {
+        let stem = stems.get(&t.scenario).cloned().unwrap_or_else(|| t.scenario.name.clone());
+        let name = setup_name(t.method(), t.single());
+        let file = format!("diagnostics_{stem}_{name}_s{}.svg", t.config.seed);
+        let title = format!(
+            "{} training on {}, seed {}, {}: per-update diagnostics",
+            display_name(t.method()),
+            t.scenario.label(),
+            t.config.seed,
+            if t.single() { "1 actor".to_owned() } else { format!("{} actors", t.config.ppo.actors) }
+        );
+        small_multiples(&t.diagnostics.panels, &out.join(&file), &title, "update")?;
+        pictures.push(DiagnosticsPicture {
+            scenario: t.scenario.clone(),
+            method: method_key(t.method()),
+            single: t.single(),
+            seed: t.config.seed,
+            file,
+            missing: t.diagnostics.missing.clone(),
+        });
     }
     Ok(pictures)
 }
@@ -448,7 +769,43 @@ fn inside(ours: &Summary, paper: f64) -> Option<bool> {
     ours.ci95.map(|ci| (ours.mean - paper).abs() <= ci)
 }
 
-fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: &Places) -> String {
+/// How the scenarios that share a readable name differ: one line per name, listing for each of
+/// its configs the fields whose values are not the same in all of them.
+fn shared_names(configs: &BTreeMap<ScenarioId, ScenarioConfig>) -> Vec<String> {
+    let mut by_name: BTreeMap<&str, Vec<(&ScenarioId, serde_json::Value)>> = BTreeMap::new();
+    for (id, config) in configs {
+        by_name.entry(id.name.as_str()).or_default().push((id, serde_json::to_value(config).unwrap_or_default()));
+    }
+    let mut lines = Vec::new();
+    for (name, ids) in by_name.into_iter().filter(|(_, ids)| ids.len() > 1) {
+        let fields: BTreeSet<&String> = ids
+            .iter()
+            .filter_map(|(_, v)| v.as_object())
+            .flat_map(|o| o.keys())
+            .filter(|k| ids.iter().any(|(_, v)| v.get(k.as_str()) != ids[0].1.get(k.as_str())))
+            .collect();
+        let each: Vec<String> = ids
+            .iter()
+            .map(|(id, v)| {
+                let values: Vec<String> = fields
+                    .iter()
+                    .map(|f| format!("`{f}` {}", v.get(f.as_str()).map_or("-".to_owned(), |x| x.to_string())))
+                    .collect();
+                format!("{} has {}", id.label(), values.join(", "))
+            })
+            .collect();
+        lines.push(format!("- {name}: {}.", each.join("; ")));
+    }
+    lines
+}
+
+fn markdown(
+    found: &Found,
+    rows: &[Row],
+    pictures: &[(String, String)],
+    diagnostics: &[DiagnosticsPicture],
+    places: &Places,
+) -> String {
     let mut md = String::from("# MM-DEGAT reproduction report\n\n");
     let _ = writeln!(
         md,
@@ -477,24 +834,23 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: 
         if rebuilds.is_empty() { "" } else { ", then rebuilds this report and compares it too" }
     );
     // Every training table and picture is made of all the training runs.
-    let trainings = places.command(found.train_dirs.iter().map(|(i, d)| (*i, d.as_path())));
+    let trainings = places.command(found.train_dirs());
     let verify_trainings = |md: &mut String, before: &str| {
-        if !found.train_dirs.is_empty() {
+        if !found.trains.is_empty() {
             let _ = writeln!(md, "{before}Verify these training runs: `{trainings}`.");
         }
     };
     md.push_str("## Training budgets\n\n| Scenario | Method | Seeds | Actors | Episodes per actor | T_max (slots) | Network d_model | Image |\n|---|---|---|---|---|---|---|---|\n");
-    let mut budgets: BTreeMap<(ScenarioKey, MethodKey, usize), (usize, &TrainConfig)> = BTreeMap::new();
+    let mut budgets: BTreeMap<(&ScenarioId, MethodKey, usize), (usize, &TrainConfig)> = BTreeMap::new();
     for t in &found.trains {
-        let s = &t.config.scenario;
-        let key = (scenario_key(s.num_uavs, s.num_users), method_key(t.config.model.kind.name()), t.config.ppo.actors);
+        let key = (&t.scenario, method_key(t.method()), t.config.ppo.actors);
         budgets.entry(key).or_insert((0, &t.config)).0 += 1;
     }
-    for ((_, (_, m), actors), (n, c)) in &budgets {
+    for ((id, (_, m), actors), (n, c)) in &budgets {
         let _ = writeln!(
             md,
             "| {} | {} | {n} | {actors} | {} | {} | {} | {}x{} |",
-            scenario_name(&c.scenario),
+            id.label(),
             display_name(m),
             c.episodes,
             c.scenario.episode_slots,
@@ -524,9 +880,21 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: 
          deterministic policy). That choice was fixed before any run of this version was evaluated, and it \
          is the same for every method. The `Comp. (sampled)` column evaluates the same checkpoints on \
          the same layouts with sampled actions, as the training episodes act; both are legitimate \
-         readings of a stochastic policy, and `per_seed.csv` has all three KPIs of both.\n",
+         readings of a stochastic policy, and `per_seed.csv` has all three KPIs of both.\n\n\
+         A scenario is named by its size and the first 8 hex digits of the SHA-256 of its full config \
+         (`k4n100 (3fa2c1d0)`): runs of one size with any other setting different (an altitude, an \
+         episode length) are separate tables, never seeds of one row. The paper's columns go by size \
+         alone.\n",
     );
-    for table_rows in rows.chunk_by(|a, b| a.scenario == b.scenario) {
+    let shared = shared_names(&found.configs);
+    if !shared.is_empty() {
+        md.push_str("\nScenarios that share a name, and the settings in which they differ:\n\n");
+        for line in shared {
+            let _ = writeln!(md, "{line}");
+        }
+    }
+    let spread = t_975(1) / 2.0;
+    for table_rows in rows.chunk_by(|a, b| a.label() == b.label()) {
         let r = &table_rows[0];
         let table = paper::PAPER_ROWS
             .iter()
@@ -535,7 +903,7 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: 
         let _ = writeln!(
             md,
             "\n### {} ({} UAVs, {} users; {table})\n\n| Method | Seeds | Fair. (ours) | Eff. (ours) | Comp. (ours) | Comp. (sampled) | Fair. (paper) | Eff. (paper) | Comp. (paper) |\n|---|---|---|---|---|---|---|---|---|",
-            r.scenario, r.num_uavs, r.num_users
+            r.label(), r.num_uavs, r.num_users
         );
         for r in table_rows {
             let p = r.paper;
@@ -553,9 +921,17 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: 
                 paper_cell(p.map(|v| v[2]), 3)
             );
         }
-        let evaluations = found.eval_dirs.iter().filter(|(s, _, _)| *s == r.scenario);
-        let _ =
-            writeln!(md, "\nVerify this table: `{}`.", places.command(evaluations.map(|(_, i, d)| (*i, d.as_path()))));
+        if table_rows.iter().any(|r| r.seeds.len() < MIN_SEEDS_FOR_CI) {
+            let _ = writeln!(
+                md,
+                "\n**Too few seeds for a CI to mean much** in the rows with fewer than {MIN_SEEDS_FOR_CI} seeds: \
+                 with 2 the 95% CI reaches {spread:.2} times the gap between the two seeds to either side of \
+                 their mean, with 1 there is none. Read those rows as the values of these runs, not as \
+                 intervals that bound the method's."
+            );
+        }
+        let evaluations = found.evals.iter().filter(|e| e.scenario.label() == r.label());
+        let _ = writeln!(md, "\nVerify this table: `{}`.", places.command(evaluations.map(|e| (e.input, e.dir()))));
     }
     let learned = did_it_learn(found);
     if !learned.is_empty() {
@@ -583,61 +959,148 @@ fn markdown(found: &Found, rows: &[Row], pictures: &[(String, String)], places: 
         }
         verify_trainings(&mut md, "");
     }
+    md.push_str(&diagnostics_section(diagnostics));
     md
 }
 
-/// The mean of the curve's episode means over `range` (episode indices).
-fn mean_over(curve: &[CurvePoint], range: std::ops::Range<usize>) -> f64 {
-    let xs = &curve[range];
-    xs.iter().map(|p| p.mean).sum::<f64>() / xs.len().max(1) as f64
+/// The "Training diagnostics" section: what each picture shows, what some runs do not log, and
+/// the links, one line per scenario and training setup.
+fn diagnostics_section(pictures: &[DiagnosticsPicture]) -> String {
+    if pictures.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\n## Training diagnostics\n\nOne picture per training run, one panel per metric of `metrics.csv` \
+         by PPO update: policy loss, value loss, approximate KL divergence between the policies before \
+         and after the update, entropy of the action distribution, explained variance of the value \
+         targets by the critic, and MM-DEGAT's fusion gate (the weights of the graph and the image).\n",
+    );
+    let mut missing: BTreeMap<(&'static str, String), usize> = BTreeMap::new();
+    for p in pictures {
+        for m in &p.missing {
+            *missing.entry((m, display_name(&p.method.1))).or_default() += 1;
+        }
+    }
+    if !missing.is_empty() {
+        let listed: Vec<String> =
+            missing.iter().map(|((m, method), n)| format!("{m} ({method}, {n} of its runs)")).collect();
+        let gate = if missing.keys().any(|(m, _)| *m == "fusion gate") {
+            " The fusion gate exists in MM-DEGAT alone; the other models leave its columns empty."
+        } else {
+            ""
+        };
+        let _ = writeln!(md, "\nNot logged, so not drawn: {}.{gate}", listed.join(", "));
+    }
+    md.push('\n');
+    for group in pictures.chunk_by(|a, b| a.scenario == b.scenario && a.method == b.method && a.single == b.single) {
+        let p = &group[0];
+        let links: Vec<String> = group.iter().map(|p| format!("[seed {}]({})", p.seed, p.file)).collect();
+        let _ = writeln!(
+            md,
+            "- {}, {}: {}",
+            p.scenario.label(),
+            display_name(&p.method.1) + if p.single { " (1 env)" } else { "" },
+            links.join(", ")
+        );
+    }
+    md
 }
 
-/// The "did it learn?" table: per training setup, the training reward of the first and the last
-/// tenth of each run's episodes, over seeds. It rose when every seed's last tenth lies above its
-/// first tenth and the mean rise exceeds the seeds' band of the first tenth (max minus min), so a
-/// rise within the spread between seeds does not count.
+/// The mean reward of the first and of the last tenth of a training curve's episodes; `None`
+/// under 10 episodes, where a tenth is less than one episode.
+fn tenths(curve: &[CurvePoint]) -> Option<(f64, f64)> {
+    let n = curve.len();
+    let tenth = n / 10;
+    let mean = |xs: &[CurvePoint]| xs.iter().map(|p| p.mean).sum::<f64>() / xs.len() as f64;
+    (tenth > 0).then(|| (mean(&curve[..tenth]), mean(&curve[n - tenth..])))
+}
+
+/// A training setup's "did it learn?" numbers over its seeds.
+#[derive(Debug, Clone, PartialEq)]
+struct Learning {
+    /// Seeds.
+    seeds: usize,
+    /// Mean over seeds of the first tenth's reward.
+    first: f64,
+    /// The seed band of the first tenth: its maximum minus its minimum over seeds.
+    first_band: f64,
+    /// Mean over seeds of the last tenth's reward.
+    last: f64,
+    /// Mean over seeds of each seed's last tenth minus its first.
+    rise: f64,
+    /// The seed band of the rise: its smallest and largest value over seeds.
+    rise_band: (f64, f64),
+    /// The verdict ([`learning`]).
+    rose: bool,
+}
+
+/// The verdict on each seed's (first tenth, last tenth) of one training setup. It *rose* when
+/// there are at least 2 seeds, every seed's last tenth lies above its first, and the mean rise
+/// exceeds the seed band of the first tenth: a rise no larger than the spread between seeds where
+/// they started could be that spread alone. One seed has no band, so it never rose clearly.
+fn learning(pairs: &[(f64, f64)]) -> Learning {
+    let n = pairs.len();
+    let mean = |xs: &mut dyn Iterator<Item = f64>| xs.sum::<f64>() / n as f64;
+    let lo_hi = |xs: &[f64]| {
+        (xs.iter().copied().fold(f64::INFINITY, f64::min), xs.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+    };
+    let firsts: Vec<f64> = pairs.iter().map(|p| p.0).collect();
+    let rises: Vec<f64> = pairs.iter().map(|p| p.1 - p.0).collect();
+    let (first_lo, first_hi) = lo_hi(&firsts);
+    let rise_band = lo_hi(&rises);
+    let rise = mean(&mut rises.iter().copied());
+    let first_band = first_hi - first_lo;
+    Learning {
+        seeds: n,
+        first: mean(&mut firsts.iter().copied()),
+        first_band,
+        last: mean(&mut pairs.iter().map(|p| p.1)),
+        rise,
+        rise_band,
+        rose: n >= 2 && rise_band.0 > 0.0 && rise > first_band,
+    }
+}
+
+/// The "did it learn?" table: per scenario and training setup, the training reward of the first
+/// and the last tenth of each run's episodes, the rise and its seed band, and [`learning`]'s
+/// verdict.
 fn did_it_learn(found: &Found) -> String {
-    // (scenario, method, single env) -> (row label, each seed's (first tenth, last tenth)).
-    type Group = (String, Vec<(f64, f64)>);
-    let mut groups: BTreeMap<(ScenarioKey, MethodKey, bool), Group> = BTreeMap::new();
+    // (scenario, method, single env) -> each seed's (first tenth, last tenth).
+    type Setup<'a> = (&'a ScenarioId, MethodKey, bool);
+    let mut groups: BTreeMap<Setup, Vec<(f64, f64)>> = BTreeMap::new();
     for t in &found.trains {
-        let (s, n) = (&t.config.scenario, t.curve.len());
-        if n < 10 {
-            continue;
+        if let Some(pair) = tenths(&t.curve) {
+            groups.entry((&t.scenario, method_key(t.method()), t.single())).or_default().push(pair);
         }
-        let tenth = n / 10;
-        let single = t.config.ppo.actors == 1;
-        let name = t.config.model.kind.name();
-        let label = format!("| {} | {}{} ", scenario_name(s), display_name(name), if single { " (1 env)" } else { "" });
-        let key = (scenario_key(s.num_uavs, s.num_users), method_key(name), single);
-        let entry = groups.entry(key).or_insert((label, Vec::new()));
-        entry.1.push((mean_over(&t.curve, 0..tenth), mean_over(&t.curve, n - tenth..n)));
     }
     if groups.is_empty() {
         return String::new();
     }
     let mut md = String::from(
         "\n## Did it learn?\n\nTraining reward per episode (sampled actions, unscaled), mean over actors, \
-         averaged over each run's first and last tenth of episodes; mean ± 95% CI over seeds. *Rose* \
-         means every seed's last tenth is above its first and the mean rise exceeds the seeds' band \
-         (max - min) of the first tenth.\n\n| Scenario | Method | Seeds | First tenth | Last tenth | Rise | Rose? |\n|---|---|---|---|---|---|---|\n",
+         averaged over each run's first and last tenth of episodes, then over seeds. The seed band of \
+         the first tenth is its maximum minus its minimum over seeds; the rise is each seed's last \
+         tenth minus its first, with its smallest and largest value over seeds in brackets. The \
+         verdict is *rose* when there are at least 2 seeds, every seed rose, and the mean rise exceeds \
+         the seed band of the first tenth; otherwise *did not rise clearly* (always so with one seed, \
+         which has no band).\n\n| Scenario | Method | Seeds | First tenth (seed band) | Last tenth | Rise [min, max over seeds] | Verdict |\n|---|---|---|---|---|---|---|\n",
     );
-    for (label, pairs) in groups.values() {
-        let first: Vec<f64> = pairs.iter().map(|p| p.0).collect();
-        let last: Vec<f64> = pairs.iter().map(|p| p.1).collect();
-        let rise: Vec<f64> = pairs.iter().map(|p| p.1 - p.0).collect();
-        let band = first.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-            - first.iter().copied().fold(f64::INFINITY, f64::min);
-        let mean_rise = rise.iter().sum::<f64>() / rise.len() as f64;
-        let rose = rise.iter().all(|&r| r > 0.0) && mean_rise > band;
+    for ((id, (_, method), single), pairs) in &groups {
+        let l = learning(pairs);
         let _ = writeln!(
             md,
-            "{label}| {} | {} | {} | {} | {} |",
-            pairs.len(),
-            Summary::of(&first).display(2),
-            Summary::of(&last).display(2),
-            Summary::of(&rise).display(2),
-            if rose { "yes" } else { "no" }
+            "| {} | {}{} | {} | {:.2} ({:.2}) | {:.2} | {:+.2} [{:+.2}, {:+.2}] | {} |",
+            id.label(),
+            display_name(method),
+            if *single { " (1 env)" } else { "" },
+            l.seeds,
+            l.first,
+            l.first_band,
+            l.last,
+            l.rise,
+            l.rise_band.0,
+            l.rise_band.1,
+            if l.rose { "rose" } else { "did not rise clearly" }
         );
     }
     md
@@ -645,14 +1108,14 @@ fn did_it_learn(found: &Found) -> String {
 
 /// Honest, computed statements of where ours and the paper's disagree. The ranking compares the
 /// methods the paper has; the reference policies get a line of their own, set against our best
-/// method only.
+/// method only. The paper's values are counted against our CIs only in rows of at least
+/// [`MIN_SEEDS_FOR_CI`] seeds.
 fn differences(rows: &[Row]) -> String {
     let mut out = String::new();
-    let mut scenarios: Vec<&str> = rows.iter().map(|r| r.scenario.as_str()).collect();
-    scenarios.dedup();
-    for s in scenarios {
+    for group in rows.chunk_by(|a, b| a.label() == b.label()) {
+        let s = group[0].label();
         let (references, these): (Vec<&Row>, Vec<&Row>) =
-            rows.iter().filter(|r| r.scenario == s).partition(|r| REFERENCES.contains(&r.method.as_str()));
+            group.iter().partition(|r| REFERENCES.contains(&r.method.as_str()));
         let best_ours = these.iter().max_by(|a, b| a.composite.mean.total_cmp(&b.composite.mean));
         let best_paper = these.iter().filter(|r| r.paper.is_some()).max_by(|a, b| {
             a.paper.map(|p| p[2]).partial_cmp(&b.paper.map(|p| p[2])).unwrap_or(std::cmp::Ordering::Equal)
@@ -681,7 +1144,7 @@ fn differences(rows: &[Row]) -> String {
                 }
             }
         }
-        let (mut within, mut outside, mut no_ci) = (0, Vec::new(), 0);
+        let (mut within, mut outside, mut few) = (0, Vec::new(), 0);
         for r in &these {
             let Some(p) = r.paper else { continue };
             for (label, ours, theirs) in [
@@ -689,29 +1152,37 @@ fn differences(rows: &[Row]) -> String {
                 ("efficiency", &r.efficiency, p[1]),
                 ("composite", &r.composite, p[2]),
             ] {
-                match inside(ours, theirs) {
+                match inside(ours, theirs).filter(|_| r.seeds.len() >= MIN_SEEDS_FOR_CI) {
                     Some(true) => within += 1,
                     Some(false) => {
                         outside.push(format!("{} {label} {:+.3}", display_name(&r.method), ours.mean - theirs))
                     }
-                    None => no_ci += 1,
+                    None => few += 1,
                 }
             }
         }
-        if within + outside.len() + no_ci > 0 {
+        let counted = within + outside.len();
+        if counted > 0 {
             let _ = write!(
                 out,
-                "  - The paper's value lies inside our 95% CI in {within} of {} cells",
-                within + outside.len() + no_ci
+                "  - The paper's value lies inside our 95% CI in {within} of {counted} cells with at least \
+                 {MIN_SEEDS_FOR_CI} seeds"
             );
-            if no_ci > 0 {
-                let _ = write!(out, " ({no_ci} without a CI: one seed)");
-            }
             if outside.is_empty() {
-                out.push_str(".\n");
+                out.push('.');
             } else {
-                let _ = writeln!(out, "; outside it (ours minus paper): {}.", outside.join(", "));
+                let _ = write!(out, "; outside it (ours minus paper): {}.", outside.join(", "));
             }
+            if few > 0 {
+                let _ = write!(out, " {few} cells of rows with fewer seeds are not counted.");
+            }
+            out.push('\n');
+        } else if few > 0 {
+            let _ = writeln!(
+                out,
+                "  - No CI comparison with the paper: every row the paper reports has fewer than \
+                 {MIN_SEEDS_FOR_CI} seeds, too few for a 95% CI to mean much."
+            );
         }
         if best_ours.is_none() && !references.is_empty() {
             let _ = writeln!(out, "- {s}: no method of the paper was evaluated.");
@@ -769,5 +1240,49 @@ mod tests {
         let mut m = ["patrol", "other", "random", "greedy", "gcn-ppo", "mm-degat", "cnn-ppo", "degat-ppo"];
         m.sort_by_key(|n| method_key(n));
         assert_eq!(m, ["mm-degat", "degat-ppo", "cnn-ppo", "gcn-ppo", "greedy", "random", "patrol", "other"]);
+    }
+
+    /// A synthetic learning curve of `n` episodes: `f(episode)` plus a seed's `offset`.
+    fn curve(n: usize, offset: f64, f: impl Fn(f64) -> f64) -> Vec<CurvePoint> {
+        (1..=n)
+            .map(|e| {
+                let y = f(e as f64) + offset;
+                CurvePoint { episode: e, mean: y, min: y, max: y }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_first_and_last_tenth_are_the_means_of_their_episodes() {
+        // Rewards 1..=20: the first tenth is episodes 1-2 (mean 1.5), the last 19-20 (19.5).
+        assert_eq!(tenths(&curve(20, 0.0, |e| e)), Some((1.5, 19.5)));
+        assert_eq!(tenths(&curve(9, 0.0, |e| e)), None, "under 10 episodes a tenth is empty");
+    }
+
+    #[test]
+    fn a_rise_counts_only_when_every_seed_rose_by_more_than_the_seeds_first_band() {
+        let pairs = |curves: &[Vec<CurvePoint>]| curves.iter().map(|c| tenths(c).unwrap()).collect::<Vec<_>>();
+        // Three seeds 1 apart at the start, each rising by 10 over 100 episodes (a tenth: 10 episodes).
+        let rising: Vec<_> = [0.0, 0.5, 1.0].iter().map(|&o| curve(100, o, |e| e / 10.0)).collect();
+        let l = learning(&pairs(&rising));
+        // First tenth: episodes 1-10 of e/10, mean 0.55, plus the offsets' mean 0.5; last: 9.55 + 0.5.
+        assert!((l.first - 1.05).abs() < 1e-12 && (l.last - 10.05).abs() < 1e-12, "{l:?}");
+        assert!((l.first_band - 1.0).abs() < 1e-12 && (l.rise - 9.0).abs() < 1e-12, "{l:?}");
+        assert!(l.rose, "{l:?}");
+        // Flat curves rise by nothing: not a rise.
+        let flat: Vec<_> = [0.0, 0.5, 1.0].iter().map(|&o| curve(100, o, |_| 3.0)).collect();
+        assert!(!learning(&pairs(&flat)).rose);
+        // Every seed rises by 0.9, but the seeds start 2 apart: within the band, not clear.
+        let small: Vec<_> = [0.0, 2.0].iter().map(|&o| curve(100, o, |e| e / 100.0)).collect();
+        let l = learning(&pairs(&small));
+        assert!((l.rise - 0.9).abs() < 1e-12 && (l.first_band - 2.0).abs() < 1e-12, "{l:?}");
+        assert!(!l.rose, "{l:?}");
+        // One seed falling while the others rise a lot: not every seed rose.
+        let mut mixed: Vec<_> = [0.0, 0.1].iter().map(|&o| curve(100, o, |e| e)).collect();
+        mixed.push(curve(100, 0.0, |e| -e / 100.0));
+        let l = learning(&pairs(&mixed));
+        assert!(l.rise > l.first_band && l.rise_band.0 < 0.0 && !l.rose, "{l:?}");
+        // One seed has no band: never a clear rise, however steep.
+        assert!(!learning(&pairs(&rising[..1])).rose);
     }
 }
