@@ -12,7 +12,7 @@
 //! - [`run`]: the train and eval runners, run directories, atomic checkpoints, manifests.
 //! - [`stats`]: mean and Student-t 95% confidence intervals.
 //! - [`report`]: aggregation of finished run directories into REPORT.md, CSV and JSON.
-//! - [`plot`]: learning curves as SVG (plotters).
+//! - [`plot`]: learning curves and training diagnostics as SVG (plotters).
 //! - [`paper`]: the paper's Table III and IV numbers, as data.
 //! - [`verify`]: re-runs finished runs from their manifests and compares every recorded hash.
 //!
@@ -86,6 +86,35 @@ pub enum ExpError {
     /// The output directory already holds a run.
     #[error("{0} already holds a run ({1}); use --force to overwrite it or --resume to continue it")]
     Occupied(String, String),
+    /// The output directory already holds this evaluation's file (or, for a rule-based policy,
+    /// another run's); `eval` has no `--resume`, so the way out is `--force` or another `--out`.
+    #[error("{dir} already holds {what}; use --force to overwrite it or give another --out")]
+    EvalExists {
+        /// The output directory.
+        dir: String,
+        /// What it holds: the evaluation file, or `a run (FILE)`.
+        what: String,
+    },
+    /// A checkpoint's network cannot read the evaluated scenario's observations.
+    #[error("{path}: checkpoint was trained for {trained}, scenario has {given}")]
+    ScenarioShape {
+        /// The checkpoint.
+        path: String,
+        /// What the network was built for (`K=4 UAVs`).
+        trained: String,
+        /// What the scenario has (`K=3`).
+        given: String,
+    },
+    /// Two result files give different results for what must be one entry of a report.
+    #[error("{first} and {second} both hold {what}, with different results; report them with separate `mmdegat report` calls or remove one")]
+    Conflict {
+        /// The file found first (inputs in the order given, each in sorted path order).
+        first: String,
+        /// The file found second.
+        second: String,
+        /// The entry: method, scenario and seed.
+        what: String,
+    },
     /// A name given on the command line is not known.
     #[error("unknown {what} `{name}` (expected one of: {expected})")]
     Unknown {
