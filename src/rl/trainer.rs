@@ -233,7 +233,7 @@ impl Trainer {
         }
         if config.model.num_uavs != config.scenario.num_uavs {
             return Err(TrainError::Invalid(format!(
-                "the model drives {} UAVs but the scenario has {}",
+                "model.num_uavs is {} but scenario.num_uavs is {}: the network drives the scenario's UAVs",
                 config.model.num_uavs, config.scenario.num_uavs
             )));
         }
@@ -327,6 +327,42 @@ impl Trainer {
     /// Whether the run is finished.
     pub fn is_done(&self) -> bool {
         self.update >= self.total_updates()
+    }
+
+    /// Changes the run's length to `episodes` per actor, e.g. to extend a finished run.
+    ///
+    /// Nothing a run does before its end depends on its length, except two schedules that
+    /// interpolate over the whole run: the log-std decay (`ppo.final_log_std`) and learning-rate
+    /// annealing (`ppo.anneal_lr`). Without them the run continues exactly as one configured
+    /// with `episodes` from the start, bit for bit; with either on, the change is refused, as is
+    /// a length shorter than the updates already done.
+    pub fn set_episodes(&mut self, episodes: usize) -> Result<(), TrainError> {
+        let from = self.config.episodes;
+        if episodes == from {
+            return Ok(());
+        }
+        let schedule = match (&self.config.ppo.final_log_std, self.config.ppo.anneal_lr) {
+            (Some(_), _) => Some("ppo.final_log_std decays the log-std"),
+            (None, true) => Some("ppo.anneal_lr anneals the learning rate"),
+            (None, false) => None,
+        };
+        if let Some(what) = schedule {
+            return Err(TrainError::Invalid(format!(
+                "cannot change the run's length from {from} to {episodes} episodes: {what} over the whole run, \
+                 so the result would not be a run of {episodes} episodes; train a new run instead"
+            )));
+        }
+        if episodes == 0 {
+            return Err(TrainError::Invalid("a run takes at least 1 episode".into()));
+        }
+        if (episodes as u64) * self.updates_per_episode() < self.update {
+            return Err(TrainError::Invalid(format!(
+                "cannot change the run's length from {from} to {episodes} episodes: {} updates are done already",
+                self.update
+            )));
+        }
+        self.config.episodes = episodes;
+        Ok(())
     }
 
     /// The wall-clock split of the last update.
