@@ -1,5 +1,6 @@
 //! The `mmdegat` command-line program. All logic lives in [`mmdegat::cli`]; this file only maps
-//! errors to a one-line message and a non-zero exit code.
+//! errors to a one-line message and a non-zero exit code: 1 for an error, 130 or 143 for a
+//! training run that SIGINT or SIGTERM stopped (checkpoint written, `--resume` continues it).
 
 use std::process::ExitCode;
 
@@ -26,6 +27,11 @@ fn main() -> ExitCode {
     default_sigpipe();
     match mmdegat::cli::run() {
         Ok(()) => ExitCode::SUCCESS,
+        // Not an error: the run stopped as asked. 130 for SIGINT, 143 for SIGTERM.
+        Err(e @ mmdegat::cli::CliError::Interrupted { signal, .. }) => {
+            eprintln!("{e}");
+            ExitCode::from(signal.exit_code())
+        }
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE

@@ -314,7 +314,11 @@ fn bad_input_is_a_one_line_error_and_overwrites_nothing() {
         (vec!["eval", "--checkpoint", &broken_ckpt], "malformed checkpoint"),
         (vec!["eval", "--checkpoint", &missing], "missing.json"),
         (vec!["eval", "--policy", "smart"], "unknown policy"),
-        (vec!["train", "--resume", "--out", &other], "checkpoint.json"),
+        // --resume with a config that is not the run's.
+        (
+            vec!["train", "--resume", "--config", &scenario, "--tiny", "--episodes", "1", "--out", &out],
+            "holds a run of another config (model.kind: recorded \"cnn-ppo\", given \"mm-degat\"",
+        ),
         (vec!["report", &other], "other"),
         (vec!["eval", "--policy", "greedy", "--seeds", "1,x"], "--seeds"),
         (vec!["train", "--no-such-flag"], "--no-such-flag"),

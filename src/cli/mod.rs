@@ -65,6 +65,17 @@ pub enum CliError {
         /// The drawing backend's message.
         message: String,
     },
+    /// A stop signal ended a training run early, its checkpoint written; the message says how
+    /// to continue. `main` exits with [`crate::experiment::interrupt::StopSignal::exit_code`].
+    #[error("{stopped}; continue with {resume}")]
+    Interrupted {
+        /// The signal.
+        signal: crate::experiment::interrupt::StopSignal,
+        /// What stopped, where.
+        stopped: String,
+        /// The command that continues it.
+        resume: String,
+    },
     /// `verify` found differences (each named on its own line of stdout).
     #[error("{differing} of {total} verified differ")]
     Differs {

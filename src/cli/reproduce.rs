@@ -3,12 +3,14 @@
 //!
 //! The local runner parses each job line with the same parser as the command line and runs it
 //! with paths taken relative to the plan directory; finished jobs are skipped and interrupted
-//! training runs resumed, so an interrupted `reproduce` continues where it stopped.
+//! training runs resumed, so an interrupted `reproduce` continues where it stopped. SIGINT or SIGTERM stops it after the training update in flight (or the
+//! evaluation in flight), checkpoint written, and it exits 130 or 143 (see [`super::train::run`]).
 
 use std::path::{Path, PathBuf};
 
 use clap::Parser;
 
+use crate::experiment::interrupt;
 use crate::experiment::plan::{self, hms, RUNS};
 use crate::experiment::presets::{parse_scenario, ReproPreset};
 use crate::experiment::run::{CHECKPOINT, EVAL, MANIFEST};
@@ -109,10 +111,22 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
         return Ok(());
     }
     let total = grid.train.len() + grid.eval.len();
+    interrupt::install();
+    // What continues an interrupted reproduction: the same command (finished jobs are skipped).
+    let resume = "the same `mmdegat reproduce` command".to_owned();
     for (i, line) in grid.train.iter().chain(&grid.eval).enumerate() {
+        if let Some(signal) = interrupt::pending() {
+            let stopped = format!("stopped by {} before job {}/{total}", signal.name(), i + 1);
+            return Err(CliError::Interrupted { signal, stopped, resume });
+        }
         eprintln!("[{}/{total}] {line}", i + 1);
-        if !run_line(line, &dir, args.force)? {
-            eprintln!("  already done, skipped");
+        match run_line(line, &dir, args.force) {
+            Ok(true) => {}
+            Ok(false) => eprintln!("  already done, skipped"),
+            Err(CliError::Interrupted { signal, stopped, .. }) => {
+                return Err(CliError::Interrupted { signal, stopped, resume })
+            }
+            Err(e) => return Err(e),
         }
     }
     let outcome = report::report(&[dir.join(RUNS)], &dir)?;

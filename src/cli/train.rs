@@ -4,8 +4,9 @@
 use std::path::PathBuf;
 
 use crate::env::{ConfigError, ScenarioConfig};
+use crate::experiment::interrupt;
 use crate::experiment::presets::{model_config, parse_model, parse_scenario, ReproPreset, TINY_IMAGE};
-use crate::experiment::run::{self, TrainJob};
+use crate::experiment::run::{self, Existing, TrainJob};
 use crate::experiment::{parse_json, read_text, ExpError};
 use crate::rl::{DistMode, TrainConfig};
 
@@ -51,7 +52,8 @@ pub struct TrainArgs {
     /// The run directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Continue the run in --out from its checkpoint.
+    /// Continue the run in --out from its checkpoint (start it when there is none yet). Config
+    /// flags must describe the recorded run; --episodes N changes its length to N episodes.
     #[arg(long)]
     pub resume: bool,
     /// Overwrite a previous run in --out.
@@ -64,7 +66,7 @@ pub struct TrainArgs {
     /// written); continue later with --resume.
     #[arg(long)]
     pub max_updates: Option<u64>,
-    /// No progress bar.
+    /// No progress (a bar on a terminal, otherwise a line every tenth of the run and every 30 s).
     #[arg(long)]
     pub quiet: bool,
 }
@@ -162,6 +164,15 @@ pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
 }
 
 /// Runs `mmdegat train`.
+///
+/// SIGINT and SIGTERM stop it after the update in flight (at the next episode boundary), with
+/// the checkpoint and CSVs written as `--max-updates` writes them; the error it then returns
+/// says how to continue, and `main` exits 130 (SIGINT) or 143 (SIGTERM). A second signal ends
+/// the process at once.
+///
+/// `--resume` continues the run in `--out` (see [`run::train`]): with config flags other than
+/// `--episodes`, the run must have been started with that config; `--episodes N` changes its
+/// length; with no checkpoint yet the run starts fresh.
 pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     let out = args.out.clone().ok_or_else(|| ExpError::Usage("give the run directory with --out DIR".into()))?;
     let config_flags = args.model.is_some()
@@ -169,31 +180,44 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         || args.config.is_some()
         || args.preset.is_some()
         || args.seed.is_some()
-        || args.episodes.is_some()
         || args.actors.is_some()
         || args.mode.is_some()
         || args.slots.is_some()
         || args.tiny;
-    if args.resume && config_flags {
-        return Err(
-            ExpError::Usage("--resume takes the config from the checkpoint; drop the config flags".into()).into()
-        );
-    }
     if args.resume && args.force {
         return Err(ExpError::Usage("give --resume or --force, not both".into()).into());
     }
-    // With --resume the checkpoint's config is used, checked by the runner before it changes a file.
-    let config = if args.resume { None } else { Some(resolve(args)?) };
+    let config = resolve(args)?;
+    let existing = match (args.resume, args.force) {
+        (true, _) => Existing::Resume { check_config: config_flags, episodes: args.episodes },
+        (false, true) => Existing::Replace,
+        (false, false) => Existing::Refuse,
+    };
     let job = TrainJob {
         config,
+        existing,
         out: out.clone(),
         threads: args.threads,
-        force: args.force,
         checkpoint_every: args.checkpoint_every,
         max_updates: args.max_updates,
         progress: !args.quiet,
+        start_note: None,
     };
+    interrupt::install();
     let o = run::train(&job)?;
+    if let Some(signal) = o.interrupted {
+        return Err(CliError::Interrupted {
+            signal,
+            stopped: format!(
+                "{}: stopped by {} after {}/{} updates, checkpoint written",
+                out.display(),
+                signal.name(),
+                o.updates,
+                o.total_updates
+            ),
+            resume: format!("`mmdegat train --resume --out {}`", out.display()),
+        });
+    }
     let state = if o.finished { "finished" } else { "stopped (continue with --resume)" };
     println!(
         "{}: {state} after {}/{} updates, {:.1} env steps/s",

@@ -7,6 +7,7 @@
 //!   --verify--> each run re-run from its manifest in a temporary directory, hashes compared
 //! ```
 //!
+//! - [`interrupt`]: SIGINT/SIGTERM stop a training run at its next checkpointable update.
 //! - [`presets`]: the three reproduction sizes, the methods and how a run's config is built.
 //! - [`plan`]: the grid of jobs as command lines, the job list and the Slurm script.
 //! - [`run`]: the train and eval runners, run directories, atomic checkpoints, manifests.
@@ -19,6 +20,7 @@
 //! Everything a run writes except `timing.csv` and the progress bar is a function of its config
 //! and seed, so the same inputs give byte-identical files.
 
+pub mod interrupt;
 pub mod paper;
 pub mod plan;
 pub mod plot;
@@ -86,6 +88,16 @@ pub enum ExpError {
     /// The output directory already holds a run.
     #[error("{0} already holds a run ({1}); use --force to overwrite it or --resume to continue it")]
     Occupied(String, String),
+    /// `--resume` was given a config that is not the run's.
+    #[error(
+        "{dir} holds a run of another config ({diff}); resume it with its own config, or give --force to replace it"
+    )]
+    OtherConfig {
+        /// The run directory.
+        dir: String,
+        /// The differing fields, `path: recorded A, given B`.
+        diff: String,
+    },
     /// A name given on the command line is not known.
     #[error("unknown {what} `{name}` (expected one of: {expected})")]
     Unknown {

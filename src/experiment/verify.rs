@@ -10,7 +10,9 @@
 //!        episode seeds; its eval.json, with the provenance fields copied from DIR's, against DIR's
 //!     3. the training re-run from the recorded config in a temporary directory, against every
 //!        recorded hash; with --max-updates N, only up to the last recorded checkpoint hash at or
-//!        before update N (see [`super::run`]), and the CSVs against DIR's first rows
+//!        before update N (see [`super::run`]), and the CSVs against DIR's first rows; the
+//!        checkpoint hashes from the first one DIR recorded on (an extended run dropped those
+//!        before its extension)
 //!     4. a report: rebuilt from DIR/runs into a temporary directory, file by file against DIR's
 //!   --> Verdict: Ok, or the first Difference (file, recorded hash, hash found, where it was found)
 //! ```
@@ -25,8 +27,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use super::report::{self, REPORT};
 use super::run::{
-    self, csv_rows_up_to, EvalJob, EvalResult, Manifest, PolicyChoice, TrainJob, CHECKPOINT, CHECKPOINT_HASHES, CONFIG,
-    EPISODES, EVAL, MANIFEST, METRICS,
+    self, csv_rows_up_to, EvalJob, EvalResult, Existing, Manifest, PolicyChoice, TrainJob, CHECKPOINT,
+    CHECKPOINT_HASHES, CONFIG, EPISODES, EVAL, MANIFEST, METRICS,
 };
 use super::{io_err, read_json, read_text, sha256_hex, to_json, ExpError, Result};
 use crate::experiment::plan::RUNS;
@@ -313,19 +315,24 @@ fn verify_run(dir: &Path, train: Option<&Manifest>, eval: Option<&EvalResult>, o
     let scratch = Scratch::new()?;
     let out = scratch.0.join("run");
     run::train(&TrainJob {
-        config: Some(config),
+        config,
+        existing: Existing::Refuse,
         out: out.clone(),
         threads: options.threads.unwrap_or(m.threads),
-        force: false,
         // No checkpoints on the way: only the one written at the end is compared.
         checkpoint_every: u64::MAX,
         max_updates: prefix.map(|(u, _)| *u),
         progress: options.progress,
+        start_note: None,
     })?;
     match prefix {
         None => {
             for (file, recorded) in &m.sha256 {
-                if let Some(d) = compare(file.as_str(), recorded, hash_of(&out.join(file)), Source::ReRun) {
+                let got = match file.as_str() {
+                    CHECKPOINT_HASHES => rerun_hashes(dir, &out)?,
+                    _ => hash_of(&out.join(file)),
+                };
+                if let Some(d) = compare(file.as_str(), recorded, got, Source::ReRun) {
                     return Ok(Verdict::Differs(d));
                 }
             }
@@ -351,7 +358,11 @@ fn verify_run(dir: &Path, train: Option<&Manifest>, eval: Option<&EvalResult>, o
                 let header = text.lines().next().unwrap_or_default();
                 let rows = csv_rows_up_to(&text, header, u, &dir.join(file))?;
                 let label = format!("{file} (updates 1-{u})");
-                if let Some(d) = compare(label, &sha256_hex(rows.as_bytes()), hash_of(&out.join(file)), Source::ReRun) {
+                let got = match file {
+                    CHECKPOINT_HASHES => rerun_hashes(dir, &out)?,
+                    _ => hash_of(&out.join(file)),
+                };
+                if let Some(d) = compare(label, &sha256_hex(rows.as_bytes()), got, Source::ReRun) {
                     return Ok(Verdict::Differs(d));
                 }
             }
@@ -359,6 +370,23 @@ fn verify_run(dir: &Path, train: Option<&Manifest>, eval: Option<&EvalResult>, o
             Ok(Verdict::Ok(Some(format!("training re-run to update {u}{of}"))))
         }
     }
+}
+
+/// The hash of the re-run's `checkpoint_hashes.csv` (in `out`) from the first update DIR's
+/// records on: all of it, unless DIR's run was extended, which drops the hashes recorded before
+/// its length changed (see [`run::train`]); `missing` without the file.
+fn rerun_hashes(dir: &Path, out: &Path) -> Result<String> {
+    let ours = read_text(&dir.join(CHECKPOINT_HASHES))?;
+    let first = ours.lines().nth(1).and_then(|l| l.split(',').next()?.parse::<u64>().ok()).unwrap_or(u64::MAX);
+    let path = out.join(CHECKPOINT_HASHES);
+    let Ok(theirs) = std::fs::read_to_string(&path) else { return Ok("missing".into()) };
+    let kept: String = theirs
+        .split_inclusive('\n')
+        .enumerate()
+        .filter(|(i, l)| *i == 0 || l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u >= first))
+        .map(|(_, l)| l)
+        .collect();
+    Ok(sha256_hex(kept.as_bytes()))
 }
 
 /// Re-runs an evaluation as its manifest describes and compares the eval.json it gives with

@@ -1,0 +1,218 @@
+//! How a training run is started, stopped and continued from the command line: SIGINT/SIGTERM
+//! stop it with a checkpoint and a distinct exit code, `--resume` continues it bit-identically,
+//! starts it when there is nothing to continue and changes its length, and progress lines appear
+//! without a terminal.
+
+mod common;
+use common::snapshot;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mmdegat-run-control-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run_ok<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S]) -> Output {
+    let out = bin().args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// Runs `args`; expects exit code 1 with one `error: ` line containing `needle`.
+fn fails_naming<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S], needle: &str) {
+    let out = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    assert!(err.starts_with("error: ") && err.contains(needle), "{args:?}: `{}` lacks `{needle}`", err.trim_end());
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// A 2-UAV, 10-user scenario with 6-slot episodes and the small network's 16x16 image.
+fn scenario_file(dir: &Path) -> String {
+    let path = dir.join("scenario.json");
+    std::fs::write(&path, r#"{"num_uavs": 2, "num_users": 10, "episode_slots": 6, "image_cells": 16}"#).unwrap();
+    path.display().to_string()
+}
+
+/// The arguments of a small run of `episodes` episodes (one update each) into `out`, then
+/// `extra`: the default (Table II) PPO settings, which have no schedule over the run's length.
+fn small_run(scenario: &str, episodes: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let args = ["train", "--config", scenario, "--tiny", "--model", "gcn-ppo", "--actors", "2", "--episodes", episodes];
+    let out = ["--out", out.to_str().unwrap()];
+    args.iter().chain(&out).chain(extra).map(|s| s.to_string()).collect()
+}
+
+/// The files a finished run writes that are a function of its config and seed.
+const RESULT_FILES: [&str; 7] = [
+    "config.json",
+    "metrics.csv",
+    "episodes.csv",
+    "checkpoint.json",
+    "checkpoint_hashes.csv",
+    "curve.svg",
+    "manifest.json",
+];
+
+/// The update of the checkpoint in `dir`.
+#[cfg(unix)]
+fn checkpoint_update(dir: &Path) -> u64 {
+    let state: serde_json::Value = serde_json::from_slice(&read(&dir.join("checkpoint.json"))).unwrap();
+    state["update"].as_u64().unwrap()
+}
+
+/// Rows of `metrics.csv` in `dir` (0 while it is missing).
+#[cfg(unix)]
+fn metrics_rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("metrics.csv")).map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// Starts `args`, waits until the run in `dir` has done an update more than `after`, sends
+/// `signal` (`INT` or `TERM`) and returns what the process printed and its exit status.
+#[cfg(unix)]
+fn interrupt<S: AsRef<OsStr>>(args: &[S], dir: &Path, after: usize, signal: &str) -> Output {
+    use std::process::Stdio;
+    use std::time::{Duration, Instant};
+    let child = bin().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let start = Instant::now();
+    while metrics_rows(dir) <= after {
+        assert!(start.elapsed() < Duration::from_secs(60), "no update after {after} within a minute");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let kill = Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    child.wait_with_output().unwrap()
+}
+
+#[cfg(unix)]
+#[test]
+fn a_signal_stops_the_run_with_a_checkpoint_and_resume_gives_the_uninterrupted_bytes() {
+    let dir = scratch("signal");
+    let scenario = scenario_file(&dir);
+    let (full, part) = (dir.join("full"), dir.join("part"));
+    // Long enough (a few seconds) that the signals arrive well before the end.
+    let episodes = "300";
+    run_ok(&small_run(&scenario, episodes, &full, &["--quiet"]));
+    let args = small_run(&scenario, episodes, &part, &["--quiet", "--checkpoint-every", "1000"]);
+    let out = interrupt(&args, &part, 0, "INT");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "SIGINT exits 130: {err}");
+    assert!(err.contains("stopped by SIGINT") && err.contains("--resume"), "{err}");
+    // The checkpoint was written at the stop, not at the cadence (1000), and the CSVs end there.
+    let stopped = checkpoint_update(&part);
+    assert!((1..300).contains(&stopped), "stopped at update {stopped}");
+    assert_eq!(metrics_rows(&part), stopped as usize, "the CSVs are cut at the checkpoint");
+    assert!(!part.join("manifest.json").exists(), "an interrupted run has no manifest");
+    // Resumed, and stopped again by SIGTERM.
+    let resume = ["train", "--resume", "--quiet", "--checkpoint-every", "1000", "--out", part.to_str().unwrap()];
+    let out = interrupt(&resume, &part, stopped as usize, "TERM");
+    assert_eq!(out.status.code(), Some(143), "SIGTERM exits 143: {}", String::from_utf8_lossy(&out.stderr));
+    let again = checkpoint_update(&part);
+    assert!(again > stopped && again < 300, "stopped at update {again} after {stopped}");
+    run_ok(&resume);
+    for f in RESULT_FILES {
+        assert!(read(&full.join(f)) == read(&part.join(f)), "{f} differs from the uninterrupted run's");
+    }
+}
+
+#[test]
+fn resume_without_a_checkpoint_starts_fresh_and_refuses_another_config() {
+    let dir = scratch("fresh");
+    let scenario = scenario_file(&dir);
+    let (plain, fresh) = (dir.join("plain"), dir.join("fresh"));
+    run_ok(&small_run(&scenario, "3", &plain, &["--quiet"]));
+    // No directory at all: --resume starts the run, and says so.
+    let args = small_run(&scenario, "3", &fresh, &["--quiet", "--resume"]);
+    let out = run_ok(&args);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("starting a fresh run"));
+    for f in RESULT_FILES {
+        assert!(read(&plain.join(f)) == read(&fresh.join(f)), "{f} differs from a plain run's");
+    }
+    // What a run killed before its first checkpoint leaves: its config and some rows.
+    let killed = dir.join("killed");
+    std::fs::create_dir_all(&killed).unwrap();
+    std::fs::write(killed.join("config.json"), read(&plain.join("config.json"))).unwrap();
+    std::fs::write(killed.join("metrics.csv"), "update,env_steps\n1,12\n").unwrap();
+    let args = small_run(&scenario, "3", &killed, &["--quiet", "--resume"]);
+    run_ok(&args);
+    for f in RESULT_FILES {
+        assert!(read(&plain.join(f)) == read(&killed.join(f)), "{f} differs after a start over leftovers");
+    }
+    // A recorded run of another config is refused, with or without a checkpoint.
+    let other = small_run(&scenario, "3", &plain, &["--quiet", "--resume", "--seed", "9"]);
+    let before = snapshot(&plain);
+    fails_naming(&other, "seed: recorded 1, given 9");
+    assert!(snapshot(&plain) == before, "a refused resume changed the run");
+    std::fs::remove_file(killed.join("checkpoint.json")).unwrap();
+    let other = small_run(&scenario, "3", &killed, &["--quiet", "--resume", "--mode", "paper"]);
+    fails_naming(&other, "ppo.mode: recorded \"sync\", given \"paper\"");
+    // A bare --resume of a finished run rewrites its files as they were.
+    run_ok(&["train", "--resume", "--quiet", "--out", fresh.to_str().unwrap()]);
+    for f in RESULT_FILES {
+        assert!(read(&plain.join(f)) == read(&fresh.join(f)), "{f} changed on resuming a finished run");
+    }
+}
+
+#[test]
+fn extending_a_finished_run_gives_the_files_of_a_longer_run() {
+    let dir = scratch("extend");
+    let scenario = scenario_file(&dir);
+    let (long, extended) = (dir.join("long"), dir.join("extended"));
+    run_ok(&small_run(&scenario, "5", &long, &["--quiet"]));
+    run_ok(&small_run(&scenario, "3", &extended, &["--quiet"]));
+    let three = snapshot(&extended);
+    // Shorter than the updates done: refused, nothing changed.
+    fails_naming(&["train", "--resume", "--episodes", "2", "--out", extended.to_str().unwrap()], "3 updates are done");
+    assert!(snapshot(&extended) == three);
+    run_ok(&["train", "--resume", "--episodes", "5", "--quiet", "--out", extended.to_str().unwrap()]);
+    for f in ["config.json", "metrics.csv", "episodes.csv", "checkpoint.json", "curve.svg"] {
+        assert!(read(&long.join(f)) == read(&extended.join(f)), "{f} differs from the 5-episode run's");
+    }
+    // The hashes of the checkpoints before the extension recorded 3 episodes: dropped; the
+    // later ones (update 4 and the last, 5) are the longer run's.
+    let hashes = |d: &Path| String::from_utf8(read(&d.join("checkpoint_hashes.csv"))).unwrap();
+    let long_rows: Vec<String> =
+        hashes(&long).lines().filter(|l| l.starts_with("4,") || l.starts_with("5,")).map(String::from).collect();
+    assert_eq!(hashes(&extended).lines().skip(1).map(String::from).collect::<Vec<_>>(), long_rows);
+    // And the extended run verifies: the re-run's hashes from the extension on match.
+    let out = run_ok(&["verify", extended.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("ok "), "{}", String::from_utf8_lossy(&out.stdout));
+    // A schedule over the run (the quick preset decays the log-std) makes a longer run another
+    // run: refused.
+    let quick = dir.join("quick");
+    let args =
+        ["train", "--preset", "quick", "--config", &scenario, "--actors", "1", "--episodes", "1", "--quiet", "--out"];
+    run_ok(&[&args[..], &[quick.to_str().unwrap()]].concat());
+    let before = snapshot(&quick);
+    fails_naming(&["train", "--resume", "--episodes", "2", "--out", quick.to_str().unwrap()], "ppo.final_log_std");
+    assert!(snapshot(&quick) == before, "a refused extension changed the run");
+}
+
+#[test]
+fn without_a_terminal_progress_comes_as_plain_lines() {
+    let dir = scratch("progress");
+    let scenario = scenario_file(&dir);
+    let run = dir.join("run");
+    // stderr is a pipe here: 20 updates give a line every 2 updates.
+    let out = run_ok(&small_run(&scenario, "20", &run, &[]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for u in (2..=20).step_by(2) {
+        let line = format!("update {u}/20 ({}%), episode {u}/20 per actor, mean reward ", u * 5);
+        assert!(err.contains(&line), "no `{line}` in:\n{err}");
+    }
+    assert!(err.lines().filter(|l| l.contains(" update ")).all(|l| l.ends_with(" env steps/s")), "{err}");
+    let quiet = run_ok(&small_run(&scenario, "20", &dir.join("quiet"), &["--quiet"]));
+    assert!(!String::from_utf8_lossy(&quiet.stderr).contains("update "), "--quiet prints no progress");
+}
