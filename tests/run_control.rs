@@ -1,7 +1,7 @@
 //! How a training run is started, stopped and continued from the command line: SIGINT/SIGTERM
 //! stop it with a checkpoint and a distinct exit code, `--resume` continues it bit-identically,
-//! starts it when there is nothing to continue and changes its length, and progress lines appear
-//! without a terminal.
+//! starts it when there is nothing to continue and changes its length, progress lines appear
+//! without a terminal, and a preset's training sizes apply on top of a scenario file.
 
 mod common;
 use common::snapshot;
@@ -215,4 +215,81 @@ fn without_a_terminal_progress_comes_as_plain_lines() {
     assert!(err.lines().filter(|l| l.contains(" update ")).all(|l| l.ends_with(" env steps/s")), "{err}");
     let quiet = run_ok(&small_run(&scenario, "20", &dir.join("quiet"), &["--quiet"]));
     assert!(!String::from_utf8_lossy(&quiet.stderr).contains("update "), "--quiet prints no progress");
+}
+
+#[test]
+fn a_preset_sizes_a_scenario_file_that_leaves_them_out() {
+    let dir = scratch("preset");
+    let file = dir.join("my_scenario.json");
+    std::fs::write(&file, r#"{"num_uavs": 3, "num_users": 30}"#).unwrap();
+    let run = dir.join("run");
+    let (file_s, run_s) = (file.to_str().unwrap(), run.to_str().unwrap());
+    let out = run_ok(&[
+        "train",
+        "--preset",
+        "quick",
+        "--config",
+        file_s,
+        "--episodes",
+        "1",
+        "--max-updates",
+        "1",
+        "--out",
+        run_s,
+    ]);
+    let config: serde_json::Value = serde_json::from_slice(&read(&run.join("config.json"))).unwrap();
+    // The file's fields, the quick preset's sizes (16x16 image, 50 slots), the defaults' rest.
+    assert_eq!(config["scenario"]["num_uavs"], 3);
+    assert_eq!(config["scenario"]["num_users"], 30);
+    assert_eq!(config["scenario"]["image_cells"], 16);
+    assert_eq!(config["scenario"]["episode_slots"], 50);
+    assert_eq!(config["scenario"]["area_side_m"], 1000.0);
+    assert_eq!(config["model"]["num_uavs"], 3);
+    assert_eq!(config["model"]["cnn"]["image_size"], 16);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("scenario.num_uavs, scenario.num_users from ") && err.contains("from preset quick"), "{err}");
+    // A field the file sets wins over the preset's.
+    std::fs::write(&file, r#"{"num_uavs": 3, "num_users": 30, "episode_slots": 10}"#).unwrap();
+    let args = [
+        "train",
+        "--preset",
+        "quick",
+        "--config",
+        file_s,
+        "--episodes",
+        "1",
+        "--max-updates",
+        "1",
+        "--quiet",
+        "--force",
+    ];
+    run_ok(&[&args[..], &["--out", run_s]].concat());
+    let config: serde_json::Value = serde_json::from_slice(&read(&run.join("config.json"))).unwrap();
+    assert_eq!(config["scenario"]["episode_slots"], 10);
+    assert_eq!(config["scenario"]["image_cells"], 16);
+    // A full training config without model.num_uavs takes the scenario's.
+    let mut full = config.clone();
+    full["model"].as_object_mut().unwrap().remove("num_uavs");
+    let full_file = dir.join("full.json");
+    std::fs::write(&full_file, full.to_string()).unwrap();
+    let full_run = dir.join("full-run");
+    run_ok(&[
+        "train",
+        "--config",
+        full_file.to_str().unwrap(),
+        "--max-updates",
+        "1",
+        "--quiet",
+        "--out",
+        full_run.to_str().unwrap(),
+    ]);
+    assert!(read(&full_run.join("config.json")) == read(&run.join("config.json")));
+    // One that names another number is refused.
+    full["model"]["num_uavs"] = serde_json::json!(2);
+    std::fs::write(&full_file, full.to_string()).unwrap();
+    let bad = dir.join("bad").display().to_string();
+    fails_naming(
+        &["train", "--config", full_file.to_str().unwrap(), "--out", &bad],
+        "model.num_uavs is 2 but scenario.num_uavs is 3",
+    );
 }

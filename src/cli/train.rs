@@ -81,86 +81,199 @@ fn parse_mode(s: &str) -> Result<DistMode, ExpError> {
 
 /// What a `--config` file held.
 enum ConfigFile {
-    Train(Box<TrainConfig>),
-    Scenario(Box<ScenarioConfig>),
+    /// A full training config; `derived_uavs` when `model.num_uavs` was absent and taken from
+    /// the scenario.
+    Train { config: Box<TrainConfig>, derived_uavs: bool },
+    /// A scenario config, with the fields the file sets (the others took their defaults).
+    Scenario { config: Box<ScenarioConfig>, set: Vec<String> },
 }
 
 /// Reads `--config`: a full training config when it has a `scenario`, `model` or `ppo` key, a
 /// scenario config otherwise. A value of the wrong type or an unknown field is named by its path
 /// in the file, with the line and column.
+///
+/// A training config's `model.num_uavs` follows `scenario.num_uavs`: taken from it when the
+/// file leaves it out (a mismatch is refused with the other checks, [`crate::rl::Trainer::new`]).
 fn read_config_file(path: &std::path::Path) -> Result<ConfigFile, CliError> {
     let text = read_text(path)?;
     let malformed = |what, message: String| ExpError::Malformed { path: path.display().to_string(), what, message };
-    let value: serde_json::Value =
+    let mut value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| malformed("config (not JSON)", e.to_string()))?;
     if value.get("scenario").is_some() || value.get("model").is_some() || value.get("ppo").is_some() {
-        // Parsed from the text, not from `value`, so that errors keep their line and column.
-        let config: TrainConfig = parse_json(text.as_bytes()).map_err(|m| malformed("training config", m))?;
-        Ok(ConfigFile::Train(Box::new(config)))
+        let uavs = value
+            .pointer("/scenario/num_uavs")
+            .cloned()
+            .unwrap_or_else(|| serde_json::Value::from(ScenarioConfig::default().num_uavs));
+        let derived_uavs = match value.get_mut("model").and_then(|m| m.as_object_mut()) {
+            Some(model) if !model.contains_key("num_uavs") => {
+                model.insert("num_uavs".into(), uavs);
+                true
+            }
+            _ => false,
+        };
+        // Parsed from the text, not from `value`, so that errors keep their line and column; a
+        // file given a derived field has none to keep for it and is parsed as changed.
+        let bytes = if derived_uavs {
+            serde_json::to_vec(&value).map_err(|e| malformed("training config", e.to_string()))?
+        } else {
+            text.into_bytes()
+        };
+        let config: TrainConfig = parse_json(&bytes).map_err(|m| malformed("training config", m))?;
+        Ok(ConfigFile::Train { config: Box::new(config), derived_uavs })
     } else {
         let config = ScenarioConfig::from_json_str(&text)
             .map_err(|e| ConfigError::File { path: path.display().to_string(), source: Box::new(e) })?;
-        Ok(ConfigFile::Scenario(Box::new(config)))
+        // `from_json_str` accepted an object, so the keys are the fields the file sets.
+        let set = value.as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+        Ok(ConfigFile::Scenario { config: Box::new(config), set })
+    }
+}
+
+/// Where each value of a resolved config came from, by field (`scenario.image_cells`, `ppo`, ...),
+/// in the order they were set; a later source of a field replaces the earlier.
+#[derive(Debug, Default)]
+struct Sources(Vec<(String, String)>);
+
+impl Sources {
+    fn set(&mut self, field: &str, source: &str) {
+        self.0.retain(|(f, _)| f != field);
+        self.0.push((field.to_owned(), source.to_owned()));
+    }
+
+    /// One line: `config: a, b from X; c from Y; everything else default`.
+    fn line(&self) -> String {
+        let mut groups: Vec<(&str, Vec<&str>)> = Vec::new();
+        for (field, source) in &self.0 {
+            match groups.iter_mut().find(|(s, _)| s == source) {
+                Some((_, fields)) => fields.push(field),
+                None => groups.push((source, vec![field])),
+            }
+        }
+        let parts: Vec<String> = groups.iter().map(|(s, f)| format!("{} from {s}", f.join(", "))).collect();
+        format!("config: {}; everything else default", parts.join("; "))
     }
 }
 
 /// The training config the arguments describe.
+///
+/// A scenario config file takes the preset's training sizes (default: the paper preset) for the
+/// fields it leaves out: fields the file sets win, those it leaves out take the preset's value
+/// (`episode_slots`, and `image_cells` for the small network), the rest the defaults. The
+/// network is the preset's, reading the scenario's image size. Flags override all of these.
 pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
-    let spec = match &args.preset {
-        Some(p) => p.parse::<ReproPreset>()?.spec(),
-        None => ReproPreset::Paper.spec(),
+    resolve_with_sources(args).map(|(config, _)| config)
+}
+
+/// [`resolve`], with the account of where each value came from.
+fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliError> {
+    let preset = match &args.preset {
+        Some(p) => p.parse::<ReproPreset>()?,
+        None => ReproPreset::Paper,
     };
+    let spec = preset.spec();
+    let preset_source =
+        if args.preset.is_some() { format!("preset {}", preset.name()) } else { "the default preset paper".into() };
     let kind = args.model.as_deref().map(parse_model).transpose()?;
     let file = args.config.as_deref().map(read_config_file).transpose()?;
+    let file_source = args.config.as_deref().map(|p| p.display().to_string()).unwrap_or_default();
     if args.scenario.is_some() && args.config.is_some() {
         return Err(ExpError::Usage("give --scenario or --config, not both".into()).into());
     }
+    let mut sources = Sources::default();
     let mut config = match file {
-        Some(ConfigFile::Train(_)) if args.preset.is_some() => {
+        Some(ConfigFile::Train { .. }) if args.preset.is_some() => {
             return Err(ExpError::Usage(
                 "--preset sizes a run built from --scenario or a scenario config; a full training config already fixes them"
                     .into(),
             )
             .into())
         }
-        Some(ConfigFile::Train(c)) => *c,
+        Some(ConfigFile::Train { config, derived_uavs }) => {
+            sources.set("every field", &file_source);
+            if derived_uavs {
+                sources.set("model.num_uavs", "scenario.num_uavs");
+            }
+            *config
+        }
         other => {
             let kind = kind.unwrap_or(crate::nn::ModelKind::MmDegat);
             let scenario = match other {
-                Some(ConfigFile::Scenario(s)) => *s,
-                _ => spec.scenario(parse_scenario(args.scenario.as_deref().unwrap_or("k4n100"))?),
+                Some(ConfigFile::Scenario { config, set }) => {
+                    let mut scenario = *config;
+                    for field in &set {
+                        sources.set(&format!("scenario.{field}"), &file_source);
+                    }
+                    let unset = |field: &str| !set.iter().any(|f| f == field);
+                    if let (Some(slots), true) = (spec.episode_slots, unset("episode_slots")) {
+                        scenario.episode_slots = slots;
+                        sources.set("scenario.episode_slots", &preset_source);
+                    }
+                    if spec.tiny && unset("image_cells") {
+                        scenario.image_cells = TINY_IMAGE;
+                        sources.set("scenario.image_cells", &preset_source);
+                    }
+                    scenario
+                }
+                _ => {
+                    let name = args.scenario.as_deref().unwrap_or("k4n100");
+                    let source = if args.scenario.is_some() { "--scenario" } else { "the default scenario" };
+                    sources.set(&format!("scenario ({name})"), source);
+                    if spec.episode_slots.is_some() {
+                        sources.set("scenario.episode_slots", &preset_source);
+                    }
+                    if spec.tiny {
+                        sources.set("scenario.image_cells", &preset_source);
+                    }
+                    spec.scenario(parse_scenario(name)?)
+                }
             };
-            let model = model_config(kind, scenario.num_uavs, spec.tiny);
+            let mut model = model_config(kind, scenario.num_uavs, spec.tiny);
+            // The network reads the images the scenario renders, whatever size the file chose.
+            model.cnn.image_size = scenario.image_cells;
+            sources.set("model", &preset_source);
+            sources.set("model.num_uavs", "scenario.num_uavs");
+            sources.set("model.cnn.image_size", "scenario.image_cells");
+            sources.set("ppo", &preset_source);
+            sources.set("episodes", &preset_source);
             let ppo = spec.ppo_config(spec.actors);
             TrainConfig { scenario, model, ppo, seed: 1, episodes: spec.episodes, fixed_scenario_seed: None }
         }
     };
+    let flag = "flags";
     if let Some(k) = kind {
         config.model.kind = k;
+        sources.set("model.kind", flag);
     }
     if let Some(s) = args.seed {
         config.seed = s;
+        sources.set("seed", flag);
     }
     if let Some(e) = args.episodes {
         config.episodes = e;
+        sources.set("episodes", flag);
     }
     if let Some(a) = args.actors {
         config.ppo.actors = a;
+        sources.set("ppo.actors", flag);
     }
     if let Some(m) = &args.mode {
         config.ppo.mode = parse_mode(m)?;
+        sources.set("ppo.mode", flag);
     }
     if let Some(s) = args.slots {
         config.scenario.episode_slots = s;
+        sources.set("scenario.episode_slots", flag);
     }
     if args.tiny {
         config.scenario.image_cells = TINY_IMAGE;
         config.model = model_config(config.model.kind, config.scenario.num_uavs, true);
+        sources.set("scenario.image_cells", "--tiny");
+        sources.set("model", "--tiny");
     }
     if config.episodes == 0 {
         return Err(ExpError::Usage("--episodes must be at least 1".into()).into());
     }
-    Ok(config)
+    Ok((config, sources))
 }
 
 /// Runs `mmdegat train`.
@@ -187,7 +300,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
     if args.resume && args.force {
         return Err(ExpError::Usage("give --resume or --force, not both".into()).into());
     }
-    let config = resolve(args)?;
+    let (config, sources) = resolve_with_sources(args)?;
     let existing = match (args.resume, args.force) {
         (true, _) => Existing::Resume { check_config: config_flags, episodes: args.episodes },
         (false, true) => Existing::Replace,
@@ -201,7 +314,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         checkpoint_every: args.checkpoint_every,
         max_updates: args.max_updates,
         progress: !args.quiet,
-        start_note: None,
+        start_note: Some(sources.line()),
     };
     interrupt::install();
     let o = run::train(&job)?;
