@@ -1,7 +1,8 @@
 //! How a training run is started, stopped and continued from the command line: SIGINT/SIGTERM
 //! stop it with a checkpoint and a distinct exit code, `--resume` continues it bit-identically,
-//! starts it when there is nothing to continue and changes its length, progress lines appear
-//! without a terminal, and a preset's training sizes apply on top of a scenario file.
+//! starts it when there is nothing to continue (requeue-safe planned jobs) and changes its
+//! length, progress lines appear without a terminal, and a preset's training sizes apply on top
+//! of a scenario file.
 
 mod common;
 use common::snapshot;
@@ -163,6 +164,43 @@ fn resume_without_a_checkpoint_starts_fresh_and_refuses_another_config() {
     for f in RESULT_FILES {
         assert!(read(&plain.join(f)) == read(&fresh.join(f)), "{f} changed on resuming a finished run");
     }
+}
+
+#[test]
+fn planned_training_lines_are_requeue_safe() {
+    let dir = scratch("requeue");
+    run_ok(&["reproduce", "--preset", "smoke", "--plan", dir.to_str().unwrap()]);
+    let jobs = String::from_utf8(read(&dir.join("train_jobs.txt"))).unwrap();
+    assert!(jobs.lines().all(|l| l.ends_with(" --resume")), "{jobs}");
+    let line: Vec<&str> = jobs.lines().next().unwrap().split_whitespace().skip(1).collect();
+    let run_dir = dir.join(line[line.iter().position(|a| *a == "--out").unwrap() + 1]);
+    let job = || bin().args(&line).current_dir(&dir).output().unwrap();
+    let first = job();
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let finished = snapshot(&run_dir);
+    // Requeued after it finished: nothing changes.
+    let again = job();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(snapshot(&run_dir) == finished, "re-running a finished job changed its files");
+    // Stopped early, then run again: the files of the uninterrupted job.
+    std::fs::remove_dir_all(&run_dir).unwrap();
+    let stopped = bin().args(&line).args(["--max-updates", "1"]).current_dir(&dir).output().unwrap();
+    assert!(stopped.status.success());
+    assert!(!run_dir.join("manifest.json").exists());
+    assert!(job().status.success());
+    let mut resumed = snapshot(&run_dir);
+    let mut finished = finished;
+    // Wall-clock seconds are the one file that is not reproducible.
+    resumed.remove("timing.csv");
+    finished.remove("timing.csv");
+    assert!(resumed == finished, "a requeued job's files differ from an uninterrupted job's");
+    // A plan written before the lines carried --resume (they had --quiet) is the same plan.
+    let old = jobs.replace(" --resume", " --quiet");
+    std::fs::write(dir.join("train_jobs.txt"), old).unwrap();
+    run_ok(&["reproduce", "--preset", "smoke", "--plan", dir.to_str().unwrap()]);
+    assert_eq!(String::from_utf8(read(&dir.join("train_jobs.txt"))).unwrap(), jobs, "the old plan was rewritten");
+    let sbatch = String::from_utf8(read(&dir.join("job.sbatch"))).unwrap();
+    assert!(sbatch.contains("#SBATCH --requeue") && sbatch.contains("exec "), "{sbatch}");
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //!
 //! The local runner parses each job line with the same parser as the command line and runs it
 //! with paths taken relative to the plan directory; finished jobs are skipped and interrupted
-//! training runs resumed, so an interrupted `reproduce` continues where it stopped. SIGINT or SIGTERM stops it after the training update in flight (or the
+//! training runs resumed (the lines carry `--resume`), so an interrupted `reproduce` continues
+//! where it stopped. SIGINT or SIGTERM stops it after the training update in flight (or the
 //! evaluation in flight), checkpoint written, and it exits 130 or 143 (see [`super::train::run`]).
 
 use std::path::{Path, PathBuf};
@@ -13,7 +14,7 @@ use clap::Parser;
 use crate::experiment::interrupt;
 use crate::experiment::plan::{self, hms, RUNS};
 use crate::experiment::presets::{parse_scenario, ReproPreset};
-use crate::experiment::run::{CHECKPOINT, EVAL, MANIFEST};
+use crate::experiment::run::{EVAL, MANIFEST};
 use crate::experiment::{report, ExpError};
 
 use super::{Cli, CliError, Command};
@@ -52,12 +53,10 @@ fn run_line(line: &str, base: &Path, force: bool) -> Result<bool, CliError> {
             if !force && out.join(MANIFEST).exists() {
                 return Ok(false);
             }
-            if !force && out.join(CHECKPOINT).exists() {
-                a = super::train::TrainArgs { config: None, resume: true, ..a };
-            } else {
-                a.config = a.config.map(|c| base.join(c));
-                a.force = force;
-            }
+            // The line's --resume continues an interrupted run (or starts one); --force starts over.
+            a.config = a.config.map(|c| base.join(c));
+            a.resume &= !force;
+            a.force = force;
             a.out = Some(out);
             super::train::run(&a)?;
         }

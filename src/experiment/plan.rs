@@ -9,6 +9,8 @@
 //! ```
 //!
 //! The local `reproduce` parses and runs exactly these lines, so both paths write the same files.
+//! Training lines carry `--resume`, so a job that runs again (a Slurm requeue, a restart after
+//! a crash or a signal) continues its run instead of failing on the run directory.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -114,8 +116,11 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                     * train_seconds_per_step(config.model.kind, spec.tiny)
                     * single
                     * size_factor(&config.scenario);
+                // `--resume`: a job run again (requeued, restarted) continues its run, or starts
+                // it when there is nothing to continue. No `--quiet`: without a terminal the
+                // job logs a progress line every tenth of the run.
                 plan.train
-                    .push(format!("mmdegat train --config configs/{file} --out {out} --threads {threads} --quiet"));
+                    .push(format!("mmdegat train --config configs/{file} --out {out} --threads {threads} --resume"));
                 if evaluate {
                     plan.eval.push(format!(
                         "mmdegat eval --checkpoint {out}/checkpoint.json --episodes {} --out {out} --threads {threads}",
@@ -154,10 +159,19 @@ fn text_lines(lines: &[String]) -> String {
 }
 
 /// The Slurm array body: runs line `$SLURM_ARRAY_TASK_ID` of the job list given as `$1`.
+///
+/// `exec` makes mmdegat the batch shell, so Slurm's SIGTERM (preemption, requeue) reaches it: a
+/// training job writes its checkpoint and exits 143, and run again (`--requeue`) it resumes.
+/// `--signal=B:TERM@300` sends that SIGTERM 5 minutes before the time limit too, so that the
+/// update in flight can finish before the SIGKILL that follows the limit. `--open-mode=append`
+/// keeps the log of the earlier attempts.
 fn sbatch() -> String {
     "#!/usr/bin/env bash\n\
      #SBATCH --cpus-per-task=2\n\
      #SBATCH --time=48:00:00\n\
+     #SBATCH --requeue\n\
+     #SBATCH --signal=B:TERM@300\n\
+     #SBATCH --open-mode=append\n\
      # Runs line SLURM_ARRAY_TASK_ID of the job list $1, from the plan directory.\n\
      set -euo pipefail\n\
      line=$(sed -n \"${SLURM_ARRAY_TASK_ID}p\" \"$1\")\n\
@@ -184,6 +198,20 @@ fn slurm(plan: &Plan) -> String {
     s
 }
 
+/// Whether two job lists hold the same jobs: equal line by line once the flags that change how
+/// a job runs but not what it writes are dropped. Plans written before the lines were
+/// requeue-safe had `--quiet` and no `--resume`; such a plan is the same plan, rewritten.
+fn same_jobs(a: &str, b: &str) -> bool {
+    let jobs = |text: &str| -> Vec<Vec<String>> {
+        text.lines()
+            .map(|l| {
+                l.split_whitespace().filter(|w| !matches!(*w, "--resume" | "--quiet")).map(str::to_owned).collect()
+            })
+            .collect()
+    };
+    jobs(a) == jobs(b)
+}
+
 /// Writes the plan into `dir`: configs, job lists, Slurm scripts. Refuses to replace a
 /// different plan already there unless `force`.
 pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
@@ -191,7 +219,8 @@ pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
     let existing = dir.join(TRAIN_JOBS);
     if existing.exists() && !force {
         let old = std::fs::read_to_string(&existing).map_err(io_err(&existing))?;
-        if old != train || std::fs::read_to_string(dir.join(EVAL_JOBS)).ok().as_deref() != Some(&text_lines(&plan.eval))
+        if !same_jobs(&old, &train)
+            || std::fs::read_to_string(dir.join(EVAL_JOBS)).ok().as_deref() != Some(&text_lines(&plan.eval))
         {
             return Err(ExpError::Occupied(dir.display().to_string(), format!("a different plan in {TRAIN_JOBS}")));
         }
