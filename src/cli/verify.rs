@@ -49,7 +49,10 @@ pub fn run(args: &VerifyArgs) -> Result<(), CliError> {
     for dir in &search.unfinished {
         eprintln!("note: {}: an unfinished training run (no {}), not verified", dir.display(), MANIFEST);
     }
-    let options = Options { threads: args.threads, max_updates: args.max_updates, progress: true };
+    // The re-runs' progress bars on a terminal; without one their plain progress lines, which
+    // name a temporary directory, would only clutter a log of `ok`/`DIFFERS` lines.
+    let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let options = Options { threads: args.threads, max_updates: args.max_updates, progress };
     let mut differing = 0;
     for target in &targets {
         match verify::verify(target, &options)? {

@@ -126,7 +126,8 @@ pub struct Options {
     pub threads: Option<usize>,
     /// Re-run each training only up to its last recorded checkpoint hash at or before this update.
     pub max_updates: Option<u64>,
-    /// Draw the re-runs' progress bars (on a terminal).
+    /// Report the re-runs' progress on stderr ([`run::TrainJob::progress`]: a bar on a terminal,
+    /// plain lines otherwise).
     pub progress: bool,
 }
 
