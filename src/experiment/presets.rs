@@ -196,7 +196,7 @@ impl ReproPreset {
                 actors: 4,
                 episode_slots: None,
                 tiny: true,
-                ppo: learning_ppo(),
+                ppo: study_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
             },
@@ -314,6 +314,17 @@ pub fn learning_ppo() -> PpoConfig {
         final_log_std: Some(-1.0),
         ..PpoConfig::default()
     }
+}
+
+/// [`learning_ppo`] for 500-slot episodes (the `study` preset): an update per whole episode (4
+/// actors x 500 slots = 2 000 samples, near CleanRL's 2 048) in minibatches of 64, and sigma
+/// falling to e^-1.5 = 0.22. Measured on the validation layouts (MM-DEGAT, seed 2, k4n100,
+/// composite with the mean / sampled action; Random 0.706): 50-slot segments in minibatches of 16,
+/// sigma to 0.37, 0.655 / 0.663, their training composite falling from 0.70 to 0.65 with KL up to
+/// 0.1 per update; whole episodes, minibatches of 64, 0.644 / 0.784, rising from 0.70 to 0.78;
+/// with sigma to 0.22, 0.672 / 0.798; to 0.14, 0.629 / 0.673 (README, "Interpretations").
+pub fn study_ppo() -> PpoConfig {
+    PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), ..learning_ppo() }
 }
 
 /// Image side of the small network, cells.
