@@ -42,7 +42,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 2, value_parser = super::thread_count)]
     pub threads: usize,
     /// Write the evaluation into DIR: eval.json for a rule-based policy or a checkpoint on its
-    /// own scenario, eval_<scenario>_<hash>.json for a checkpoint on another scenario.
+    /// own scenario, `eval_<scenario>_<hash>.json` for a checkpoint on another scenario.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Overwrite an existing evaluation file of the same name.

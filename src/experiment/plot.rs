@@ -42,7 +42,7 @@ pub struct Panel {
     pub lines: Vec<(String, Vec<(f64, f64)>)>,
 }
 
-/// A tick label of an integer axis: `20`, not `20.0`. [`integer_ticks`] keeps the ticks on whole
+/// A tick label of an integer axis: `20`, not `20.0`. `integer_ticks` keeps the ticks on whole
 /// numbers; any other value keeps its decimals rather than being rounded to a wrong label.
 pub fn integer_label(x: &f64) -> String {
     if x.fract() == 0.0 && x.abs() < 1e15 {
