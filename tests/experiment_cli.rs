@@ -3,35 +3,15 @@
 //! exit, nothing overwritten).
 
 mod common;
-use common::snapshot;
+use common::{bin, run_ok, scratch, snapshot};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use sha2::Digest;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
-}
-
-/// A fresh scratch directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mmdegat-exp-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn run_ok(args: &[&str]) -> Output {
-    let out = bin().args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{args:?} failed: {}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+/// This suite's prefix for scratch directories.
+const SUITE: &str = "exp-test";
 
 /// A 2-UAV, 10-user scenario with 6-slot episodes and the small network's 16x16 image.
 fn scenario_file(dir: &Path) -> String {
@@ -72,7 +52,7 @@ const T975_DF1: f64 = 12.706;
 
 #[test]
 fn train_checkpoint_eval_report_end_to_end() {
-    let dir = scratch("e2e");
+    let dir = scratch(SUITE, "e2e");
     let scenario = scenario_file(&dir);
     let runs = dir.join("runs");
     for model in ["mm-degat", "gcn-ppo"] {
@@ -186,7 +166,7 @@ fn train_checkpoint_eval_report_end_to_end() {
 
 #[test]
 fn patrol_is_evaluated_and_reported_as_a_reference_not_a_paper_row() {
-    let dir = scratch("patrol");
+    let dir = scratch(SUITE, "patrol");
     let scenario = scenario_file(&dir);
     let runs = dir.join("runs");
     for rule in ["greedy", "random", "patrol"] {
@@ -236,7 +216,7 @@ const RUN_FILES: [&str; 7] = [
 
 #[test]
 fn resume_gives_the_files_of_an_uninterrupted_run() {
-    let dir = scratch("resume");
+    let dir = scratch(SUITE, "resume");
     let scenario = scenario_file(&dir);
     let (full, part) = (dir.join("full"), dir.join("part"));
     let every = ["--checkpoint-every", "1"];
@@ -284,7 +264,7 @@ fn fails_with_one_line(args: &[&str]) -> String {
 
 #[test]
 fn bad_input_is_a_one_line_error_and_overwrites_nothing() {
-    let dir = scratch("errors");
+    let dir = scratch(SUITE, "errors");
     let scenario = scenario_file(&dir);
     let run = dir.join("run");
     train(&scenario, "cnn-ppo", "1", &run, &[]);
@@ -349,7 +329,7 @@ fn bad_input_is_a_one_line_error_and_overwrites_nothing() {
 
 #[test]
 fn the_paper_preset_plans_table_ii_and_estimates_its_time() {
-    let dir = scratch("plan");
+    let dir = scratch(SUITE, "plan");
     let out = run_ok(&["reproduce", "--preset", "paper", "--plan", &dir.display().to_string()]);
     let stdout = String::from_utf8(out.stdout).unwrap();
     assert!(stdout.contains("estimated wall time on 2 cores"), "{stdout}");
@@ -397,7 +377,7 @@ fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 #[test]
 fn local_reproduce_and_the_planned_jobs_write_the_same_files() {
-    let (local, planned) = (scratch("local"), scratch("planned"));
+    let (local, planned) = (scratch(SUITE, "local"), scratch(SUITE, "planned"));
     run_ok(&["reproduce", "--preset", "smoke", "--out", &local.display().to_string()]);
     run_ok(&["reproduce", "--preset", "smoke", "--plan", &planned.display().to_string()]);
     // Run the job lists as a cluster would: one process per line, from the plan directory.

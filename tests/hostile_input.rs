@@ -4,9 +4,9 @@
 //! must change no file.
 
 mod common;
-use common::snapshot;
+use common::{bin, run_ok, scratch, snapshot};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 
 use mmdegat::env::config::FLOAT_FIELDS;
@@ -15,17 +15,8 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use serde_json::{json, Value};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
-}
-
-/// A fresh scratch directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mmdegat-hostile-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+/// This suite's prefix for scratch directories.
+const SUITE: &str = "hostile-test";
 
 /// Runs `args` in `dir`; expects exit code 1 and one `error: ` line on stderr that contains
 /// `needle`, and returns that line.
@@ -42,12 +33,6 @@ fn one_line_error(out: &Output, what: &str, needle: &str) -> String {
     assert!(!err.contains("panicked"), "{what}: {err}");
     assert!(err.contains(needle), "{what}: `{}` lacks `{needle}`", err.trim_end());
     err
-}
-
-fn run_ok(args: &[&str]) -> Output {
-    let out = bin().args(args).output().unwrap();
-    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    out
 }
 
 /// A valid full training config of the small network: 2 UAVs, 10 users, 6-slot episodes.
@@ -80,7 +65,7 @@ fn with(kind: &str, path: &[&str], value: Value) -> Value {
 
 #[test]
 fn bad_model_scenario_and_ppo_sizes_are_one_line_errors_and_write_nothing() {
-    let dir = scratch("train");
+    let dir = scratch(SUITE, "train");
     let big = json!(1_000_000_000_000u64);
     let cases: Vec<(Value, &str)> = vec![
         // ModelConfig: each of these used to panic or fail deep inside a layer.
@@ -146,7 +131,7 @@ fn bad_model_scenario_and_ppo_sizes_are_one_line_errors_and_write_nothing() {
 
 #[test]
 fn zero_threads_and_huge_trace_scenarios_are_refused() {
-    let dir = scratch("flags");
+    let dir = scratch(SUITE, "flags");
     let huge = dir.join("huge.json");
     std::fs::write(&huge, r#"{"num_uavs": 1000000}"#).unwrap();
     let huge = huge.display().to_string();
@@ -165,7 +150,7 @@ fn zero_threads_and_huge_trace_scenarios_are_refused() {
 
 #[test]
 fn trace_replaces_an_existing_file_only_with_force() {
-    let dir = scratch("trace");
+    let dir = scratch(SUITE, "trace");
     let (out, svg) = (dir.join("t.jsonl"), dir.join("t.svg"));
     std::fs::write(&out, "keep me").unwrap();
     std::fs::write(&svg, "keep me too").unwrap();
@@ -187,7 +172,7 @@ fn trace_replaces_an_existing_file_only_with_force() {
 #[test]
 fn a_closed_output_pipe_ends_the_program_quietly_instead_of_a_panic() {
     // `mmdegat reproduce ... | head -1`: the reader is gone before the program prints.
-    let dir = scratch("pipe");
+    let dir = scratch(SUITE, "pipe");
     let plan = dir.join("plan").display().to_string();
     let mut child = bin()
         .args(["reproduce", "--preset", "paper", "--plan", &plan])
@@ -211,7 +196,7 @@ fn config_file(dir: &Path, name: &str, config: &Value) -> String {
 
 #[test]
 fn finite_but_absurd_physics_is_refused_naming_the_field() {
-    let dir = scratch("physics");
+    let dir = scratch(SUITE, "physics");
     // Each of these used to run and report a NaN KPI with exit code 0.
     let cases: [(&str, f64); 18] = [
         ("blade_profile_power_w", 1.7e308),
@@ -395,7 +380,7 @@ proptest! {
 
 #[test]
 fn type_errors_and_unknown_fields_name_their_path_line_and_column() {
-    let dir = scratch("paths");
+    let dir = scratch(SUITE, "paths");
     let run = dir.join("run").display().to_string();
     // (the changed value in a valid training config, its path, what the message says of it)
     let cases: [(&[&str], Value, &str); 5] = [
@@ -448,7 +433,7 @@ fn finished_run(dir: &Path, kind: &str, episodes: u64) -> PathBuf {
 
 #[test]
 fn a_failed_resume_changes_no_file_of_the_run() {
-    let dir = scratch("resume");
+    let dir = scratch(SUITE, "resume");
     let run = finished_run(&dir, "mm-degat", 2);
     let original = snapshot(&run);
     assert!(original.contains_key("manifest.json") && original.contains_key("curve.svg"));
@@ -517,7 +502,7 @@ fn wait_for(what: &str, cond: impl Fn() -> bool) {
 
 #[test]
 fn one_process_writes_a_run_directory_and_a_killed_ones_lock_does_not_block_resume() {
-    let dir = scratch("lock");
+    let dir = scratch(SUITE, "lock");
     let mut config = with("gcn-ppo", &["scenario", "episode_slots"], json!(2));
     // Far more updates than the test waits for: the run is killed.
     config["episodes"] = json!(1_000_000);
@@ -556,7 +541,7 @@ fn one_process_writes_a_run_directory_and_a_killed_ones_lock_does_not_block_resu
 
 #[test]
 fn of_three_runs_started_at_once_on_one_directory_exactly_one_writes_it() {
-    let dir = scratch("three");
+    let dir = scratch(SUITE, "three");
     let mut config = with("gcn-ppo", &["scenario", "episode_slots"], json!(2));
     config["episodes"] = json!(3);
     let file = config_file(&dir, "config.json", &config);

@@ -6,33 +6,18 @@
 //! diagnostics picture with one panel per logged metric.
 
 mod common;
-use common::snapshot;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use common::{bin, run_ok, scratch, snapshot};
+use std::path::Path;
+use std::process::Output;
 
 use serde_json::Value;
 use sha2::Digest;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
-}
-
-/// A fresh scratch directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mmdegat-report-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+/// This suite's prefix for scratch directories.
+const SUITE: &str = "report-test";
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
-}
-
-fn run_ok(args: &[&str]) -> Output {
-    let out = bin().args(args).output().unwrap();
-    assert!(out.status.success(), "{args:?} failed: {}{}", text(&out.stdout), text(&out.stderr));
-    out
 }
 
 /// Runs `args`, expects a non-zero exit with one `error: ` line on stderr, and returns it.
@@ -80,7 +65,7 @@ fn report(runs: &Path, out: &Path) -> Output {
 
 #[test]
 fn two_altitudes_are_two_tables_and_a_repeated_evaluation_is_one_seed_with_a_note() {
-    let dir = scratch("altitudes");
+    let dir = scratch(SUITE, "altitudes");
     let (high, low) = (scenario(&dir, "high.json", 2, ""), scenario(&dir, "low.json", 2, r#", "uav_altitude_m": 60"#));
     let runs = dir.join("runs");
     greedy(("--config", &high), "1", "2", &runs.join("high/seed1"));
@@ -123,7 +108,7 @@ fn two_altitudes_are_two_tables_and_a_repeated_evaluation_is_one_seed_with_a_not
 
 #[test]
 fn two_different_results_under_one_key_are_refused_naming_both_files() {
-    let dir = scratch("conflict");
+    let dir = scratch(SUITE, "conflict");
     let config = scenario(&dir, "s.json", 2, "");
     let runs = dir.join("runs");
     // Same policy, scenario and run seed, but 2 and 3 episodes: different numbers.
@@ -140,7 +125,7 @@ fn two_different_results_under_one_key_are_refused_naming_both_files() {
 
 #[test]
 fn fewer_than_three_seeds_are_flagged_and_not_counted_against_the_paper() {
-    let dir = scratch("seeds");
+    let dir = scratch(SUITE, "seeds");
     let runs = dir.join("runs");
     for seed in ["1", "2"] {
         greedy(("--scenario", "k4n100"), seed, "1", &runs.join(format!("seed{seed}")));
@@ -173,7 +158,7 @@ fn train(config: &str, model: &str, out: &Path) {
 
 #[test]
 fn a_checkpoint_is_evaluated_per_scenario_and_refused_on_another_k() {
-    let dir = scratch("checkpoint");
+    let dir = scratch(SUITE, "checkpoint");
     let (own, low, three) = (
         scenario(&dir, "own.json", 2, ""),
         scenario(&dir, "low.json", 2, r#", "uav_altitude_m": 60"#),
@@ -259,7 +244,7 @@ fn texts<'a>(svg: &'a str, attr: &str) -> Vec<&'a str> {
 
 #[test]
 fn each_training_run_gets_a_diagnostics_picture_with_one_panel_per_logged_metric() {
-    let dir = scratch("diagnostics");
+    let dir = scratch(SUITE, "diagnostics");
     let config = scenario(&dir, "s.json", 2, "");
     let runs = dir.join("runs");
     for model in ["mm-degat", "cnn-ppo"] {

@@ -5,28 +5,13 @@
 //! of a scenario file.
 
 mod common;
-use common::snapshot;
+use common::{bin, run_ok, scratch, snapshot};
 use std::ffi::OsStr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
-}
-
-/// A fresh scratch directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mmdegat-run-control-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn run_ok<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S]) -> Output {
-    let out = bin().args(args).output().unwrap();
-    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    out
-}
+/// This suite's prefix for scratch directories.
+const SUITE: &str = "run-control";
 
 /// Runs `args`; expects exit code 1 with one `error: ` line containing `needle`.
 fn fails_naming<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S], needle: &str) {
@@ -100,7 +85,7 @@ fn interrupt<S: AsRef<OsStr>>(args: &[S], dir: &Path, after: usize, signal: &str
 #[cfg(unix)]
 #[test]
 fn a_signal_stops_the_run_with_a_checkpoint_and_resume_gives_the_uninterrupted_bytes() {
-    let dir = scratch("signal");
+    let dir = scratch(SUITE, "signal");
     let scenario = scenario_file(&dir);
     let (full, part) = (dir.join("full"), dir.join("part"));
     // Long enough (a few seconds) that the signals arrive well before the end.
@@ -130,7 +115,7 @@ fn a_signal_stops_the_run_with_a_checkpoint_and_resume_gives_the_uninterrupted_b
 
 #[test]
 fn resume_without_a_checkpoint_starts_fresh_and_refuses_another_config() {
-    let dir = scratch("fresh");
+    let dir = scratch(SUITE, "fresh");
     let scenario = scenario_file(&dir);
     let (plain, fresh) = (dir.join("plain"), dir.join("fresh"));
     run_ok(&small_run(&scenario, "3", &plain, &["--quiet"]));
@@ -168,7 +153,7 @@ fn resume_without_a_checkpoint_starts_fresh_and_refuses_another_config() {
 
 #[test]
 fn planned_training_lines_are_requeue_safe() {
-    let dir = scratch("requeue");
+    let dir = scratch(SUITE, "requeue");
     run_ok(&["reproduce", "--preset", "smoke", "--plan", dir.to_str().unwrap()]);
     let jobs = String::from_utf8(read(&dir.join("train_jobs.txt"))).unwrap();
     assert!(jobs.lines().all(|l| l.ends_with(" --resume")), "{jobs}");
@@ -205,7 +190,7 @@ fn planned_training_lines_are_requeue_safe() {
 
 #[test]
 fn extending_a_finished_run_gives_the_files_of_a_longer_run() {
-    let dir = scratch("extend");
+    let dir = scratch(SUITE, "extend");
     let scenario = scenario_file(&dir);
     let (long, extended) = (dir.join("long"), dir.join("extended"));
     run_ok(&small_run(&scenario, "5", &long, &["--quiet"]));
@@ -240,7 +225,7 @@ fn extending_a_finished_run_gives_the_files_of_a_longer_run() {
 
 #[test]
 fn without_a_terminal_progress_comes_as_plain_lines() {
-    let dir = scratch("progress");
+    let dir = scratch(SUITE, "progress");
     let scenario = scenario_file(&dir);
     let run = dir.join("run");
     // stderr is a pipe here: 20 updates give a line every 2 updates.
@@ -257,7 +242,7 @@ fn without_a_terminal_progress_comes_as_plain_lines() {
 
 #[test]
 fn a_preset_sizes_a_scenario_file_that_leaves_them_out() {
-    let dir = scratch("preset");
+    let dir = scratch(SUITE, "preset");
     let file = dir.join("my_scenario.json");
     std::fs::write(&file, r#"{"num_uavs": 3, "num_users": 30}"#).unwrap();
     let run = dir.join("run");

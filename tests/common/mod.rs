@@ -1,7 +1,36 @@
-//! Helpers shared by the CLI integration tests.
+//! Helpers shared by the CLI integration tests (each test crate uses its own subset of them).
+#![allow(dead_code)]
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The `mmdegat` binary under test.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
+}
+
+/// A fresh, empty scratch directory for test `name` of suite `suite`, unique to this process.
+pub fn scratch(suite: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mmdegat-{suite}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Runs `mmdegat args` and returns its output, failing the test (with both streams) on a
+/// non-zero exit.
+pub fn run_ok<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S]) -> Output {
+    let out = bin().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?} failed: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
 
 /// Every file of `dir` (not recursive), by name, with its bytes: two snapshots are equal exactly
 /// when no file was added, removed or changed.
