@@ -10,6 +10,12 @@
 //!   --> observation (image + graph)
 //! ```
 //!
+//! **Action space**: 2K numbers, UAV k's x and y velocity at indices `2k` and `2k + 1`. Each is
+//! clipped to [-1, 1] and scaled by V_max (`max_speed_mps`); the velocity is norm-clipped to V_max,
+//! flown for `movement_duration_s`, and the position clipped to the area (eqs. 16-17, [`Env::step`]).
+//! **Observation space**: the 2-channel image and the graph of [`observation`] (every channel,
+//! node feature and edge in order).
+//!
 //! Modules, one per concept: [`config`] (every constant), [`scenario`] (seeded layout),
 //! [`channel`], [`association`], [`energy`] (propulsion and charging), [`kpi`] (efficiency, Jain,
 //! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random, Patrol)
