@@ -6,6 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::env::trace::Trace;
+use crate::experiment::plot::draw_legend;
 
 use super::CliError;
 
@@ -112,12 +113,6 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
             .draw_series(std::iter::once(Circle::new((end[0], end[1]), 6, colour.filled())))
             .map_err(|e| err(e.to_string()))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(&err)?;
     root.present().map_err(|e| err(e.to_string()))
 }

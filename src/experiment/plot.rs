@@ -42,6 +42,25 @@ pub struct Panel {
     pub lines: Vec<(String, Vec<(f64, f64)>)>,
 }
 
+/// Draws the series legend every picture of the crate uses (a framed, nearly opaque white box)
+/// at `position` of `chart`.
+pub fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> std::result::Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(position)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 /// A tick label of an integer axis: `20`, not `20.0`. `integer_ticks` keeps the ticks on whole
 /// numbers; any other value keeps its decimals rather than being rounded to a wrong label.
 pub fn integer_label(x: &f64) -> String {
@@ -135,13 +154,7 @@ pub fn curves(series: &[Series], references: &[(String, f64)], path: &Path, titl
             .label(name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], colour.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(|e| svg_err(e.to_string()))?;
+    draw_legend(&mut chart, SeriesLabelPosition::LowerRight).map_err(svg_err)?;
     root.present().map_err(|e| svg_err(e.to_string()))
 }
 
@@ -194,13 +207,7 @@ pub fn small_multiples(panels: &[Panel], path: &Path, title: &str, x_desc: &str)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
         }
         if lines.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(|e| svg_err(e.to_string()))?;
+            draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(svg_err)?;
         }
     }
     root.present().map_err(|e| svg_err(e.to_string()))
