@@ -153,3 +153,104 @@ fn a_checkpoint_is_traced_with_its_mean_or_sampled_actions_on_its_own_scenario()
     assert!(err.contains("2 UAVs") && err.lines().count() == 1, "{err}");
     assert!(!dir.join("x.jsonl").exists());
 }
+
+/// The JSON the HTML page embeds in its `trace-data` element.
+fn embedded_data(page: &str) -> serde_json::Value {
+    let open = r#"<script type="application/json" id="trace-data">"#;
+    let start = page.find(open).expect("data element") + open.len();
+    let end = start + page[start..].find("</script>").expect("end of data element");
+    serde_json::from_str(&page[start..end]).expect("embedded JSON parses")
+}
+
+/// A 20-slot greedy episode written as JSON lines and as an HTML page; returns both paths.
+fn greedy_html(name: &str) -> (PathBuf, PathBuf) {
+    let (out, page) = (scratch(&format!("{name}.jsonl")), scratch(&format!("{name}.html")));
+    let status = bin()
+        .args(["trace", "--policy", "greedy", "--seed", "3", "--steps", "20", "--force", "--out"])
+        .arg(&out)
+        .arg("--html")
+        .arg(&page)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    (out, page)
+}
+
+#[test]
+fn the_html_page_embeds_the_same_episode_as_the_json_lines_and_needs_no_network() {
+    let (out, page) = greedy_html("same");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let page = std::fs::read_to_string(&page).unwrap();
+    for outside in ["http://", "https://", " src=", " href="] {
+        assert!(!page.contains(outside), "the page refers to something outside it: {outside}");
+    }
+    let data = embedded_data(&page);
+    let header = &lines[0];
+    for key in ["policy", "seed", "users", "stations", "uav_start"] {
+        assert_eq!(data[key], header[key], "{key}");
+    }
+    assert_eq!(data["area_side_m"], header["config"]["area_side_m"]);
+    assert_eq!(data["battery_capacity_j"], header["config"]["battery_capacity_j"]);
+    let slots = data["slots"].as_array().unwrap();
+    assert_eq!(slots.len(), 20);
+    for (slot, line) in slots.iter().zip(&lines[1..]) {
+        for key in
+            ["uav_positions", "speeds_mps", "energies_j", "charging", "grounded", "throughput_bits", "reward", "kpis"]
+        {
+            assert_eq!(slot[key], line[key], "slot {}: {key}", line["slot"]);
+        }
+        let pairs: Vec<serde_json::Value> =
+            line["links"].as_array().unwrap().iter().map(|l| serde_json::json!([l["uav"], l["user"]])).collect();
+        assert_eq!(slot["links"].as_array().unwrap(), &pairs, "slot {}: links", line["slot"]);
+    }
+}
+
+/// Headless Chromium, when it is on PATH: `None` where it is not.
+fn chromium() -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path).map(|d| d.join("chromium")).find(|p| p.is_file())
+}
+
+/// Runs headless Chromium on `url` with `args`; returns its stdout.
+fn run_chromium(chromium: &PathBuf, args: &[String], url: &str) -> String {
+    let profile = scratch(&format!("chromium-profile-{}", args.len()));
+    let out = Command::new(chromium)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .args(args)
+        .arg(url)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "chromium: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn the_html_page_plays_in_a_real_browser() {
+    let Some(chromium) = chromium() else {
+        eprintln!("chromium is not on PATH: the browser check is skipped (the embedded data is checked above)");
+        return;
+    };
+    let (out, page) = greedy_html("browser");
+    let last: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().last().unwrap()).unwrap();
+    let composite = last["kpis"]["composite"].as_f64().unwrap();
+    let url = format!("file://{}", page.canonicalize().unwrap().display());
+    // Every slot drawn once by the page's own script, which then reports the last composite.
+    let dom = run_chromium(&chromium, &["--dump-dom".into()], &format!("{url}#selftest"));
+    assert!(dom.contains(&format!("selftest ok: 20 slots, composite {composite:.4}")), "{dom}");
+    // Opened at a slot, it shows that slot and its KPIs.
+    let dom = run_chromium(&chromium, &["--dump-dom".into()], &format!("{url}#slot=9"));
+    assert!(dom.contains("slot 10 of 20"), "{dom}");
+    // And it renders: a screenshot of the page at that slot.
+    let png = scratch("browser.png");
+    let _ = std::fs::remove_file(&png);
+    run_chromium(
+        &chromium,
+        &[format!("--screenshot={}", png.display()), "--window-size=1280,1100".into()],
+        &format!("{url}#slot=9"),
+    );
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 20_000, "screenshot of {} bytes", bytes.len());
+}

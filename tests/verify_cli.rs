@@ -210,6 +210,9 @@ fn a_reproduction_verifies_and_every_change_is_named_with_both_hashes() {
         assert_eq!(differs.len(), 1, "{differs:?}");
         let prefix = format!("DIFFERS {out_s} (report): REPORT.md recorded {} got ", sha(&report.bytes()));
         assert!(differs[0].starts_with(&prefix) && differs[0].ends_with(" (rebuilt)"), "{differs:?}");
+        // It names the command that rebuilds the report as verify does.
+        let stderr = text(&bin().args(["verify", &out_s]).output().unwrap().stderr);
+        assert!(stderr.contains(&format!("`mmdegat report {out_s}/runs --out {out_s}`")), "{stderr}");
     }
     // Everything restored, everything verifies again.
     run_ok(bin().args(["verify", &out_s]));

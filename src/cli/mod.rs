@@ -10,6 +10,7 @@ mod svg;
 pub mod trace;
 pub mod train;
 pub mod verify;
+pub mod viewer;
 
 use clap::{Parser, Subcommand};
 
@@ -45,8 +46,8 @@ pub enum CliError {
     /// `--policy` named no known policy.
     #[error("unknown policy `{0}` (expected `greedy`, `random` or `patrol`)")]
     UnknownPolicy(String),
-    /// `trace` was given neither `--out` nor `--svg`.
-    #[error("nothing to write: give --out FILE and/or --svg FILE")]
+    /// `trace` was given none of `--out`, `--svg` and `--html`.
+    #[error("nothing to write: give --out FILE, --svg FILE and/or --html FILE")]
     NoOutput,
     /// An output file exists and `--force` was not given.
     #[error("{0} exists; give --force to replace it")]

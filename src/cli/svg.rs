@@ -1,12 +1,12 @@
 //! Draws a recorded episode with plotters' SVG backend: users coloured by accumulated throughput,
-//! UAV paths, stations with their charging range, and each UAV's final coverage footprint.
+//! UAV paths, stations with their charging range, and each UAV's final coverage footprint. The
+//! legend sits in a column right of the map, so that it covers no user.
 
 use std::path::Path;
 
 use plotters::prelude::*;
 
 use crate::env::trace::Trace;
-use crate::experiment::plot::draw_legend;
 
 use super::CliError;
 
@@ -37,6 +37,41 @@ fn circle(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// Width of the legend column right of the map, px.
+const LEGEND_WIDTH: u32 = 300;
+
+/// The legend, one entry a line from the top of `area`: stations, users from grey to red, each
+/// UAV's colour, and what the circles at the path ends are.
+fn draw_side_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    num_uavs: usize,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let font = ("sans-serif", 14).into_font();
+    let text = |s: &str, y: i32| Text::new(s.to_owned(), (34, y - 7), font.clone());
+    let mut y = 60;
+    area.draw(&TriangleMarker::new((16, y), 6, BLACK.filled()))?;
+    area.draw(&text("station, circle: R_cg", y))?;
+    y += 24;
+    for (i, frac) in [0.0, 0.5, 1.0].into_iter().enumerate() {
+        area.draw(&Circle::new((8 + 8 * i as i32, y), 4, heat(frac).filled()))?;
+    }
+    area.draw(&text("users: grey nothing,", y))?;
+    y += 18;
+    area.draw(&text("dark red most throughput", y))?;
+    for k in 0..num_uavs {
+        y += 24;
+        let colour = UAV_COLOURS[k % UAV_COLOURS.len()];
+        area.draw(&PathElement::new(vec![(4, y), (28, y)], colour.stroke_width(2)))?;
+        area.draw(&text(&format!("UAV {k} path"), y))?;
+    }
+    y += 24;
+    area.draw(&Circle::new((16, y), 6, BLACK.filled()))?;
+    area.draw(&text("end of path, circle:", y))?;
+    y += 18;
+    area.draw(&text("coverage footprint", y))?;
+    Ok(())
+}
+
 fn svg_error(path: &Path) -> impl Fn(String) -> CliError + '_ {
     move |message| CliError::Svg { path: path.display().to_string(), message }
 }
@@ -48,8 +83,9 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
     std::fs::File::create(path).map_err(|source| CliError::Io { path: path.display().to_string(), source })?;
     let h = &trace.header;
     let l = h.config.area_side_m;
-    let root = SVGBackend::new(path, (820, 860)).into_drawing_area();
+    let root = SVGBackend::new(path, (820 + LEGEND_WIDTH, 860)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let (map, side) = root.split_horizontally(820);
     let last = trace.slots.last();
     let caption = match last {
         Some(s) => format!(
@@ -63,14 +99,22 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
         ),
         None => format!("{} seed {}: no slots", h.policy, h.seed),
     };
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&map)
         .caption(caption, ("sans-serif", 16))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..l, 0.0..l)
         .map_err(|e| err(e.to_string()))?;
-    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").disable_mesh().draw().map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .disable_mesh()
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
 
     for s in &h.stations {
         chart
@@ -79,9 +123,7 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
     }
     chart
         .draw_series(h.stations.iter().map(|s| TriangleMarker::new((s[0], s[1]), 9, BLACK.filled())))
-        .map_err(|e| err(e.to_string()))?
-        .label("station (R_cg circle)")
-        .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
+        .map_err(|e| err(e.to_string()))?;
 
     let zeros = vec![0.0; h.users.len()];
     let theta = last.map_or(&zeros, |s| &s.throughput_bits);
@@ -91,9 +133,7 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
             let frac = if max_theta > 0.0 { t / max_theta } else { 0.0 };
             Circle::new((p[0], p[1]), 4, heat(frac).filled())
         }))
-        .map_err(|e| err(e.to_string()))?
-        .label("user (grey: nothing, red: most throughput)")
-        .legend(|(x, y)| Circle::new((x + 10, y), 4, heat(1.0).filled()));
+        .map_err(|e| err(e.to_string()))?;
 
     let footprint = (h.config.coverage_radius_m.powi(2) - h.config.uav_altitude_m.powi(2)).sqrt();
     for k in 0..h.config.num_uavs {
@@ -104,15 +144,13 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
             .collect();
         chart
             .draw_series(LineSeries::new(path_points, colour.mix(0.7).stroke_width(1)))
-            .map_err(|e| err(e.to_string()))?
-            .label(format!("UAV {k} path"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+            .map_err(|e| err(e.to_string()))?;
         let end = last.map_or(h.uav_start[k], |s| s.uav_positions[k]);
         chart.draw_series(LineSeries::new(circle(end, footprint), colour.mix(0.4))).map_err(|e| err(e.to_string()))?;
         chart
             .draw_series(std::iter::once(Circle::new((end[0], end[1]), 6, colour.filled())))
             .map_err(|e| err(e.to_string()))?;
     }
-    draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(&err)?;
+    draw_side_legend(&side, h.config.num_uavs).map_err(|e| err(e.to_string()))?;
     root.present().map_err(|e| err(e.to_string()))
 }

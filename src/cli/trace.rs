@@ -1,6 +1,6 @@
 //! `mmdegat trace`: run one episode with a rule-based policy or a trained checkpoint and write it
-//! as JSON lines (first line the scenario, then one line per slot) and/or draw it as an SVG
-//! picture.
+//! as JSON lines (first line the scenario, then one line per slot), draw it as an SVG picture,
+//! and/or write an HTML page that plays it back ([`super::viewer`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -13,6 +13,7 @@ use crate::experiment::run::load_checkpoint;
 use crate::rl::ActionMode;
 
 use super::svg::draw_trace;
+use super::viewer::write_html;
 use super::CliError;
 
 /// Arguments of `mmdegat trace`.
@@ -43,7 +44,11 @@ pub struct TraceArgs {
     /// Where to draw the episode as SVG.
     #[arg(long)]
     pub svg: Option<PathBuf>,
-    /// Replace existing `--out` and `--svg` files.
+    /// Where to write a self-contained HTML page that plays the episode back (open it in any
+    /// browser; `#slot=N` at the end of its address opens slot N).
+    #[arg(long)]
+    pub html: Option<PathBuf>,
+    /// Replace existing `--out`, `--svg` and `--html` files.
     #[arg(long)]
     pub force: bool,
 }
@@ -77,12 +82,12 @@ fn write_jsonl(trace: &Trace, path: &Path) -> Result<(), CliError> {
 
 /// Runs `mmdegat trace`.
 pub fn run(args: &TraceArgs) -> Result<(), CliError> {
-    if args.out.is_none() && args.svg.is_none() {
+    if args.out.is_none() && args.svg.is_none() && args.html.is_none() {
         return Err(CliError::NoOutput);
     }
     // Checked before the episode runs, so a refusal costs nothing and writes nothing.
     if !args.force {
-        if let Some(path) = [&args.out, &args.svg].into_iter().flatten().find(|p| p.exists()) {
+        if let Some(path) = [&args.out, &args.svg, &args.html].into_iter().flatten().find(|p| p.exists()) {
             return Err(CliError::Exists(path.display().to_string()));
         }
     }
@@ -116,6 +121,9 @@ pub fn run(args: &TraceArgs) -> Result<(), CliError> {
     }
     if let Some(path) = &args.svg {
         draw_trace(&trace, path)?;
+    }
+    if let Some(path) = &args.html {
+        write_html(&trace, path)?;
     }
     if let Some(last) = trace.slots.last() {
         println!(

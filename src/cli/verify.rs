@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use crate::experiment::run::MANIFEST;
-use crate::experiment::verify::{self, Options, Verdict};
+use crate::experiment::verify::{self, Options, Target, Verdict};
 
 use super::CliError;
 
@@ -61,6 +61,12 @@ pub fn run(args: &VerifyArgs) -> Result<(), CliError> {
             Verdict::Differs(d) => {
                 differing += 1;
                 println!("DIFFERS {target}: {d}");
+                // A report is compared with the one its runs/ directory rebuilds, whose text names
+                // the directories it read; this is the command that writes the same bytes.
+                if let Target::Report { dir } = target {
+                    let d = dir.display();
+                    eprintln!("note: {d}'s report is compared with `mmdegat report {d}/runs --out {d}`'s");
+                }
             }
         }
     }
