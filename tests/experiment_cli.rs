@@ -3,7 +3,7 @@
 //! exit, nothing overwritten).
 
 mod common;
-use common::{bin, run_ok, scratch, snapshot};
+use common::{bin, fails_with_one_line, run_ok, scratch, snapshot};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -249,17 +249,6 @@ fn resume_gives_the_files_of_an_uninterrupted_run() {
     let other = dir.join("other");
     train(&scenario, "mm-degat", "8", &other, &every);
     assert_ne!(read(&full.join("metrics.csv")), read(&other.join("metrics.csv")));
-}
-
-/// Runs `args`, expects a non-zero exit with one `error: ` line on stderr.
-fn fails_with_one_line(args: &[&str]) -> String {
-    let out = bin().args(args).output().unwrap();
-    assert!(!out.status.success(), "{args:?} succeeded");
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-    assert!(err.starts_with("error: "), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-    err
 }
 
 #[test]

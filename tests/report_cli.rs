@@ -6,7 +6,7 @@
 //! diagnostics picture with one panel per logged metric.
 
 mod common;
-use common::{bin, run_ok, scratch, snapshot};
+use common::{bin, fails_with_one_line, run_ok, scratch, snapshot};
 use std::path::Path;
 use std::process::Output;
 
@@ -18,16 +18,6 @@ const SUITE: &str = "report-test";
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
-}
-
-/// Runs `args`, expects a non-zero exit with one `error: ` line on stderr, and returns it.
-fn fails_with_one_line(args: &[&str]) -> String {
-    let out = bin().args(args).output().unwrap();
-    assert!(!out.status.success(), "{args:?} succeeded");
-    let err = text(&out.stderr);
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-    assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
-    err
 }
 
 fn read(path: &Path) -> String {

@@ -1,12 +1,10 @@
 //! The `trace` subcommand end to end: good runs write parseable files, bad input is a one-line
 //! error with a non-zero exit code.
 
+mod common;
+use common::{bin, fails_with_one_line};
 use std::path::PathBuf;
 use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mmdegat"))
-}
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("mmdegat-trace-test-{}", std::process::id()));
@@ -75,14 +73,6 @@ fn patrol_trace_circles_the_stations() {
             (q[0].as_f64().unwrap() - s[0].as_f64().unwrap()).hypot(q[1].as_f64().unwrap() - s[1].as_f64().unwrap());
         assert!((d - 150.0).abs() < 3.0, "UAV {k} is {d} m from its station");
     }
-}
-
-fn fails_with_one_line(args: &[&str]) {
-    let out = bin().args(args).output().unwrap();
-    assert!(!out.status.success(), "{args:?} succeeded");
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-    assert!(err.starts_with("error: "), "{args:?}: {err}");
 }
 
 #[test]

@@ -3,6 +3,8 @@
 //! recorded config, an evaluation, the report) is named with both hashes; `--max-updates` checks
 //! a prefix against the recorded checkpoint hashes; bad input is a one-line error.
 
+mod common;
+use common::fails_with_one_line;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -305,16 +307,6 @@ fn max_updates_re_runs_a_prefix_against_the_recorded_checkpoint_hashes() {
         assert!(err.contains("--max-updates 3") && err.contains("records no checkpoint hash"), "{err}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// Runs `args`, expects a non-zero exit with one `error: ` line on stderr.
-fn fails_with_one_line(args: &[&str]) -> String {
-    let out = bin().args(args).output().unwrap();
-    assert!(!out.status.success(), "{args:?} succeeded");
-    let err = text(&out.stderr);
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
-    assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
-    err
 }
 
 #[test]

@@ -6,7 +6,7 @@ pub mod eval;
 mod gradcheck;
 pub mod report;
 pub mod reproduce;
-mod svg;
+pub mod svg;
 pub mod trace;
 pub mod train;
 pub mod verify;

@@ -32,6 +32,17 @@ pub fn run_ok<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S]) -> Output {
     out
 }
 
+/// Runs `mmdegat args`, expects a non-zero exit with one `error: ` line (no panic) on stderr,
+/// and returns that line.
+pub fn fails_with_one_line(args: &[&str]) -> String {
+    let out = bin().args(args).output().unwrap();
+    assert!(!out.status.success(), "{args:?} succeeded");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
+    err
+}
+
 /// Every file of `dir` (not recursive), by name, with its bytes: two snapshots are equal exactly
 /// when no file was added, removed or changed.
 pub fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
