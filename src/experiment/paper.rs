@@ -1,6 +1,22 @@
 //! The paper's reported numbers (Tables III and IV, Section V-B), as data: shown beside ours in
 //! reports, never mixed with them.
 
+/// A training budget, in the terms Table II states it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrainingBudget {
+    /// Episodes per actor.
+    pub episodes: usize,
+    /// Parallel environments (actors).
+    pub actors: usize,
+    /// Episode length T_max, slots (Table I).
+    pub episode_slots: usize,
+    /// Width of the networks' fused features (the spec's `d_model`).
+    pub d_model: usize,
+}
+
+/// Table II's budget: the `paper` preset trains with it, and a report flags runs below it.
+pub const TABLE_II: TrainingBudget = TrainingBudget { episodes: 2500, actors: 15, episode_slots: 500, d_model: 256 };
+
 /// One row of the paper's tables.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PaperRow {

@@ -27,6 +27,7 @@ use crate::nn::conv::CnnConfig;
 use crate::nn::{ActorHeadKind, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
 
+use super::paper::TABLE_II;
 use super::ExpError;
 
 /// A compared method: one of the four learned models or the Greedy baseline.
@@ -216,8 +217,8 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K3N100, Preset::K5N100, Preset::K4N100, Preset::K4N150],
                 seeds: (1..=10).collect(),
-                episodes: 2500,
-                actors: 15,
+                episodes: TABLE_II.episodes,
+                actors: TABLE_II.actors,
                 episode_slots: None,
                 tiny: false,
                 ppo: PpoConfig::default(),

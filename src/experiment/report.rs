@@ -32,7 +32,7 @@ use serde::Serialize;
 use crate::env::ScenarioConfig;
 use crate::rl::TrainConfig;
 
-use super::paper;
+use super::paper::{self, TABLE_II};
 use super::plot::{curves, small_multiples, Panel, Series};
 use super::presets::{scenario_hash, scenario_name, Method};
 use super::run::{is_eval_file, EvalResult, EvalSummary, Manifest, EPISODES, MANIFEST, METRICS};
@@ -861,13 +861,15 @@ fn markdown(
     }
     verify_trainings(&mut md, "\n");
     let reduced = found.trains.iter().any(|t| {
-        t.config.episodes < 2500
-            || t.config.ppo.actors < 15 && t.config.ppo.actors != 1
-            || t.config.scenario.episode_slots < 500
-            || t.config.model.d_model < 256
+        t.config.episodes < TABLE_II.episodes
+            || t.config.ppo.actors < TABLE_II.actors && t.config.ppo.actors != 1
+            || t.config.scenario.episode_slots < TABLE_II.episode_slots
+            || t.config.model.d_model < TABLE_II.d_model
     });
-    md.push_str(
-        "\nTable II trains for 2500 episodes with 15 parallel environments, 500-slot episodes and the full networks.\n",
+    let _ = writeln!(
+        md,
+        "\nTable II trains for {} episodes with {} parallel environments, {}-slot episodes and the full networks.",
+        TABLE_II.episodes, TABLE_II.actors, TABLE_II.episode_slots
     );
     if reduced {
         md.push_str(
