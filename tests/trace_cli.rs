@@ -2,7 +2,7 @@
 //! error with a non-zero exit code.
 
 mod common;
-use common::{bin, fails_with_one_line};
+use common::{bin, fails_with_one_line, run_ok};
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -155,14 +155,8 @@ fn embedded_data(page: &str) -> serde_json::Value {
 /// A 20-slot greedy episode written as JSON lines and as an HTML page; returns both paths.
 fn greedy_html(name: &str) -> (PathBuf, PathBuf) {
     let (out, page) = (scratch(&format!("{name}.jsonl")), scratch(&format!("{name}.html")));
-    let status = bin()
-        .args(["trace", "--policy", "greedy", "--seed", "3", "--steps", "20", "--force", "--out"])
-        .arg(&out)
-        .arg("--html")
-        .arg(&page)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let (o, p) = (out.to_str().unwrap(), page.to_str().unwrap());
+    run_ok(&["trace", "--policy", "greedy", "--seed", "3", "--steps", "20", "--force", "--out", o, "--html", p]);
     (out, page)
 }
 
