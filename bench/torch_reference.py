@@ -9,7 +9,7 @@ every node, 2 x 64 x 64 uniform images. It needs plain PyTorch only (no torch_ge
 layers are written with index_add_ and scatter_reduce); PyTorch >= 1.12 (for
 scatter_reduce(..., "amax")), CPU build is enough. The README's figures used PyTorch 2.15 CPU.
 
-Install:  pip install torch --index-url https://download.pytorch.org/whl/cpu
+Install:  pip install -r bench/requirements.txt   (torch >= 1.12, the CPU build)
 Run:      python bench/torch_reference.py [--model mm-degat] [--batch 64] [--threads 2] [--reps 30]
 
 It prints the parameter and edge counts and the median milliseconds of a forward pass (no_grad)
