@@ -167,6 +167,14 @@ fn trace_replaces_an_existing_file_only_with_force() {
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
     assert_eq!(std::fs::read_to_string(&out).unwrap().lines().count(), 3, "header and two slots");
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+    // The HTML page is refused and replaced the same way.
+    let html = dir.join("t.html");
+    std::fs::write(&html, "keep me three").unwrap();
+    let h = html.display().to_string();
+    fails_naming(&dir, &["trace", "--steps", "2", "--html", &h], &h);
+    assert_eq!(std::fs::read_to_string(&html).unwrap(), "keep me three");
+    run_ok(&["trace", "--steps", "2", "--html", &h, "--force"]);
+    assert!(std::fs::read_to_string(&html).unwrap().starts_with("<!DOCTYPE html>"));
 }
 
 #[test]

@@ -135,7 +135,7 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
         }))
         .map_err(|e| err(e.to_string()))?;
 
-    let footprint = (h.config.coverage_radius_m.powi(2) - h.config.uav_altitude_m.powi(2)).sqrt();
+    let footprint = h.config.footprint_sq_m2().sqrt();
     for k in 0..h.config.num_uavs {
         let colour = UAV_COLOURS[k % UAV_COLOURS.len()];
         let path_points: Vec<(f64, f64)> = std::iter::once(h.uav_start[k])

@@ -80,7 +80,7 @@ impl<'a> ViewerData<'a> {
             policy: &h.policy,
             seed: h.seed,
             area_side_m: c.area_side_m,
-            footprint_m: (c.coverage_radius_m.powi(2) - c.uav_altitude_m.powi(2)).max(0.0).sqrt(),
+            footprint_m: c.footprint_sq_m2().sqrt(),
             charging_radius_m: c.charging_radius_m,
             battery_capacity_j: c.battery_capacity_j,
             users: &h.users,

@@ -419,6 +419,13 @@ impl ConfigError {
 }
 
 impl ScenarioConfig {
+    /// Squared radius of a UAV's coverage footprint on the ground, m^2: the horizontal distances
+    /// d with d^2 + h^2 <= R_cov^2 (eq. 7's 3-D range at altitude h). Positive in a validated
+    /// config, which has R_cov > h.
+    pub fn footprint_sq_m2(&self) -> f64 {
+        self.coverage_radius_m.powi(2) - self.uav_altitude_m.powi(2)
+    }
+
     /// Parses a JSON object; missing fields take their default. The result is validated.
     ///
     /// A value of the wrong type or sign (e.g. `"num_users": -3`) and an unknown field are

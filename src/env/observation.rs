@@ -193,7 +193,7 @@ impl ObservationBuilder {
             side_m,
             altitude_m: config.uav_altitude_m,
             capacity_j: config.battery_capacity_j,
-            coverage_horizontal_sq: config.coverage_radius_m.powi(2) - config.uav_altitude_m.powi(2),
+            coverage_horizontal_sq: config.footprint_sq_m2(),
             charging_sq: config.charging_radius_m.powi(2),
             throughput_floor: config.throughput_ref_floor_bits,
             users: users.to_vec(),

@@ -95,7 +95,7 @@ impl Greedy {
     pub fn cluster_target(env: &Env, q: [f64; 2]) -> Option<[f64; 2]> {
         let c = env.config();
         let nearby_sq = c.coverage_radius_m.powi(2);
-        let footprint_sq = c.coverage_radius_m.powi(2) - c.uav_altitude_m.powi(2);
+        let footprint_sq = c.footprint_sq_m2();
         let dist_sq = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
         let nearby: Vec<[f64; 2]> =
             env.scenario().users.iter().copied().filter(|&p| dist_sq(p, q) <= nearby_sq).collect();
