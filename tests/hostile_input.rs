@@ -332,7 +332,7 @@ fn check_step(r: &mmdegat::env::StepResult) -> Result<(), TestCaseError> {
     prop_assert!((0.0..=1.0 + 1e-9).contains(&k.fairness), "Jain's index {}", k.fairness);
     prop_assert!(k.efficiency_norm >= 0.0, "normalised efficiency {}", k.efficiency_norm);
     prop_assert!(r.obs.image.data.iter().all(|x| x.is_finite()), "image");
-    prop_assert!(r.obs.graph.node_features.iter().flatten().all(|x| x.is_finite()), "node features");
+    prop_assert!(r.obs.graph.node_features.iter().all(|x| x.is_finite()), "node features");
     prop_assert!(r.obs.graph.edge_features.iter().flatten().all(|x| x.is_finite()), "edge features");
     Ok(())
 }
@@ -598,7 +598,7 @@ fn the_rollout_memory_bound_is_exact_when_every_uav_links_everything() {
     let (k, others) = (3, 20 + config.stations.len());
     assert_eq!(g.num_edges(), (k + others) + 2 * k * others, "not every pair is linked");
     let held = obs.image.data.len() * 4
-        + g.node_features.len() * std::mem::size_of::<[f32; 8]>()
+        + g.node_features.len() * std::mem::size_of::<f32>()
         + g.num_edges() * (std::mem::size_of::<[f32; 3]>() + 2 * std::mem::size_of::<usize>());
     assert_eq!(mmdegat::rl::observation_bytes(&config), held as u64);
     // Fewer links hold less: the default ranges on the same users.

@@ -101,11 +101,15 @@ pub fn run(args: &TraceArgs) -> Result<(), CliError> {
         None if args.sampled => return Err(CliError::Usage("--sampled goes with --checkpoint".into())),
         None => (make_policy(&args.policy, args.seed)?, None),
     };
-    let config = match (&args.config, &trained_on) {
+    let mut config = match (&args.config, &trained_on) {
         (Some(path), _) => ScenarioConfig::from_file(path)?,
         (None, Some(scenario)) => scenario.clone(),
         (None, None) => ScenarioConfig::default(),
     };
+    if let Some(t) = &trained_on {
+        // Which node features the observation carries belongs to the network, not the layout.
+        config.uav_velocity_features = t.uav_velocity_features;
+    }
     if let Some(t) = &trained_on {
         if (t.num_uavs, t.image_cells) != (config.num_uavs, config.image_cells) {
             return Err(CliError::Usage(format!(

@@ -158,8 +158,9 @@ impl Sources {
 ///
 /// A scenario config file takes the preset's training sizes (default: the paper preset) for the
 /// fields it leaves out: fields the file sets win, those it leaves out take the preset's value
-/// (`episode_slots`, and `image_cells` for the small network), the rest the defaults. The
-/// network is the preset's, reading the scenario's image size. Flags override all of these.
+/// (`episode_slots`, `uav_velocity_features`, and `image_cells` for the small network), the rest
+/// the defaults. The network is the preset's, reading the scenario's image size and node
+/// features. Flags override all of these.
 pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
     resolve_with_sources(args).map(|(config, _)| config)
 }
@@ -212,6 +213,10 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
                         scenario.image_cells = TINY_IMAGE;
                         sources.set("scenario.image_cells", &preset_source);
                     }
+                    if unset("uav_velocity_features") {
+                        scenario.uav_velocity_features = spec.velocity_features;
+                        sources.set("scenario.uav_velocity_features", &preset_source);
+                    }
                     scenario
                 }
                 _ => {
@@ -224,14 +229,16 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
                     if spec.tiny {
                         sources.set("scenario.image_cells", &preset_source);
                     }
+                    sources.set("scenario.uav_velocity_features", &preset_source);
                     spec.scenario(parse_scenario(name)?)
                 }
             };
-            let mut model = model_config(kind, scenario.num_uavs, spec.tiny);
+            let mut model = model_config(kind, &scenario, spec.tiny);
             // The network reads the images the scenario renders, whatever size the file chose.
             model.cnn.image_size = scenario.image_cells;
             sources.set("model", &preset_source);
             sources.set("model.num_uavs", "scenario.num_uavs");
+            sources.set("model.node_dim", "scenario.uav_velocity_features");
             sources.set("model.cnn.image_size", "scenario.image_cells");
             sources.set("ppo", &preset_source);
             sources.set("episodes", &preset_source);
@@ -266,7 +273,7 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
     }
     if args.tiny {
         config.scenario.image_cells = TINY_IMAGE;
-        config.model = model_config(config.model.kind, config.scenario.num_uavs, true);
+        config.model = model_config(config.model.kind, &config.scenario, true);
         sources.set("scenario.image_cells", "--tiny");
         sources.set("model", "--tiny");
     }

@@ -215,6 +215,13 @@ pub struct ScenarioConfig {
     /// Which "instantaneous version" of Jain's index the reward's r_F is: `increment` (default,
     /// our reading) or `running` (the literal one). See [`FairnessReward`].
     pub fairness_reward: FairnessReward,
+    /// Whether each UAV's graph node also carries its last move, `(dx, dy) / (V_max dt_m)`: the
+    /// displacement of the slot's movement phase (shortened where the border clips it; zero at the
+    /// start and for a grounded UAV), each component in [-1, 1]. Not in the paper, whose UAV
+    /// features are `[x, y, h, E/E_max, C_k]` (false, the default); the `quick` and `study`
+    /// presets set it, because with it a deterministic (mean-action) policy can keep moving
+    /// instead of parking (README, "Interpretations").
+    pub uav_velocity_features: bool,
     /// Blade profile power P0 of eq. (8), W. Zeng et al. 2019: 79.86 W.
     pub blade_profile_power_w: f64,
     /// Induced power in hover P_I of eq. (8), W. Zeng et al. 2019: 88.63 W.
@@ -297,6 +304,7 @@ impl Default for ScenarioConfig {
             weight_efficiency: 0.5,
             penalty_weight: -0.1,
             fairness_reward: FairnessReward::Increment,
+            uav_velocity_features: false,
             blade_profile_power_w: 79.86,
             induced_power_w: 88.63,
             rotor_tip_speed_mps: 120.0,

@@ -18,6 +18,9 @@
 //! Nodes: UAVs `0..K`, users `K..K+N`, stations `K+N..K+N+M`. Features, 8 per node:
 //! `[is_uav, is_user, is_station, x/L, y/L, f1, f2, f3]` with UAV `f = [h / 100 m, E/E_max, C_k]`,
 //! user `f = [Theta_j / Theta_ref, 0, 0]` (Theta_ref = max(mean Theta, 1 Mbit)), station `f = 0`.
+//! With `uav_velocity_features` (not in the paper) every node has 2 more, `[vx, vy]`: a UAV's last
+//! move as a fraction of the longest one, `(dx, dy) / (V_max dt_m)`, and zeros for users and
+//! stations. [`node_features`] gives the count; rows are stored flat in [`Graph::node_features`].
 //! Edges (`src[e] -> dst[e]`): first one self-loop per node, in node order; then, per UAV in order,
 //! both directions (UAV -> user, user -> UAV) for each user within R_cov (3-D distance, the
 //! association range of eq. 7), then both directions for each station within R_cg (horizontal, the
@@ -26,8 +29,16 @@
 
 use super::config::ScenarioConfig;
 
-/// Number of features per graph node.
+/// Number of features per graph node in the paper's observation.
 pub const NODE_FEATURES: usize = 8;
+/// Number of features `uav_velocity_features` adds to every node.
+pub const VELOCITY_FEATURES: usize = 2;
+
+/// Number of features per graph node under `config`: [`NODE_FEATURES`], plus
+/// [`VELOCITY_FEATURES`] with `uav_velocity_features`.
+pub fn node_features(config: &ScenarioConfig) -> usize {
+    NODE_FEATURES + if config.uav_velocity_features { VELOCITY_FEATURES } else { 0 }
+}
 /// Number of features per graph edge.
 pub const EDGE_FEATURES: usize = 3;
 /// Number of image channels.
@@ -63,8 +74,10 @@ pub struct Graph {
     pub num_users: usize,
     /// Number of station nodes M (nodes `K+N..K+N+M`).
     pub num_stations: usize,
-    /// One 8-d feature vector per node.
-    pub node_features: Vec<[f32; NODE_FEATURES]>,
+    /// Features per node ([`node_features`] of the scenario).
+    pub node_dim: usize,
+    /// The node feature rows, `node_dim` values per node, node after node.
+    pub node_features: Vec<f32>,
     /// Source node of each directed edge.
     pub src: Vec<usize>,
     /// Destination node of each directed edge.
@@ -76,7 +89,12 @@ pub struct Graph {
 impl Graph {
     /// Total number of nodes K + N + M.
     pub fn num_nodes(&self) -> usize {
-        self.node_features.len()
+        self.num_uavs + self.num_users + self.num_stations
+    }
+
+    /// The feature row of node `i`.
+    pub fn node(&self, i: usize) -> &[f32] {
+        &self.node_features[i * self.node_dim..(i + 1) * self.node_dim]
     }
 
     /// Number of directed edges, self-loops included.
@@ -105,6 +123,8 @@ pub struct ObsState<'a> {
     pub charging: &'a [bool],
     /// Users' accumulated throughput Theta_j, bit.
     pub throughput_bits: &'a [f64],
+    /// UAVs' last moves `(dx, dy) / (V_max dt_m)`, read only with `uav_velocity_features`.
+    pub velocities: &'a [[f64; 2]],
 }
 
 /// Builds observations for one episode's static layout, with everything static precomputed.
@@ -118,6 +138,7 @@ pub struct ObservationBuilder {
     coverage_horizontal_sq: f64,
     charging_sq: f64,
     throughput_floor: f64,
+    velocity: bool,
     users: Vec<[f64; 2]>,
     stations: Vec<[f64; 2]>,
     /// Window width (cells) of the per-user Gaussian stamps.
@@ -196,6 +217,7 @@ impl ObservationBuilder {
             coverage_horizontal_sq: config.footprint_sq_m2(),
             charging_sq: config.charging_radius_m.powi(2),
             throughput_floor: config.throughput_ref_floor_bits,
+            velocity: config.uav_velocity_features,
             users: users.to_vec(),
             stations: config.stations.clone(),
             window,
@@ -253,39 +275,42 @@ impl ObservationBuilder {
         graph.num_uavs = k;
         graph.num_users = n;
         graph.num_stations = m;
+        graph.node_dim = NODE_FEATURES + if self.velocity { VELOCITY_FEATURES } else { 0 };
         graph.node_features.clear();
         graph.src.clear();
         graph.dst.clear();
         graph.edge_features.clear();
 
+        let velocity = self.velocity;
+        let mut push = |row: [f32; NODE_FEATURES], v: [f64; 2]| {
+            graph.node_features.extend_from_slice(&row);
+            if velocity {
+                graph.node_features.extend([v[0] as f32, v[1] as f32]);
+            }
+        };
         for (i, q) in state.uavs.iter().enumerate() {
-            graph.node_features.push([
-                1.0,
-                0.0,
-                0.0,
-                (q[0] / l) as f32,
-                (q[1] / l) as f32,
-                (self.altitude_m / 100.0) as f32,
-                (state.energies_j[i] / self.capacity_j) as f32,
-                if state.charging[i] { 1.0 } else { 0.0 },
-            ]);
+            let v = if velocity { state.velocities[i] } else { [0.0; 2] };
+            push(
+                [
+                    1.0,
+                    0.0,
+                    0.0,
+                    (q[0] / l) as f32,
+                    (q[1] / l) as f32,
+                    (self.altitude_m / 100.0) as f32,
+                    (state.energies_j[i] / self.capacity_j) as f32,
+                    if state.charging[i] { 1.0 } else { 0.0 },
+                ],
+                v,
+            );
         }
         let mean_theta = state.throughput_bits.iter().sum::<f64>() / n.max(1) as f64;
         let theta_ref = mean_theta.max(self.throughput_floor);
         for (p, &theta) in self.users.iter().zip(state.throughput_bits) {
-            graph.node_features.push([
-                0.0,
-                1.0,
-                0.0,
-                (p[0] / l) as f32,
-                (p[1] / l) as f32,
-                (theta / theta_ref) as f32,
-                0.0,
-                0.0,
-            ]);
+            push([0.0, 1.0, 0.0, (p[0] / l) as f32, (p[1] / l) as f32, (theta / theta_ref) as f32, 0.0, 0.0], [0.0; 2]);
         }
         for s in &self.stations {
-            graph.node_features.push([0.0, 0.0, 1.0, (s[0] / l) as f32, (s[1] / l) as f32, 0.0, 0.0, 0.0]);
+            push([0.0, 0.0, 1.0, (s[0] / l) as f32, (s[1] / l) as f32, 0.0, 0.0, 0.0], [0.0; 2]);
         }
 
         for i in 0..k + n + m {
@@ -363,7 +388,8 @@ mod tests {
             let energies = vec![c.battery_capacity_j; k];
             let charging = vec![false; k];
             let theta = vec![0.0; users.len()];
-            let state = ObsState { uavs: &uavs, energies_j: &energies, charging: &charging, throughput_bits: &theta };
+            let velocities = vec![[0.0; 2]; k];
+            let state = ObsState { uavs: &uavs, energies_j: &energies, charging: &charging, throughput_bits: &theta, velocities: &velocities };
             let g = b.build(&state).graph;
             let nodes = k + users.len() + c.stations.len();
             prop_assert_eq!(g.num_nodes(), nodes);
@@ -410,7 +436,8 @@ mod tests {
             let theta = &served[..users.len()];
             let energies = vec![1.0; uavs.len()];
             let charging = vec![false; uavs.len()];
-            let state = ObsState { uavs: &uavs, energies_j: &energies, charging: &charging, throughput_bits: theta };
+            let velocities = vec![[0.0; 2]; uavs.len()];
+            let state = ObsState { uavs: &uavs, energies_j: &energies, charging: &charging, throughput_bits: theta, velocities: &velocities };
             let img = b.build(&state).image;
             prop_assert_eq!(img.data.len(), 2 * 64 * 64);
             let want = user_map_direct(&users, theta, row, col);
@@ -427,13 +454,33 @@ mod tests {
         let users = [[400.0, 400.0], [10.0, 990.0]];
         let b = ObservationBuilder::new(&c, &users);
         let uavs = [[250.0, 250.0]];
-        let state = ObsState { uavs: &uavs, energies_j: &[250e3], charging: &[true], throughput_bits: &[4e6, 0.0] };
+        let velocities = [[0.5, -0.25]];
+        let state = ObsState {
+            uavs: &uavs,
+            energies_j: &[250e3],
+            charging: &[true],
+            throughput_bits: &[4e6, 0.0],
+            velocities: &velocities,
+        };
         let g = b.build(&state).graph;
-        assert_eq!(g.node_features[0], [1.0, 0.0, 0.0, 0.25, 0.25, 1.0, 0.5, 1.0]);
+        assert_eq!((g.num_nodes(), g.node_dim, g.node_features.len()), (7, 8, 7 * 8));
+        assert_eq!(g.node(0), [1.0, 0.0, 0.0, 0.25, 0.25, 1.0, 0.5, 1.0]);
         // Theta_ref = max(mean 2 Mbit, 1 Mbit) = 2 Mbit.
-        assert_eq!(g.node_features[1], [0.0, 1.0, 0.0, 0.4, 0.4, 2.0, 0.0, 0.0]);
-        assert_eq!(g.node_features[3], [0.0, 0.0, 1.0, 0.25, 0.25, 0.0, 0.0, 0.0]);
+        assert_eq!(g.node(1), [0.0, 1.0, 0.0, 0.4, 0.4, 2.0, 0.0, 0.0]);
+        assert_eq!(g.node(3), [0.0, 0.0, 1.0, 0.25, 0.25, 0.0, 0.0, 0.0]);
         // Self-loops (1 + 2 + 4), UAV-user 0 both ways, UAV-station 0 both ways.
         assert_eq!(g.num_edges(), 7 + 2 + 2);
+
+        // With the velocity features every row gains [vx, vy]: the UAV's move, zeros elsewhere;
+        // the paper's 8 come first and are unchanged.
+        let cv = ScenarioConfig { uav_velocity_features: true, ..c.clone() };
+        let gv = ObservationBuilder::new(&cv, &users).build(&state).graph;
+        assert_eq!((gv.node_dim, node_features(&cv), node_features(&c)), (10, 10, 8));
+        assert_eq!(gv.node(0), [1.0, 0.0, 0.0, 0.25, 0.25, 1.0, 0.5, 1.0, 0.5, -0.25]);
+        for i in 1..gv.num_nodes() {
+            assert_eq!(&gv.node(i)[..8], g.node(i));
+            assert_eq!(&gv.node(i)[8..], [0.0, 0.0]);
+        }
+        assert_eq!((gv.src.clone(), gv.dst.clone(), gv.edge_features.clone()), (g.src, g.dst, g.edge_features));
     }
 }

@@ -111,6 +111,8 @@ pub struct Env {
     uavs: Vec<[f64; 2]>,
     energies_j: Vec<f64>,
     charging: Vec<bool>,
+    /// Each UAV's last move `(dx, dy) / (V_max dt_m)` (the observation's velocity features).
+    velocities: Vec<[f64; 2]>,
     grounded: Vec<bool>,
     throughput_bits: Vec<f64>,
     /// Jain's index after the previous slot (J_{t-1}; 0 before the first), for r_F's increment.
@@ -142,6 +144,7 @@ impl Env {
             uavs: Vec::new(),
             energies_j: Vec::new(),
             charging: Vec::new(),
+            velocities: Vec::new(),
             grounded: Vec::new(),
             throughput_bits: Vec::new(),
             last_jain: 0.0,
@@ -165,6 +168,7 @@ impl Env {
         self.uavs = self.scenario.uav_start.clone();
         self.energies_j = vec![self.config.battery_capacity_j; k];
         self.charging = vec![false; k];
+        self.velocities = vec![[0.0; 2]; k];
         self.grounded = vec![false; k];
         self.throughput_bits = vec![0.0; self.config.num_users];
         self.last_jain = 0.0;
@@ -206,6 +210,8 @@ impl Env {
         let target = [q[0] + vx * c.movement_duration_s, q[1] + vy * c.movement_duration_s];
         let next = [target[0].clamp(0.0, c.area_side_m), target[1].clamp(0.0, c.area_side_m)];
         self.uavs[k] = next;
+        let longest = c.max_speed_mps * c.movement_duration_s;
+        self.velocities[k] = [(next[0] - q[0]) / longest, (next[1] - q[1]) / longest];
         let speed = ((next[0] - q[0]).hypot(next[1] - q[1]) / c.movement_duration_s).min(c.max_speed_mps);
         (speed, next != target)
     }
@@ -231,6 +237,7 @@ impl Env {
         let mut speeds = vec![0.0; k_count];
         let mut clipped = vec![false; k_count];
         for k in 0..k_count {
+            self.velocities[k] = [0.0; 2];
             if !self.grounded[k] {
                 (speeds[k], clipped[k]) = self.move_uav(k, action[2 * k], action[2 * k + 1]);
             }
@@ -316,6 +323,7 @@ impl Env {
             uavs: &self.uavs,
             energies_j: &self.energies_j,
             charging: &self.charging,
+            velocities: &self.velocities,
             throughput_bits: &self.throughput_bits,
         }
     }

@@ -37,6 +37,36 @@ proptest! {
     }
 
     #[test]
+    fn velocity_features_are_the_last_move(seed in any::<u64>(), acts in actions(4, 30)) {
+        // A small battery so that some UAVs ground within the episode.
+        let config = ScenarioConfig { uav_velocity_features: true, battery_capacity_j: 30e3, ..ScenarioConfig::default() };
+        let mut env = Env::new(config).unwrap();
+        let first = env.reset(seed);
+        prop_assert_eq!(first.graph.node_dim, 10);
+        for k in 0..4 {
+            prop_assert_eq!(&first.graph.node(k)[8..], &[0.0f32, 0.0][..], "UAV {} starts at rest", k);
+        }
+        for a in &acts {
+            let before = env.uav_positions().to_vec();
+            let was_grounded = env.grounded().to_vec();
+            let r = env.step(a).unwrap();
+            let g = &r.obs.graph;
+            for k in 0..4 {
+                let (q, p) = (env.uav_positions()[k], before[k]);
+                // The displacement over the movement phase, as a fraction of V_max dt_m = 200 m.
+                let want = if was_grounded[k] { [0.0, 0.0] } else { [(q[0] - p[0]) / 200.0, (q[1] - p[1]) / 200.0] };
+                let got = &g.node(k)[8..];
+                prop_assert!(got.iter().all(|v| (-1.0..=1.0).contains(v)));
+                prop_assert!((got[0] as f64 - want[0]).abs() < 1e-6 && (got[1] as f64 - want[1]).abs() < 1e-6,
+                    "UAV {}: {:?}, moved {:?}", k, got, want);
+            }
+            for i in 4..g.num_nodes() {
+                prop_assert_eq!(&g.node(i)[8..], &[0.0f32, 0.0][..]);
+            }
+        }
+    }
+
+    #[test]
     fn battery_follows_eqs_9_to_13(seed in any::<u64>(), acts in actions(4, 40)) {
         let config = ScenarioConfig { battery_capacity_j: 20e3, ..ScenarioConfig::default() };
         let propulsion = Propulsion::new(&config);

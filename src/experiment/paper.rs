@@ -1,5 +1,12 @@
 //! The paper's reported numbers (Tables III and IV, Section V-B), as data: shown beside ours in
-//! reports, never mixed with them.
+//! reports, never mixed with them; and its literal settings ([`literal`]), against which a report
+//! lists every setting of ours that departs from them ([`departures`]).
+
+use std::collections::BTreeMap;
+
+use crate::env::FairnessReward;
+use crate::nn::ActorHeadKind;
+use crate::rl::{PpoConfig, TrainConfig};
 
 /// A training budget, in the terms Table II states it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -16,6 +23,53 @@ pub struct TrainingBudget {
 
 /// Table II's budget: the `paper` preset trains with it, and a report flags runs below it.
 pub const TABLE_II: TrainingBudget = TrainingBudget { episodes: 2500, actors: 15, episode_slots: 500, d_model: 256 };
+
+/// `config` with every setting that has a literal reading of the paper set to it: Table II's PPO
+/// ([`PpoConfig::default`]), the joint actor head on the fused feature with an unbounded mean and
+/// no UAV index, the running Jain index as r_F and the paper's UAV node features. The budget and
+/// the network's sizes (which a report's budget table shows), the seed and the physics (the
+/// scenario's own values) are kept.
+pub fn literal(config: &TrainConfig) -> TrainConfig {
+    let mut paper = config.clone();
+    paper.ppo = PpoConfig { actors: config.ppo.actors, ..PpoConfig::default() };
+    paper.model.actor_head = ActorHeadKind::Joint;
+    paper.model.bounded_mean = false;
+    paper.model.uav_identity = false;
+    paper.scenario.fairness_reward = FairnessReward::Running;
+    paper.scenario.uav_velocity_features = false;
+    paper.model.node_dim = crate::env::observation::node_features(&paper.scenario);
+    paper
+}
+
+/// The settings of `config` that depart from [`literal`]'s, as (dotted field, the paper's value,
+/// ours), sorted by field. `model.node_dim` is left out: it follows `scenario.uav_velocity_features`.
+pub fn departures(config: &TrainConfig) -> Vec<(String, String, String)> {
+    fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            serde_json::Value::Object(map) => {
+                for (k, v) in map {
+                    flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out);
+                }
+            }
+            other => out.push((prefix.to_owned(), other.as_str().map_or_else(|| other.to_string(), str::to_owned))),
+        }
+    }
+    let fields = |c: &TrainConfig| {
+        let mut out = Vec::new();
+        flatten("", &serde_json::to_value(c).unwrap_or_default(), &mut out);
+        out
+    };
+    let paper: BTreeMap<String, String> = fields(&literal(config)).into_iter().collect();
+    fields(config)
+        .into_iter()
+        .filter(|(k, _)| k != "model.node_dim")
+        .filter_map(|(k, ours)| match paper.get(&k) {
+            Some(p) if *p != ours => Some((k, p.clone(), ours)),
+            None => Some((k, "-".into(), ours)),
+            _ => None,
+        })
+        .collect()
+}
 
 /// One row of the paper's tables.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,4 +129,38 @@ pub const PAPER_ROWS: [PaperRow; 20] = [
 /// The paper's row for `method` with K UAVs and N users, if it reports one.
 pub fn lookup(num_uavs: usize, num_users: usize, method: &str) -> Option<&'static PaperRow> {
     PAPER_ROWS.iter().find(|r| r.num_uavs == num_uavs && r.num_users == num_users && r.method == method)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::Preset;
+    use crate::experiment::presets::ReproPreset;
+    use crate::nn::ModelKind;
+
+    #[test]
+    fn the_literal_reading_has_no_departures_and_the_presets_list_theirs() {
+        let study = ReproPreset::Study.spec().train_config(ModelKind::MmDegat, Preset::K4N100, 1, 4);
+        assert!(departures(&literal(&study)).is_empty());
+        let found = departures(&study);
+        let has =
+            |field: &str, paper: &str, ours: &str| found.iter().any(|(f, p, o)| f == field && p == paper && o == ours);
+        assert!(has("scenario.fairness_reward", "running", "increment"), "{found:?}");
+        assert!(has("scenario.uav_velocity_features", "false", "true"), "{found:?}");
+        assert!(has("model.actor_head", "joint", "per-uav"), "{found:?}");
+        assert!(has("ppo.learning_rate", "0.0001", "0.0003"), "{found:?}");
+        assert!(has("ppo.epochs", "3", "10"), "{found:?}");
+        // The budget, the seed, the sizes and the physics are never listed.
+        for (field, _, _) in &found {
+            for kept in ["episodes", "seed", "ppo.actors", "model.d_model", "model.node_dim", "scenario.episode_slots"]
+            {
+                assert_ne!(field, kept);
+            }
+        }
+        // The paper preset keeps Table II's PPO: none of its departures is a PPO field.
+        let paper = ReproPreset::Paper.spec().train_config(ModelKind::MmDegat, Preset::K4N100, 1, 15);
+        let found = departures(&paper);
+        assert!(found.iter().all(|(f, _, _)| !f.starts_with("ppo.")), "{found:?}");
+        assert!(found.iter().any(|(f, _, _)| f == "model.bounded_mean"), "{found:?}");
+    }
 }

@@ -5,7 +5,8 @@
 //! PPO settings that optimise within that budget ([`learning_ppo`]: lr 3e-4, 10 epochs,
 //! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
 //! normalisation, 50-step rollout segments, a log-std decayed from 0 to -1), in the style of
-//! CleanRL's continuous-action PPO:
+//! CleanRL's continuous-action PPO; `study` also gives each UAV node its last move
+//! ([`PresetSpec::velocity_features`]):
 //!
 //! | preset | scenarios | seeds | actors | episodes | T_max | network | PPO |
 //! |---|---|---|---|---|---|---|---|
@@ -184,6 +185,7 @@ impl ReproPreset {
                 actors: 4,
                 episode_slots: Some(50),
                 tiny: true,
+                velocity_features: false,
                 ppo: learning_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -197,6 +199,7 @@ impl ReproPreset {
                 actors: 4,
                 episode_slots: None,
                 tiny: true,
+                velocity_features: true,
                 ppo: study_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -209,6 +212,7 @@ impl ReproPreset {
                 actors: 2,
                 episode_slots: Some(2),
                 tiny: true,
+                velocity_features: true,
                 ppo: PpoConfig { learning_rate: 1e-3, ..PpoConfig::default() },
                 eval_episodes: 2,
                 single_env_comparison: true,
@@ -221,6 +225,7 @@ impl ReproPreset {
                 actors: TABLE_II.actors,
                 episode_slots: None,
                 tiny: false,
+                velocity_features: false,
                 ppo: PpoConfig::default(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -258,6 +263,13 @@ pub struct PresetSpec {
     pub episode_slots: Option<usize>,
     /// Use the small network ([`tiny_model`]) on a 16x16 image instead of the spec's sizes.
     pub tiny: bool,
+    /// Give each UAV node its last move (`uav_velocity_features` of the scenario; not in the
+    /// paper). Measured with the study preset on k4n100's validation layouts (composite with the
+    /// mean / sampled action; Random 0.706): DEGAT-PPO seed 2, 0.657 / 0.766 without and 0.756 /
+    /// 0.826 with; seed 3, 0.618 / 0.769 and 0.751 / 0.807; MM-DEGAT seed 2, 0.672 / 0.798 and
+    /// 0.610 / 0.721 (README, "Interpretations"). `quick` does not set it yet: it was not
+    /// measured with 50-slot episodes.
+    pub velocity_features: bool,
     /// PPO settings (`actors` is set per run): Table II for `paper`, [`learning_ppo`] for the
     /// presets that must learn within a 2-core budget.
     pub ppo: PpoConfig,
@@ -277,6 +289,7 @@ impl PresetSpec {
         if self.tiny {
             config.image_cells = TINY_IMAGE;
         }
+        config.uav_velocity_features = self.velocity_features;
         config
     }
 
@@ -288,7 +301,7 @@ impl PresetSpec {
     /// The training config of one run.
     pub fn train_config(&self, kind: ModelKind, scenario: Preset, seed: u64, actors: usize) -> TrainConfig {
         let scenario = self.scenario(scenario);
-        let model = model_config(kind, scenario.num_uavs, self.tiny);
+        let model = model_config(kind, &scenario, self.tiny);
         let ppo = self.ppo_config(actors);
         TrainConfig { scenario, model, ppo, seed, episodes: self.episodes, fixed_scenario_seed: None }
     }
@@ -350,13 +363,12 @@ pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
     }
 }
 
-/// The spec's network (or the small one) of `kind` for `uavs` UAVs.
-pub fn model_config(kind: ModelKind, uavs: usize, tiny: bool) -> ModelConfig {
-    if tiny {
-        tiny_model(kind, uavs)
-    } else {
-        ModelConfig { num_uavs: uavs, ..ModelConfig::spec(kind) }
-    }
+/// The spec's network (or the small one) of `kind` for `scenario`: its number of UAVs and the
+/// node features its observations carry.
+pub fn model_config(kind: ModelKind, scenario: &ScenarioConfig, tiny: bool) -> ModelConfig {
+    let uavs = scenario.num_uavs;
+    let model = if tiny { tiny_model(kind, uavs) } else { ModelConfig { num_uavs: uavs, ..ModelConfig::spec(kind) } };
+    ModelConfig { node_dim: crate::env::observation::node_features(scenario), ..model }
 }
 
 #[cfg(test)]

@@ -877,6 +877,7 @@ fn markdown(
              are not expected to reach the paper's.\n",
         );
     }
+    md.push_str(&departures_section(&found.trains));
     md.push_str(
         "\n## Results\n\nThe learned methods' main columns act with the Gaussian's **mean action** (the \
          deterministic policy). That choice was fixed before any run of this version was evaluated, and it \
@@ -1104,6 +1105,43 @@ fn did_it_learn(found: &Found) -> String {
             l.rise_band.1,
             if l.rose { "rose" } else { "did not rise clearly" }
         );
+    }
+    md
+}
+
+/// The "settings that depart from the paper" section: every setting of `trains` that differs
+/// from the paper's literal reading ([`paper::departures`]), with the methods whose runs use it
+/// (empty without training runs).
+fn departures_section(trains: &[TrainRun]) -> String {
+    let mut seen: BTreeMap<(String, String, String), BTreeSet<MethodKey>> = BTreeMap::new();
+    for t in trains {
+        for d in paper::departures(&t.config) {
+            seen.entry(d).or_default().insert(method_key(t.method()));
+        }
+    }
+    if trains.is_empty() {
+        return String::new();
+    }
+    let all: BTreeSet<MethodKey> = trains.iter().map(|t| method_key(t.method())).collect();
+    let mut md = String::from(
+        "\n## Settings that depart from the paper\n\nEvery setting of these training runs that has a literal \
+         reading in the paper (Table II's PPO, the joint actor head with an unbounded mean, the running Jain \
+         index as the fairness reward, the paper's UAV node features) and differs from it, besides the budget \
+         above. Each is a field of the runs' `config.json`; the README's \"Interpretations\" section says \
+         why, with the measurements.\n\n",
+    );
+    if seen.is_empty() {
+        md.push_str("None: these runs use the paper's literal settings.\n");
+        return md;
+    }
+    md.push_str("| Setting | Paper | Ours | Methods |\n|---|---|---|---|\n");
+    for ((field, paper, ours), methods) in &seen {
+        let who = if *methods == all {
+            "all".to_owned()
+        } else {
+            methods.iter().map(|(_, m)| display_name(m)).collect::<Vec<_>>().join(", ")
+        };
+        let _ = writeln!(md, "| `{field}` | {paper} | {ours} | {who} |");
     }
     md
 }

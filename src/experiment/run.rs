@@ -1142,11 +1142,15 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
         PolicyChoice::Random => (None, None, "random".to_owned(), Vec::new()),
         PolicyChoice::Patrol => (None, None, "patrol".to_owned(), Vec::new()),
     };
-    let scenario = match (&job.scenario, &train_config) {
+    let mut scenario = match (&job.scenario, &train_config) {
         (Some(s), _) => s.clone(),
         (None, Some(c)) => c.scenario.clone(),
         (None, None) => ScenarioConfig::default(),
     };
+    if let Some(c) = &train_config {
+        // Which node features the observation carries belongs to the network, not the layout.
+        scenario.uav_velocity_features = c.scenario.uav_velocity_features;
+    }
     scenario.validate()?;
     if let (PolicyChoice::Checkpoint(path), Some(c)) = (&job.policy, &train_config) {
         check_fits(path, &c.model, &scenario)?;

@@ -15,18 +15,20 @@ pub fn batch(obs: &[&Observation]) -> Result<ObsBatch<f32>, NnError> {
     let (cells, npg) = (first.image.cells, first.graph.num_nodes());
     let mut pixels = Vec::with_capacity(obs.len() * first.image.data.len());
     let edges: usize = obs.iter().map(|o| o.graph.num_edges()).sum();
-    let (mut nodes, mut efeat) = (Vec::with_capacity(obs.len() * npg * 8), Vec::with_capacity(edges * 3));
+    let (node_dim, edge_dim) = (first.graph.node_dim, crate::env::observation::EDGE_FEATURES);
+    let (mut nodes, mut efeat) = (Vec::with_capacity(obs.len() * npg * node_dim), Vec::with_capacity(edges * edge_dim));
     let (mut src, mut dst) = (Vec::with_capacity(edges), Vec::with_capacity(edges));
     for (b, o) in obs.iter().enumerate() {
-        if o.image.cells != cells || o.graph.num_nodes() != npg {
+        if o.image.cells != cells || o.graph.num_nodes() != npg || o.graph.node_dim != node_dim {
             return Err(NnError::Batch(format!(
-                "observation {b} has a {}-cell image and {} nodes, the first {cells} and {npg}",
+                "observation {b} has a {}-cell image and {} nodes of {} features, the first {cells}, {npg} and {node_dim}",
                 o.image.cells,
-                o.graph.num_nodes()
+                o.graph.num_nodes(),
+                o.graph.node_dim
             )));
         }
         pixels.extend_from_slice(&o.image.data);
-        nodes.extend(o.graph.node_features.iter().flatten());
+        nodes.extend_from_slice(&o.graph.node_features);
         efeat.extend(o.graph.edge_features.iter().flatten());
         src.extend(o.graph.src.iter().map(|&s| s + b * npg));
         dst.extend(o.graph.dst.iter().map(|&d| d + b * npg));
@@ -34,8 +36,8 @@ pub fn batch(obs: &[&Observation]) -> Result<ObsBatch<f32>, NnError> {
     let shape_err = |e: ndarray::ShapeError| NnError::Batch(e.to_string());
     let channels = pixels.len() / (obs.len() * cells * cells).max(1);
     let images = Tensor::from_shape_vec(vec![obs.len(), channels, cells, cells], pixels).map_err(shape_err)?;
-    let nodes = Tensor::from_shape_vec(vec![obs.len() * npg, 8], nodes).map_err(shape_err)?;
-    let efeat = Tensor::from_shape_vec(vec![src.len(), 3], efeat).map_err(shape_err)?;
+    let nodes = Tensor::from_shape_vec(vec![obs.len() * npg, node_dim], nodes).map_err(shape_err)?;
+    let efeat = Tensor::from_shape_vec(vec![src.len(), edge_dim], efeat).map_err(shape_err)?;
     let graphs = GraphBatch::new(nodes, src.into(), dst.into(), efeat, obs.len(), npg)?;
     ObsBatch::new(ImageBatch::new(images)?, graphs)
 }
@@ -57,7 +59,7 @@ mod tests {
         // The second graph's first edge is the first edge of o2, offset by n nodes.
         let e1 = o1.graph.num_edges();
         assert_eq!((b.graphs.src[e1], b.graphs.dst[e1]), (o2.graph.src[0] + n, o2.graph.dst[0] + n));
-        assert_eq!(b.graphs.node_features[[n + 3, 4]], o2.graph.node_features[3][4]);
+        assert_eq!(b.graphs.node_features[[n + 3, 4]], o2.graph.node(3)[4]);
         assert_eq!(b.images.data[[1, 0, 10, 20]], o2.image.at(0, 10, 20));
         assert!(batch(&[]).is_err());
     }

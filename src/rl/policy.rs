@@ -86,7 +86,7 @@ impl LearnedPolicy {
         let ob = match &self.obs_norm {
             Some(stats) => {
                 let mut o = obs.clone();
-                stats.normalize(o.graph.node_features.as_flattened_mut(), 10.0);
+                stats.normalize(&mut o.graph.node_features, 10.0);
                 batch(&[&o])?
             }
             None => batch(&[obs])?,

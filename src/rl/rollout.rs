@@ -207,7 +207,7 @@ pub struct RolloutTime {
 /// raw values it replaced.
 fn normalize_nodes(obs: &mut Observation, stats: Option<&RunningMeanStd>) -> Vec<f64> {
     let Some(stats) = stats else { return Vec::new() };
-    let flat = obs.graph.node_features.as_flattened_mut();
+    let flat = &mut obs.graph.node_features[..];
     let raw = flat.iter().map(|&v| v as f64).collect();
     stats.normalize(flat, 10.0);
     raw

@@ -208,7 +208,7 @@ pub const MAX_ROLLOUT_BYTES: u64 = 16 << 30;
 pub fn observation_bytes(s: &ScenarioConfig) -> u64 {
     let (k, n, m) = (s.num_uavs as u64, s.num_users as u64, s.stations.len() as u64);
     let image = 2 * (s.image_cells as u64).pow(2) * 4;
-    let nodes = (k + n + m) * (crate::env::observation::NODE_FEATURES as u64 * 4);
+    let nodes = (k + n + m) * (crate::env::observation::node_features(s) as u64 * 4);
     let edges = (k + n + m) + 2 * k * (n + m);
     let per_edge = crate::env::observation::EDGE_FEATURES as u64 * 4 + 2 * std::mem::size_of::<usize>() as u64;
     image + nodes + edges * per_edge
@@ -223,8 +223,9 @@ impl Trainer {
         config.model.validate()?;
         // The network must read what the simulator produces (`nn` knows nothing of `env`).
         let m = &config.model;
+        let node_dim = crate::env::observation::node_features(&config.scenario);
         let produced = [
-            ("model.node_dim", m.node_dim, crate::env::observation::NODE_FEATURES),
+            ("model.node_dim", m.node_dim, node_dim),
             ("model.edge_dim", m.edge_dim, crate::env::observation::EDGE_FEATURES),
             ("model.cnn.in_channels", m.cnn.in_channels, crate::env::observation::IMAGE_CHANNELS),
         ];
@@ -277,7 +278,10 @@ impl Trainer {
                 Ok(Actor::new(i, env, config.seed, config.fixed_scenario_seed, reward_gamma))
             })
             .collect::<Result<Vec<_>, TrainError>>()?;
-        let obs_norm = config.ppo.normalize_obs.then(|| RunningMeanStd::new(crate::env::observation::NODE_FEATURES));
+        let obs_norm = config
+            .ppo
+            .normalize_obs
+            .then(|| RunningMeanStd::new(crate::env::observation::node_features(&config.scenario)));
         Ok(Trainer {
             config,
             model,
@@ -678,9 +682,9 @@ impl Trainer {
             (_, on) => return Err(bad(format!("reward_scalers must be given exactly when normalize_reward is {on}"))),
         }
         match (&state.obs_norm, state.config.ppo.normalize_obs) {
-            (Some(stats), true) => {
-                stats.check(crate::env::observation::NODE_FEATURES).map_err(|e| bad(format!("obs_norm: {e}")))?
-            }
+            (Some(stats), true) => stats
+                .check(crate::env::observation::node_features(&state.config.scenario))
+                .map_err(|e| bad(format!("obs_norm: {e}")))?,
             (None, false) => {}
             (_, on) => return Err(bad(format!("obs_norm must be given exactly when normalize_obs is {on}"))),
         }
