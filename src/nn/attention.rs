@@ -46,6 +46,30 @@ pub struct AttentionOutput {
 }
 
 /// Multi-head cross-attention (module docs).
+///
+/// Two states each query 4 tokens of width 3 with 2 heads: one output vector per state, and each
+/// head's weights over the tokens sum to 1:
+///
+/// ```
+/// use mmdegat::autodiff::{Tape, Tensor};
+/// use mmdegat::nn::{attention::CrossAttention, init::Init, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// // d_query 5, kdim = vdim = 3, width d = 4, 2 heads.
+/// let att = CrossAttention::new(&mut store, &mut Init::new(0), "x", 5, 3, 3, 4, 2).unwrap();
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let q = tape.constant(Tensor::from_shape_vec(vec![2, 5], (0..10).map(|i| i as f64 / 10.0).collect()).unwrap());
+/// let tok: Vec<f64> = (0..24).map(|i| ((i * 5) % 11) as f64 / 11.0 - 0.5).collect();
+/// let tokens = tape.constant(Tensor::from_shape_vec(vec![2, 4, 3], tok).unwrap());
+/// let out = att.forward(&mut tape, &p, q, tokens).unwrap();
+/// assert_eq!(tape.shape(out.out), &[2, 4]);
+/// let w = tape.value(out.weights); // [B, T, heads]
+/// assert_eq!(w.shape(), &[2, 4, 2]);
+/// for (b, head) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+///     assert!(((0..4).map(|t| w[[b, t, head]]).sum::<f64>() - 1.0).abs() < 1e-12);
+/// }
+/// ```
 #[derive(Debug, Clone)]
 pub struct CrossAttention {
     /// Query projection `d_query -> d`.

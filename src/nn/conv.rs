@@ -176,6 +176,29 @@ pub struct CnnOutput {
 }
 
 /// Three convolutions, then a linear projection of the flattened map (module docs).
+///
+/// A 12 x 12 image shrinks to a 2 x 2 last map (12 -> 6 -> 3 -> 2), so there are 4 tokens; both
+/// outputs come after a ReLU and are never negative:
+///
+/// ```
+/// use mmdegat::autodiff::{Tape, Tensor};
+/// use mmdegat::nn::conv::{CnnConfig, CnnEncoder};
+/// use mmdegat::nn::{init::Init, ParamStore};
+///
+/// let config = CnnConfig { in_channels: 2, image_size: 12, channels: [2, 3, 2], out_dim: 5 };
+/// let mut store = ParamStore::<f64>::new();
+/// let cnn = CnnEncoder::new(&mut store, &mut Init::new(0), "cnn", config).unwrap();
+/// assert_eq!((cnn.map_size, cnn.num_tokens()), (2, 4));
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let pixels: Vec<f64> = (0..2 * 12 * 12).map(|i| (i % 7) as f64 / 7.0).collect();
+/// let img = tape.constant(Tensor::from_shape_vec(vec![1, 2, 12, 12], pixels).unwrap());
+/// let out = cnn.forward(&mut tape, &p, img).unwrap();
+/// assert_eq!(tape.shape(out.feature), &[1, 5]); // f_img [B, out_dim]
+/// assert_eq!(tape.shape(out.tokens), &[1, 4, 2]); // [B, positions, channels[2]]
+/// assert!(tape.value(out.feature).iter().chain(tape.value(out.tokens)).all(|&v| v >= 0.0));
+/// assert!(tape.value(out.feature).iter().any(|&v| v > 0.0));
+/// ```
 #[derive(Debug, Clone)]
 pub struct CnnEncoder {
     /// The convolutions.

@@ -53,6 +53,33 @@ pub struct DegatOutput {
 }
 
 /// One DEGAT layer.
+///
+/// On a 3-node path with self-loops, each node's incoming attention weights sum to 1 per head,
+/// and node 0, whose only incoming edge is its self-loop, attends to itself with weight 1:
+///
+/// ```
+/// use mmdegat::autodiff::{Indices, Tape, Tensor};
+/// use mmdegat::nn::degat::{DegatLayer, Edges};
+/// use mmdegat::nn::{init::Init, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// // 2 node features, 1 edge feature, output 4 = 2 heads x 2.
+/// let layer = DegatLayer::new(&mut store, &mut Init::new(0), "g", 2, 1, 4, 2).unwrap();
+/// let src: Indices = vec![0, 1, 2, 0, 1].into(); // self-loops, then 0 -> 1 and 1 -> 2
+/// let dst: Indices = vec![0, 1, 2, 1, 2].into();
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let x = tape.constant(Tensor::from_shape_vec(vec![3, 2], vec![1.0, 0.0, 0.0, 1.0, 1.0, 1.0]).unwrap());
+/// let e = tape.constant(Tensor::from_shape_vec(vec![5, 1], vec![0.0, 0.0, 0.0, 0.5, -0.5]).unwrap());
+/// let out = layer.forward(&mut tape, &p, x, e, Edges { src: &src, dst: &dst, num_nodes: 3 }).unwrap();
+/// assert_eq!(tape.shape(out.h), &[3, 4]);
+/// let a = tape.value(out.alpha); // [E, heads], edge order
+/// for h in 0..2 {
+///     assert!((a[[0, h]] - 1.0).abs() < 1e-12); // node 0: its self-loop only
+///     assert!((a[[1, h]] + a[[3, h]] - 1.0).abs() < 1e-12); // node 1: 1 -> 1 and 0 -> 1
+///     assert!((a[[2, h]] + a[[4, h]] - 1.0).abs() < 1e-12); // node 2: 2 -> 2 and 1 -> 2
+/// }
+/// ```
 #[derive(Debug, Clone)]
 pub struct DegatLayer {
     /// `W`, `[2 d_in + d_edge, heads dh]`: rows for `h_i`, then `h_j`, then `e_ij`.
@@ -113,6 +140,26 @@ impl DegatLayer {
 }
 
 /// The two-layer DEGAT node encoder: `h = DEGAT2(DEGAT1(x))`.
+///
+/// One `hidden`-wide embedding per node; the last step is an ELU (alpha 1), so every entry
+/// exceeds -1:
+///
+/// ```
+/// use mmdegat::autodiff::{Indices, Tape, Tensor};
+/// use mmdegat::nn::degat::{DegatEncoder, Edges};
+/// use mmdegat::nn::{init::Init, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let enc = DegatEncoder::new(&mut store, &mut Init::new(0), "degat", 2, 1, 4, 2).unwrap();
+/// let (src, dst): (Indices, Indices) = (vec![0, 1, 2, 0].into(), vec![0, 1, 2, 1].into());
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let x = tape.constant(Tensor::from_shape_vec(vec![3, 2], vec![1.0, -1.0, 0.5, 2.0, -2.0, 0.0]).unwrap());
+/// let e = tape.constant(Tensor::from_shape_vec(vec![4, 1], vec![0.0, 0.0, 0.0, 1.0]).unwrap());
+/// let h = enc.forward(&mut tape, &p, x, e, Edges { src: &src, dst: &dst, num_nodes: 3 }).unwrap();
+/// assert_eq!(tape.shape(h), &[3, 4]);
+/// assert!(tape.value(h).iter().all(|&v| v > -1.0));
+/// ```
 #[derive(Debug, Clone)]
 pub struct DegatEncoder {
     /// The layers.

@@ -27,6 +27,33 @@ pub struct FusionOutput {
 }
 
 /// Gated fusion (module docs).
+///
+/// The gate is a softmax, so each state's two gate values are positive and sum to 1; and the
+/// fused vector mixes two layer-normalised rows (initial scale 1, shift 0), so each of its rows
+/// has mean 0:
+///
+/// ```
+/// use mmdegat::autodiff::{Tape, Tensor};
+/// use mmdegat::nn::{fusion::GatedFusion, init::Init, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let fusion = GatedFusion::new(&mut store, &mut Init::new(0), "fuse", 3).unwrap();
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let mut input = |k: usize| {
+///     let v: Vec<f64> = (0..6).map(|i| ((i + 2 * k) % 5) as f64 - 2.0).collect();
+///     tape.constant(Tensor::from_shape_vec(vec![2, 3], v).unwrap())
+/// };
+/// let (f_graph, enh_g, f_img, enh_i) = (input(0), input(1), input(2), input(3));
+/// let out = fusion.forward(&mut tape, &p, f_graph, enh_g, f_img, enh_i).unwrap();
+/// let (gate, fused) = (tape.value(out.gate), tape.value(out.fused));
+/// assert_eq!((gate.shape(), fused.shape()), (&[2, 2][..], &[2, 3][..]));
+/// for b in 0..2 {
+///     assert!(gate[[b, 0]] > 0.0 && gate[[b, 1]] > 0.0);
+///     assert!((gate[[b, 0]] + gate[[b, 1]] - 1.0).abs() < 1e-12);
+///     assert!((0..3).map(|c| fused[[b, c]]).sum::<f64>().abs() < 1e-12);
+/// }
+/// ```
 #[derive(Debug, Clone)]
 pub struct GatedFusion {
     /// LN of the graph branch.

@@ -61,6 +61,33 @@ impl GcnLayer {
 }
 
 /// Two GCN layers.
+///
+/// Messages travel along edges only: changing node 0's features leaves the embedding of node 2,
+/// which has only its self-loop, exactly as it was (and ReLU keeps every entry non-negative):
+///
+/// ```
+/// use mmdegat::autodiff::{Indices, Tape, Tensor};
+/// use mmdegat::nn::{degat::Edges, gcn::GcnEncoder, init::Init, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let gcn = GcnEncoder::new(&mut store, &mut Init::new(0), "gcn", 2, 4).unwrap();
+/// // 0 <-> 1, and a self-loop on each of 0, 1, 2.
+/// let (src, dst): (Indices, Indices) = (vec![0, 1, 0, 1, 2].into(), vec![1, 0, 0, 1, 2].into());
+/// let g = Edges { src: &src, dst: &dst, num_nodes: 3 };
+/// let run = |x: Vec<f64>| {
+///     let mut tape = Tape::inference();
+///     let p = store.bind(&mut tape);
+///     let x = tape.constant(Tensor::from_shape_vec(vec![3, 2], x).unwrap());
+///     let h = gcn.forward(&mut tape, &p, x, g).unwrap();
+///     tape.value(h).clone()
+/// };
+/// let a = run(vec![1.0, 0.0, 0.0, 1.0, 0.5, -0.5]);
+/// let b = run(vec![-3.0, 2.0, 0.0, 1.0, 0.5, -0.5]);
+/// assert_eq!(a.shape(), &[3, 4]);
+/// assert_eq!(a.as_slice().unwrap()[8..], b.as_slice().unwrap()[8..]); // row 2
+/// assert_ne!(a.as_slice().unwrap()[..8], b.as_slice().unwrap()[..8]); // rows 0 and 1 see the change
+/// assert!(a.iter().all(|&v| v >= 0.0) && a.as_slice().unwrap()[8..].iter().any(|&v| v > 0.0));
+/// ```
 #[derive(Debug, Clone)]
 pub struct GcnEncoder {
     /// The layers.

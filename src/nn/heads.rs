@@ -84,6 +84,32 @@ impl ActorHeadKind {
 }
 
 /// The actor head: the Gaussian mean and a state-independent log-std.
+///
+/// A bounded per-UAV actor and a critic on 3 states of K = 2 UAVs: the actor gives 2K means per
+/// state, all inside `(-1, 1)` (tanh), and a log-std of width 2K; the critic one value per state:
+///
+/// ```
+/// use mmdegat::autodiff::{Tape, Tensor};
+/// use mmdegat::nn::heads::{ActorHead, CriticHead};
+/// use mmdegat::nn::{init::Init, ActorHeadKind, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let mut init = Init::new(0);
+/// // Fused width 4, UAV embedding width 3, hidden 8, K = 2, bounded, no UAV index.
+/// let actor = ActorHead::new(&mut store, &mut init, "actor", ActorHeadKind::PerUav, 4, 3, 8, 2, true, false).unwrap();
+/// let critic = CriticHead::new(&mut store, &mut init, "critic", 4, 8).unwrap();
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let fused = tape.constant(Tensor::from_shape_vec(vec![3, 4], (0..12).map(|i| i as f64 - 6.0).collect()).unwrap());
+/// // UAV k of state b is row 2 b + k.
+/// let uavs = tape.constant(Tensor::from_shape_vec(vec![6, 3], (0..18).map(|i| (i % 4) as f64).collect()).unwrap());
+/// let mean = actor.forward(&mut tape, &p, fused, Some(uavs)).unwrap();
+/// assert_eq!(tape.shape(mean), &[3, 4]); // [B, 2K]: UAV k's (x, y) at 2k, 2k + 1
+/// assert!(tape.value(mean).iter().all(|m| m.abs() < 1.0));
+/// assert_eq!(store.get(actor.log_std).shape(), &[4]);
+/// let value = critic.forward(&mut tape, &p, fused).unwrap();
+/// assert_eq!(tape.shape(value), &[3]); // [B]
+/// ```
 #[derive(Debug, Clone)]
 pub struct ActorHead {
     /// The mean MLP (per-UAV: `d_uav + d_in -> 2`; joint: `d_in -> 2K`).

@@ -8,6 +8,28 @@ use super::init::{tensor, Init};
 use super::params::{Bound, ParamId, ParamStore};
 
 /// A fully connected layer.
+///
+/// With hand-set weights the layer computes `x W + b` exactly, and `d sum(y) / d b` is one per row:
+///
+/// ```
+/// use mmdegat::autodiff::{Tape, Tensor};
+/// use mmdegat::nn::{init::Init, linear::Linear, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let lin = Linear::new(&mut store, &mut Init::new(0), "l", 2, 2, 1.0, true).unwrap();
+/// store.values_mut()[lin.w.index()] = Tensor::from_shape_vec(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap();
+/// store.values_mut()[lin.b.unwrap().index()] = Tensor::from_shape_vec(vec![2], vec![0.5, -0.5]).unwrap();
+/// let mut tape = Tape::new();
+/// let p = store.bind(&mut tape);
+/// let x = tape.constant(Tensor::from_shape_vec(vec![2, 2], vec![1.0, 1.0, 2.0, 0.0]).unwrap());
+/// let y = lin.forward(&mut tape, &p, x).unwrap();
+/// // Row [1, 1] gives [1 + 3, 2 + 4] + b; row [2, 0] gives [2, 4] + b.
+/// assert_eq!(tape.value(y).shape(), &[2, 2]);
+/// assert_eq!(tape.value(y).as_slice().unwrap(), &[4.5, 5.5, 2.5, 3.5]);
+/// let s = tape.sum_all(y);
+/// tape.backward(s).unwrap();
+/// assert_eq!(tape.grad(p.var(lin.b.unwrap())).unwrap().as_slice().unwrap(), &[2.0, 2.0]);
+/// ```
 #[derive(Debug, Clone)]
 pub struct Linear {
     /// Weight `[d_in, d_out]`.

@@ -21,6 +21,28 @@ pub struct PoolOutput {
 }
 
 /// Attention pooling (module docs).
+///
+/// Two graphs (nodes 0-1 and 2-4): the weights of each graph's nodes sum to 1, so a graph whose
+/// nodes all carry the same embedding pools to exactly that embedding:
+///
+/// ```
+/// use mmdegat::autodiff::{Indices, Tape, Tensor};
+/// use mmdegat::nn::{init::Init, pool::AttnPool, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let pool = AttnPool::new(&mut store, &mut Init::new(0), "pool", 2).unwrap();
+/// let node_graph: Indices = vec![0, 0, 1, 1, 1].into();
+/// let mut tape = Tape::inference();
+/// let p = store.bind(&mut tape);
+/// let rows = vec![1.0, -1.0, 0.5, 2.0, 3.0, 4.0, 3.0, 4.0, 3.0, 4.0];
+/// let h = tape.constant(Tensor::from_shape_vec(vec![5, 2], rows).unwrap());
+/// let out = pool.forward(&mut tape, &p, h, &node_graph, 2).unwrap();
+/// let (alpha, pooled) = (tape.value(out.alpha), tape.value(out.pooled));
+/// assert_eq!(pooled.shape(), &[2, 2]);
+/// assert!((alpha[[0, 0]] + alpha[[1, 0]] - 1.0).abs() < 1e-12);
+/// assert!(((2..5).map(|i| alpha[[i, 0]]).sum::<f64>() - 1.0).abs() < 1e-12);
+/// assert!((pooled[[1, 0]] - 3.0).abs() < 1e-12 && (pooled[[1, 1]] - 4.0).abs() < 1e-12);
+/// ```
 #[derive(Debug, Clone)]
 pub struct AttnPool {
     /// `P h + b`.
@@ -58,6 +80,20 @@ impl AttnPool {
 
 /// The mean of each graph's node rows: `[n, d] -> [num_graphs, d]`. Graphs with no nodes give
 /// zeros.
+///
+/// Rows `[1, 2]`, `[3, 4]` of graph 0 average to `[2, 3]`; graph 1 has no node:
+///
+/// ```
+/// use mmdegat::autodiff::{Indices, Tape, Tensor};
+/// use mmdegat::nn::pool::mean_pool;
+///
+/// let mut tape = Tape::<f64>::inference();
+/// let h = tape.constant(Tensor::from_shape_vec(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap());
+/// let node_graph: Indices = vec![0, 0].into();
+/// let m = mean_pool(&mut tape, h, &node_graph, 2).unwrap();
+/// assert_eq!(tape.value(m).shape(), &[2, 2]);
+/// assert_eq!(tape.value(m).as_slice().unwrap(), &[2.0, 3.0, 0.0, 0.0]);
+/// ```
 pub fn mean_pool<T: Real>(tape: &mut Tape<T>, h: Var, node_graph: &Indices, num_graphs: usize) -> Result<Var> {
     let mut count = vec![0usize; num_graphs];
     for &g in node_graph.iter() {

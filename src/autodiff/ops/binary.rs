@@ -4,6 +4,23 @@
 //! stretched. In backward, the gradient of a broadcast operand is the output gradient *summed*
 //! over every axis it was stretched along ([`reduce_to_shape`]), since each stretched element fed
 //! every output position it was copied to.
+//!
+//! Broadcasting a bias `[3]` over the rows of `[2, 3]`; the bias's gradient is the output gradient
+//! summed over the rows it was stretched along:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![2, 3], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap());
+//! let b = t.param(Tensor::from_shape_vec(vec![3], vec![10.0, 20.0, 30.0]).unwrap());
+//! let y = t.add(x, b).unwrap();
+//! assert_eq!(t.value(y).as_slice().unwrap(), &[11.0, 22.0, 33.0, 14.0, 25.0, 36.0]);
+//! let z = t.mul(y, x).unwrap(); // z = (x + b) x: dz/db = x, dz/dx = 2x + b
+//! let s = t.sum_all(z);
+//! t.backward(s).unwrap();
+//! assert_eq!(t.grad(b).unwrap().as_slice().unwrap(), &[5.0, 7.0, 9.0]); // column sums of x
+//! assert_eq!(t.grad(x).unwrap().as_slice().unwrap(), &[12.0, 24.0, 36.0, 18.0, 30.0, 42.0]);
+//! ```
 
 use ndarray::{Axis, IxDyn, Zip};
 

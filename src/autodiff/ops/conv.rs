@@ -18,6 +18,24 @@
 //! backward (recording tapes only). Images are independent, so the batch is split across rayon
 //! threads; `dW` is summed over fixed-size groups of images in index order, so the result has the
 //! same bits for any thread count.
+//!
+//! A 2 x 2 kernel of ones over a 3 x 3 image sums each window; in backward, each pixel's gradient
+//! is the number of windows that cover it, and the bias's the number of output pixels:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![1, 1, 3, 3], (1..=9).map(f64::from).collect()).unwrap());
+//! let w = t.param(Tensor::from_shape_vec(vec![1, 1, 2, 2], vec![1.0; 4]).unwrap());
+//! let bias = t.param(Tensor::from_shape_vec(vec![1], vec![0.5]).unwrap());
+//! let y = t.conv2d(x, w, Some(bias), 1, 0).unwrap(); // stride 1, no padding
+//! assert_eq!(t.shape(y), &[1, 1, 2, 2]);
+//! assert_eq!(t.value(y).as_slice().unwrap(), &[12.5, 16.5, 24.5, 28.5]);
+//! let s = t.sum_all(y);
+//! t.backward(s).unwrap();
+//! assert_eq!(t.grad(x).unwrap().as_slice().unwrap(), &[1.0, 2.0, 1.0, 2.0, 4.0, 2.0, 1.0, 2.0, 1.0]);
+//! assert_eq!(t.grad(bias).unwrap().as_slice().unwrap(), &[4.0]);
+//! ```
 
 use rayon::prelude::*;
 

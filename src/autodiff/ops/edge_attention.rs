@@ -38,6 +38,28 @@
 //! then summed per sending node over a second, stable grouping by `src`. Partial sums are
 //! combined in chunk order and the chunks never depend on the thread count, so every bit of
 //! every result is the same for any number of threads.
+//!
+//! With attention vectors `a = 0` every score is 0, so node 1's two incoming edges get weight 1/2
+//! each and its output is the mean of their `z`; node 0, with only its self-loop, gets that edge's
+//! `z` with weight 1:
+//!
+//! ```
+//! use mmdegat::autodiff::{Indices, Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let m = |t: &mut Tape<f64>, shape: Vec<usize>, v: Vec<f64>| t.param(Tensor::from_shape_vec(shape, v).unwrap());
+//! let zi = m(&mut t, vec![2, 2], vec![0.0, 0.0, 10.0, 20.0]);
+//! let zj = m(&mut t, vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]);
+//! let e = m(&mut t, vec![3, 1], vec![1.0, 2.0, 3.0]);
+//! let we = m(&mut t, vec![1, 2], vec![1.0, -1.0]); // e_k we = [e_k, -e_k]
+//! let a = m(&mut t, vec![1, 2], vec![0.0, 0.0]); // 1 head of width 2
+//! let (src, dst): (Indices, Indices) = (vec![0, 1, 0].into(), vec![1, 1, 0].into());
+//! let (y, alpha) = t.edge_attention(zi, zj, e, we, a, &src, &dst, 2, 0.2).unwrap();
+//! // z_0 = zi[1] + zj[0] + [1, -1] = [12, 21], z_1 = [15, 22], z_2 = zi[0] + zj[0] + [3, -3] = [4, -1].
+//! let want = [4.0, -1.0, 13.5, 21.5];
+//! assert!(t.value(y).iter().zip(want).all(|(&v, w)| (v - w).abs() < 1e-12));
+//! let want = [0.5, 0.5, 1.0];
+//! assert!(t.value(alpha).iter().zip(want).all(|(&v, w)| (v - w).abs() < 1e-12));
+//! ```
 
 use rayon::prelude::*;
 

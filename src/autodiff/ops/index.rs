@@ -5,6 +5,24 @@
 //!   rows (rows nobody points to stay zero). Backward gathers: `dx[e] = g[idx[e]]`.
 //!
 //! The two are each other's adjoint. Rows are everything after axis 0, handled as flat slices.
+//!
+//! Selecting rows `[2, 0, 2]`: the backward scatter gives each source row the number of times it
+//! was picked; `scatter_add` sums rows into segments:
+//!
+//! ```
+//! use mmdegat::autodiff::{Indices, Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![3, 1], vec![1.0, 2.0, 3.0]).unwrap());
+//! let idx: Indices = vec![2, 0, 2].into();
+//! let y = t.index_select(x, &idx).unwrap();
+//! assert_eq!(t.value(y).as_slice().unwrap(), &[3.0, 1.0, 3.0]);
+//! let seg: Indices = vec![1, 1, 0].into();
+//! let z = t.scatter_add(x, &seg, 2).unwrap(); // [x2, x0 + x1]
+//! assert_eq!(t.value(z).as_slice().unwrap(), &[3.0, 3.0]);
+//! let s = t.sum_all(y);
+//! t.backward(s).unwrap();
+//! assert_eq!(t.grad(x).unwrap().as_slice().unwrap(), &[1.0, 0.0, 2.0]);
+//! ```
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;

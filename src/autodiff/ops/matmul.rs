@@ -8,6 +8,22 @@
 //! - `[m, k] x [k, n] -> [m, n]`
 //! - `[b, m, k] x [b, k, n] -> [b, m, n]` (one product per batch entry)
 //! - `[b, m, k] x [k, n] -> [b, m, n]` (a shared right matrix: computed as one `[b m, k]` GEMM)
+//!
+//! `C = A B` with `L = sum(C)`, so `G` is all ones: `dA = G B^T` holds the row sums of `B`, and
+//! `dB = A^T G` repeats `A`'s entries along each row:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let a = t.param(Tensor::from_shape_vec(vec![1, 2], vec![1.0, 2.0]).unwrap());
+//! let b = t.param(Tensor::from_shape_vec(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap());
+//! let c = t.matmul(a, b).unwrap();
+//! assert_eq!(t.value(c).as_slice().unwrap(), &[7.0, 10.0]);
+//! let s = t.sum_all(c);
+//! t.backward(s).unwrap();
+//! assert_eq!(t.grad(a).unwrap().as_slice().unwrap(), &[3.0, 7.0]);
+//! assert_eq!(t.grad(b).unwrap().as_slice().unwrap(), &[1.0, 1.0, 2.0, 2.0]);
+//! ```
 
 use ndarray::{ArrayView2, ArrayViewMut2};
 

@@ -4,6 +4,23 @@
 //! Backward, per row of length `D` with `dxhat = g gamma`:
 //! `dx = rstd (dxhat - mean(dxhat) - xhat mean(dxhat xhat))`, `dgamma = sum_rows g xhat`,
 //! `dbeta = sum_rows g`.
+//!
+//! A row `[1, 2, 3, 4]` (mean 2.5, variance 1.25) normalised with `gamma = 1`, `beta = 0`; a
+//! normalised row always sums to 0, so `d sum(y) / dx = 0` while `d sum(y) / d beta = 1`:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![1, 4], vec![1.0, 2.0, 3.0, 4.0]).unwrap());
+//! let gamma = t.param(Tensor::from_shape_vec(vec![4], vec![1.0; 4]).unwrap());
+//! let beta = t.param(Tensor::from_shape_vec(vec![4], vec![0.0; 4]).unwrap());
+//! let y = t.layer_norm(x, gamma, beta, 1e-5).unwrap();
+//! assert!((t.value(y)[[0, 3]] - 1.5 / (1.25f64 + 1e-5).sqrt()).abs() < 1e-12);
+//! let s = t.sum_all(y);
+//! t.backward(s).unwrap();
+//! assert!(t.grad(x).unwrap().iter().all(|g| g.abs() < 1e-12));
+//! assert_eq!(t.grad(beta).unwrap().as_slice().unwrap(), &[1.0; 4]);
+//! ```
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;

@@ -1,5 +1,19 @@
 //! Sums and means over axes: `y = scale * sum_{axes} x`, so every input element receives
 //! `dx = scale * g` broadcast back over the reduced axes.
+//!
+//! The mean of each row of a `[2, 3]` tensor: every input element gets `1/3` of its row's gradient:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![2, 3], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap());
+//! let m = t.mean_axes(x, &[1], false).unwrap();
+//! assert_eq!(t.shape(m), &[2]);
+//! assert!((t.value(m)[0] - 2.0).abs() < 1e-12 && (t.value(m)[1] - 5.0).abs() < 1e-12);
+//! let s = t.sum_all(m);
+//! t.backward(s).unwrap();
+//! assert!(t.grad(x).unwrap().iter().all(|&g| (g - 1.0 / 3.0).abs() < 1e-15));
+//! ```
 
 use ndarray::{Axis, IxDyn};
 

@@ -5,6 +5,25 @@
 //!
 //! Backward, per segment and column (the softmax Jacobian `diag(y) - y y^T` applied to `g`):
 //! `dx[e] = y[e] (g[e] - sum_{e' in s} y[e'] g[e'])`.
+//!
+//! Three equal scores in segment 0 get weight 1/3 each and the lone row of segment 1 weight 1;
+//! the gradient of `y_0` is `y_0 (1 - y_0) = 2/9` for row 0 and `-y_0 y_1 = -1/9` for rows 1, 2:
+//!
+//! ```
+//! use mmdegat::autodiff::{Indices, Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![4, 1], vec![0.0, 0.0, 0.0, 7.0]).unwrap());
+//! let idx: Indices = vec![0, 0, 0, 1].into();
+//! let y = t.segment_softmax(x, &idx, 2).unwrap();
+//! let want = [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 1.0];
+//! assert!(t.value(y).iter().zip(want).all(|(&v, w)| (v - w).abs() < 1e-12));
+//! let pick = t.constant(Tensor::from_shape_vec(vec![4, 1], vec![1.0, 0.0, 0.0, 0.0]).unwrap());
+//! let y0 = t.mul(y, pick).unwrap();
+//! let s = t.sum_all(y0);
+//! t.backward(s).unwrap();
+//! let want = [2.0 / 9.0, -1.0 / 9.0, -1.0 / 9.0, 0.0];
+//! assert!(t.grad(x).unwrap().iter().zip(want).all(|(&g, w)| (g - w).abs() < 1e-12));
+//! ```
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::ops::index::{check_indices, row_len};

@@ -1,6 +1,21 @@
 //! Ops that move data without arithmetic. Each backward is the inverse movement of the gradient:
 //! reshape back, permute by the inverse permutation, split a concatenation, zero-pad a slice.
 //! Every output is row-major, so later ops can treat values as flat slices.
+//!
+//! A slice keeps columns 1..3 of each row; its backward zero-pads the gradient back to the input's
+//! shape, so the dropped column gets nothing:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![2, 3], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap());
+//! let y = t.slice(x, 1, 1, 3).unwrap();
+//! assert_eq!(t.value(y).as_slice().unwrap(), &[2.0, 3.0, 5.0, 6.0]);
+//! let flat = t.reshape(y, &[4]).unwrap(); // same elements, row-major
+//! let s = t.sum_all(flat);
+//! t.backward(s).unwrap();
+//! assert_eq!(t.grad(x).unwrap().as_slice().unwrap(), &[0.0, 1.0, 1.0, 0.0, 1.0, 1.0]);
+//! ```
 
 use ndarray::{Axis, IxDyn, Slice};
 

@@ -2,6 +2,21 @@
 //!
 //! - softmax: `y = e^{x - m} / sum e^{x - m}`; backward `dx = y (g - sum(g y))` along the axis.
 //! - log-softmax: `y = x - m - ln sum e^{x - m}`; backward `dx = g - e^y sum(g)` along the axis.
+//!
+//! Softmax rows sum to 1, so the gradient of their sum with respect to the logits is zero:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![2, 3], vec![1.0, 2.0, 3.0, -1.0, 0.0, 5.0]).unwrap());
+//! let y = t.softmax(x, 1).unwrap();
+//! for b in 0..2 {
+//!     assert!(((0..3).map(|c| t.value(y)[[b, c]]).sum::<f64>() - 1.0).abs() < 1e-12);
+//! }
+//! let s = t.sum_all(y);
+//! t.backward(s).unwrap();
+//! assert!(t.grad(x).unwrap().iter().all(|g| g.abs() < 1e-12));
+//! ```
 
 use ndarray::{Axis, Zip};
 

@@ -2,6 +2,23 @@
 //!
 //! Each kind's derivative is written next to it in [`UnaryKind`]'s docs and in `backward`. Where
 //! the derivative is cheaper from the output (exp, sqrt, tanh, sigmoid, elu) it uses `y`.
+//!
+//! The derivatives of tanh (`1 - y^2`) and ReLU (`[x > 0]`), read back after `backward`:
+//!
+//! ```
+//! use mmdegat::autodiff::{Tape, Tensor};
+//! let mut t = Tape::<f64>::new();
+//! let x = t.param(Tensor::from_shape_vec(vec![3], vec![-1.0, 0.0, 0.5]).unwrap());
+//! let y = t.tanh(x);
+//! let r = t.relu(x);
+//! let both = t.add(y, r).unwrap();
+//! let s = t.sum_all(both);
+//! t.backward(s).unwrap();
+//! let g = t.grad(x).unwrap();
+//! for (i, (&xi, relu_slope)) in [-1.0f64, 0.0, 0.5].iter().zip([0.0, 0.0, 1.0]).enumerate() {
+//!     assert!((g[i] - (1.0 - xi.tanh().powi(2) + relu_slope)).abs() < 1e-12);
+//! }
+//! ```
 
 use crate::autodiff::kernels::{map1, map2, map3};
 use crate::autodiff::scalar::Real;
