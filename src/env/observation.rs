@@ -138,6 +138,8 @@ pub struct ObservationBuilder {
     coverage_horizontal_sq: f64,
     charging_sq: f64,
     throughput_floor: f64,
+    /// Features per node ([`node_features`]).
+    node_dim: usize,
     velocity: bool,
     users: Vec<[f64; 2]>,
     stations: Vec<[f64; 2]>,
@@ -217,6 +219,7 @@ impl ObservationBuilder {
             coverage_horizontal_sq: config.footprint_sq_m2(),
             charging_sq: config.charging_radius_m.powi(2),
             throughput_floor: config.throughput_ref_floor_bits,
+            node_dim: node_features(config),
             velocity: config.uav_velocity_features,
             users: users.to_vec(),
             stations: config.stations.clone(),
@@ -275,7 +278,7 @@ impl ObservationBuilder {
         graph.num_uavs = k;
         graph.num_users = n;
         graph.num_stations = m;
-        graph.node_dim = NODE_FEATURES + if self.velocity { VELOCITY_FEATURES } else { 0 };
+        graph.node_dim = self.node_dim;
         graph.node_features.clear();
         graph.src.clear();
         graph.dst.clear();
