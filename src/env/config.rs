@@ -175,6 +175,11 @@ pub enum FairnessReward {
     Running,
 }
 
+/// Serde's test for leaving a false flag out of the JSON.
+fn is_false(flag: &bool) -> bool {
+    !*flag
+}
+
 /// All constants of one scenario. Field names carry their unit; each doc comment names its source.
 /// [`FLOAT_FIELDS`] gives the accepted range of each float field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -218,9 +223,11 @@ pub struct ScenarioConfig {
     /// Whether each UAV's graph node also carries its last move, `(dx, dy) / (V_max dt_m)`: the
     /// displacement of the slot's movement phase (shortened where the border clips it; zero at the
     /// start and for a grounded UAV), each component in [-1, 1]. Not in the paper, whose UAV
-    /// features are `[x, y, h, E/E_max, C_k]` (false, the default); the `quick` and `study`
+    /// features are `[x, y, h, E/E_max, C_k]` (false, the default); the `study` and `smoke`
     /// presets set it, because with it a deterministic (mean-action) policy can keep moving
-    /// instead of parking (README, "Interpretations").
+    /// instead of parking (README, "Interpretations"). Left out of the JSON when false, so a
+    /// config without it, written before the field existed, keeps its bytes and its hash.
+    #[serde(skip_serializing_if = "is_false")]
     pub uav_velocity_features: bool,
     /// Blade profile power P0 of eq. (8), W. Zeng et al. 2019: 79.86 W.
     pub blade_profile_power_w: f64,
@@ -702,6 +709,17 @@ mod tests {
         assert_eq!(ScenarioConfig::from_json_str(&text).unwrap(), c);
         let partial = ScenarioConfig::from_json_str(r#"{"num_users": 150}"#).unwrap();
         assert_eq!(partial, Preset::K4N150.config());
+    }
+
+    #[test]
+    fn the_velocity_flag_is_written_only_when_set() {
+        // A config from before the field existed must serialise to the same bytes (and hash).
+        let off = serde_json::to_string(&ScenarioConfig::default()).unwrap();
+        assert!(!off.contains("uav_velocity_features"), "{off}");
+        let on = ScenarioConfig { uav_velocity_features: true, ..ScenarioConfig::default() };
+        let text = serde_json::to_string(&on).unwrap();
+        assert!(text.contains("\"uav_velocity_features\":true"), "{text}");
+        assert_eq!(ScenarioConfig::from_json_str(&text).unwrap(), on);
     }
 
     #[test]
