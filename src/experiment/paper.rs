@@ -65,6 +65,8 @@ pub fn departures(config: &TrainConfig) -> Vec<(String, String, String)> {
         .filter(|(k, _)| k != "model.node_dim")
         .filter_map(|(k, ours)| match paper.get(&k) {
             Some(p) if *p != ours => Some((k, p.clone(), ours)),
+            // A flag the JSON leaves out when false (`uav_velocity_features`) is false there.
+            None if ours == "true" => Some((k, "false".into(), ours)),
             None => Some((k, "-".into(), ours)),
             _ => None,
         })
@@ -150,6 +152,7 @@ mod tests {
         assert!(has("model.actor_head", "joint", "per-uav"), "{found:?}");
         assert!(has("ppo.learning_rate", "0.0001", "0.0003"), "{found:?}");
         assert!(has("ppo.epochs", "3", "10"), "{found:?}");
+        assert!(has("ppo.anneal_lr", "false", "true"), "{found:?}");
         // The budget, the seed, the sizes and the physics are never listed.
         for (field, _, _) in &found {
             for kept in ["episodes", "seed", "ppo.actors", "model.d_model", "model.node_dim", "scenario.episode_slots"]

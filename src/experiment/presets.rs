@@ -337,8 +337,15 @@ pub fn learning_ppo() -> PpoConfig {
 /// sigma to 0.37, 0.655 / 0.663, their training composite falling from 0.70 to 0.65 with KL up to
 /// 0.1 per update; whole episodes, minibatches of 64, 0.644 / 0.784, rising from 0.70 to 0.78;
 /// with sigma to 0.22, 0.672 / 0.798; to 0.14, 0.629 / 0.673 (README, "Interpretations").
+///
+/// The learning rate falls linearly to 0 over the run (`anneal_lr`, CleanRL's default): as sigma
+/// shrinks, the same step moves the policy further, and without annealing MM-DEGAT's last updates
+/// reached a KL of 0.02 and a clip fraction of 0.25 while its training composite fell. With it
+/// (velocity features on, validation layouts, mean / sampled action): seed 2 0.612 / 0.750
+/// against 0.610 / 0.721 without, seed 3 0.591 / 0.778 against 0.506 / 0.650, the last updates'
+/// KL 0.003-0.004.
 pub fn study_ppo() -> PpoConfig {
-    PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), ..learning_ppo() }
+    PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), anneal_lr: true, ..learning_ppo() }
 }
 
 /// Image side of the small network, cells.

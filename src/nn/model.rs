@@ -276,7 +276,7 @@ impl<'a, T: Real> ObsVars<'a, T> {
     }
 }
 
-/// The image + graph branches of MM-DEGAT (kept together: all present or none).
+/// MM-DEGAT's fusion layers: the two cross-attentions and the gate.
 #[derive(Debug, Clone)]
 struct Fusion {
     graph_from_img: CrossAttention,
@@ -284,22 +284,140 @@ struct Fusion {
     gate: GatedFusion,
 }
 
+/// DEGAT's graph branch: two DEGAT layers, attention pooling, then the projection to `d_model`.
+#[derive(Debug, Clone)]
+struct DegatBranch {
+    encoder: DegatEncoder,
+    pool: AttnPool,
+    proj: Linear,
+}
+
+/// The layers below the heads, one variant per architecture, so that a network always holds
+/// exactly the layers its kind needs (the variants follow [`ModelKind`]).
+// One body per network, never in a collection: the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+enum Body {
+    /// CNN, DEGAT branch, cross-attention both ways and the gate.
+    MmDegat { cnn: CnnEncoder, graph: DegatBranch, fusion: Fusion },
+    /// The CNN only.
+    CnnPpo { cnn: CnnEncoder },
+    /// The DEGAT branch only.
+    DegatPpo { graph: DegatBranch },
+    /// Two GCN layers, mean pooling and the projection to `d_model`.
+    GcnPpo { encoder: GcnEncoder, proj: Linear },
+}
+
+/// What a body gives the heads: the fused feature `[B, d_model]`, the per-node embeddings of
+/// the last graph layer (none for CNN-PPO), and MM-DEGAT's gate.
+struct BodyOutput {
+    fused: Var,
+    nodes: Option<Var>,
+    gate: Option<Var>,
+}
+
 /// An actor-critic network of any [`ModelKind`].
 #[derive(Debug, Clone)]
 pub struct ActorCritic<T: Real> {
     config: ModelConfig,
     params: ParamStore<T>,
-    cnn: Option<CnnEncoder>,
-    degat: Option<(DegatEncoder, AttnPool)>,
-    gcn: Option<GcnEncoder>,
-    graph_proj: Option<Linear>,
-    fusion: Option<Fusion>,
+    body: Body,
     actor: ActorHead,
     critic: CriticHead,
 }
 
 fn missing(what: &str) -> NnError {
     NnError::Batch(format!("the model needs {what}, which the inputs lack"))
+}
+
+impl DegatBranch {
+    fn new<T: Real>(s: &mut ParamStore<T>, init: &mut Init, c: &ModelConfig) -> Result<Self> {
+        let encoder = DegatEncoder::new(s, init, "degat", c.node_dim, c.edge_dim, c.graph_hidden, c.graph_heads)?;
+        let pool = AttnPool::new(s, init, "pool", c.graph_hidden)?;
+        let proj = Linear::new(s, init, "graph_proj", c.graph_hidden, c.d_model, GAIN_HIDDEN, true)?;
+        Ok(DegatBranch { encoder, pool, proj })
+    }
+
+    /// The node embeddings `[n, graph_hidden]` and f_graph = ReLU(proj(AttnPool(nodes))).
+    fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, obs: &ObsVars<'_, T>) -> Result<(Var, Var)> {
+        let g = obs.graphs;
+        let edges = Edges { src: &g.src, dst: &g.dst, num_nodes: g.num_nodes() };
+        let x = obs.node_features.ok_or_else(|| missing("node features"))?;
+        let e = obs.edge_features.ok_or_else(|| missing("edge features"))?;
+        let h = self.encoder.forward(tape, p, x, e, edges)?;
+        let pooled = self.pool.forward(tape, p, h, &g.node_graph, g.num_graphs)?.pooled;
+        let f = self.proj.forward(tape, p, pooled)?;
+        Ok((h, tape.relu(f)))
+    }
+}
+
+impl Body {
+    // The layers are created in one fixed order (CNN, DEGAT, pooling, GCN, projection, fusion),
+    // the order of the parameter store and of the initialiser's stream.
+    fn new<T: Real>(s: &mut ParamStore<T>, init: &mut Init, c: &ModelConfig) -> Result<Self> {
+        Ok(match c.kind {
+            ModelKind::MmDegat => {
+                let cnn = CnnEncoder::new(s, init, "cnn", c.cnn)?;
+                let graph = DegatBranch::new(s, init, c)?;
+                let tok = c.cnn.channels[2];
+                let (d, h, gh) = (c.d_model, c.attn_heads, c.graph_hidden);
+                let fusion = Fusion {
+                    graph_from_img: CrossAttention::new(s, init, "xattn_g", d, tok, tok, d, h)?,
+                    img_from_graph: CrossAttention::new(s, init, "xattn_i", d, gh, gh, d, h)?,
+                    gate: GatedFusion::new(s, init, "fusion", d)?,
+                };
+                Body::MmDegat { cnn, graph, fusion }
+            }
+            ModelKind::CnnPpo => Body::CnnPpo { cnn: CnnEncoder::new(s, init, "cnn", c.cnn)? },
+            ModelKind::DegatPpo => Body::DegatPpo { graph: DegatBranch::new(s, init, c)? },
+            ModelKind::GcnPpo => {
+                let encoder = GcnEncoder::new(s, init, "gcn", c.node_dim, c.graph_hidden)?;
+                let proj = Linear::new(s, init, "graph_proj", c.graph_hidden, c.d_model, GAIN_HIDDEN, true)?;
+                Body::GcnPpo { encoder, proj }
+            }
+        })
+    }
+
+    fn forward<T: Real>(
+        &self,
+        tape: &mut Tape<T>,
+        p: &Bound,
+        obs: &ObsVars<'_, T>,
+        graph_hidden: usize,
+    ) -> Result<BodyOutput> {
+        let g = obs.graphs;
+        let b = g.num_graphs;
+        let images = || obs.images.ok_or_else(|| missing("images"));
+        Ok(match self {
+            Body::MmDegat { cnn, graph, fusion } => {
+                let img = cnn.forward(tape, p, images()?)?;
+                let (h, f_graph) = graph.forward(tape, p, obs)?;
+                if tape.shape(img.feature)[0] != b {
+                    return Err(NnError::Batch(format!("{} images but {b} graphs", tape.shape(img.feature)[0])));
+                }
+                let node_tokens = tape.reshape(h, &[b, g.nodes_per_graph, graph_hidden])?;
+                let enh_g = fusion.graph_from_img.forward(tape, p, f_graph, img.tokens)?.out;
+                let enh_i = fusion.img_from_graph.forward(tape, p, img.feature, node_tokens)?.out;
+                let out = fusion.gate.forward(tape, p, f_graph, enh_g, img.feature, enh_i)?;
+                BodyOutput { fused: out.fused, nodes: Some(h), gate: Some(out.gate) }
+            }
+            Body::CnnPpo { cnn } => {
+                BodyOutput { fused: cnn.forward(tape, p, images()?)?.feature, nodes: None, gate: None }
+            }
+            Body::DegatPpo { graph } => {
+                let (h, f_graph) = graph.forward(tape, p, obs)?;
+                BodyOutput { fused: f_graph, nodes: Some(h), gate: None }
+            }
+            Body::GcnPpo { encoder, proj } => {
+                let edges = Edges { src: &g.src, dst: &g.dst, num_nodes: g.num_nodes() };
+                let x = obs.node_features.ok_or_else(|| missing("node features"))?;
+                let h = encoder.forward(tape, p, x, edges)?;
+                let pooled = mean_pool(tape, h, &g.node_graph, b)?;
+                let f = proj.forward(tape, p, pooled)?;
+                BodyOutput { fused: tape.relu(f), nodes: Some(h), gate: None }
+            }
+        })
+    }
 }
 
 impl<T: Real> ActorCritic<T> {
@@ -311,35 +429,7 @@ impl<T: Real> ActorCritic<T> {
         let mut store = ParamStore::new();
         let init = &mut Init::new(seed);
         let s = &mut store;
-        let cnn = if c.kind.uses_image() { Some(CnnEncoder::new(s, init, "cnn", c.cnn)?) } else { None };
-        let degat = match c.kind {
-            ModelKind::MmDegat | ModelKind::DegatPpo => Some((
-                DegatEncoder::new(s, init, "degat", c.node_dim, c.edge_dim, c.graph_hidden, c.graph_heads)?,
-                AttnPool::new(s, init, "pool", c.graph_hidden)?,
-            )),
-            _ => None,
-        };
-        let gcn = if c.kind == ModelKind::GcnPpo {
-            Some(GcnEncoder::new(s, init, "gcn", c.node_dim, c.graph_hidden)?)
-        } else {
-            None
-        };
-        let graph_proj = if c.kind.uses_graph() {
-            Some(Linear::new(s, init, "graph_proj", c.graph_hidden, c.d_model, GAIN_HIDDEN, true)?)
-        } else {
-            None
-        };
-        let fusion = if c.kind == ModelKind::MmDegat {
-            let tok = c.cnn.channels[2];
-            let (d, h, gh) = (c.d_model, c.attn_heads, c.graph_hidden);
-            Some(Fusion {
-                graph_from_img: CrossAttention::new(s, init, "xattn_g", d, tok, tok, d, h)?,
-                img_from_graph: CrossAttention::new(s, init, "xattn_i", d, gh, gh, d, h)?,
-                gate: GatedFusion::new(s, init, "fusion", d)?,
-            })
-        } else {
-            None
-        };
+        let body = Body::new(s, init, &c)?;
         // A UAV's own embedding: its last graph-layer node embedding, or its raw node features.
         let d_uav = if c.kind.uses_graph() { c.graph_hidden } else { c.node_dim };
         let actor = ActorHead::new(
@@ -355,7 +445,7 @@ impl<T: Real> ActorCritic<T> {
             c.uav_identity,
         )?;
         let critic = CriticHead::new(s, init, "critic", c.d_model, c.head_hidden)?;
-        Ok(ActorCritic { config, params: store, cnn, degat, gcn, graph_proj, fusion, actor, critic })
+        Ok(ActorCritic { config, params: store, body, actor, critic })
     }
 
     /// The kind and sizes.
@@ -393,46 +483,7 @@ impl<T: Real> ActorCritic<T> {
     pub fn forward_vars(&self, tape: &mut Tape<T>, p: &Bound, obs: &ObsVars<'_, T>) -> Result<ModelOutput> {
         let g = obs.graphs;
         let b = g.num_graphs;
-        let edges = Edges { src: &g.src, dst: &g.dst, num_nodes: g.num_nodes() };
-        let img = match &self.cnn {
-            Some(cnn) => Some(cnn.forward(tape, p, obs.images.ok_or_else(|| missing("images"))?)?),
-            None => None,
-        };
-        let nodes = || obs.node_features.ok_or_else(|| missing("node features"));
-        let node_h = match (&self.degat, &self.gcn) {
-            (Some((enc, _)), _) => {
-                let e = obs.edge_features.ok_or_else(|| missing("edge features"))?;
-                Some(enc.forward(tape, p, nodes()?, e, edges)?)
-            }
-            (None, Some(enc)) => Some(enc.forward(tape, p, nodes()?, edges)?),
-            (None, None) => None,
-        };
-        let f_graph = match (node_h, &self.graph_proj) {
-            (Some(h), Some(proj)) => {
-                let pooled = match &self.degat {
-                    Some((_, pool)) => pool.forward(tape, p, h, &g.node_graph, b)?.pooled,
-                    None => mean_pool(tape, h, &g.node_graph, b)?,
-                };
-                let f = proj.forward(tape, p, pooled)?;
-                Some(tape.relu(f))
-            }
-            _ => None,
-        };
-        let (fused, gate) = match (&self.fusion, img, f_graph, node_h) {
-            (Some(fu), Some(img), Some(fg), Some(h)) => {
-                if tape.shape(img.feature)[0] != b {
-                    return Err(NnError::Batch(format!("{} images but {b} graphs", tape.shape(img.feature)[0])));
-                }
-                let node_tokens = tape.reshape(h, &[b, g.nodes_per_graph, self.config.graph_hidden])?;
-                let enh_g = fu.graph_from_img.forward(tape, p, fg, img.tokens)?.out;
-                let enh_i = fu.img_from_graph.forward(tape, p, img.feature, node_tokens)?.out;
-                let out = fu.gate.forward(tape, p, fg, enh_g, img.feature, enh_i)?;
-                (out.fused, Some(out.gate))
-            }
-            (None, Some(img), None, _) => (img.feature, None),
-            (None, None, Some(fg), _) => (fg, None),
-            _ => return Err(NnError::Batch("internal: the model's branches do not fit its kind".into())),
-        };
+        let BodyOutput { fused, nodes, gate } = self.body.forward(tape, p, obs, self.config.graph_hidden)?;
         let uavs = match self.config.actor_head {
             ActorHeadKind::Joint => None,
             ActorHeadKind::PerUav => {
@@ -441,9 +492,9 @@ impl<T: Real> ActorCritic<T> {
                     return Err(NnError::Batch(format!("{} nodes per graph cannot hold {k} UAVs", g.nodes_per_graph)));
                 }
                 let rows: Indices = (0..b * k).map(|r| (r / k) * g.nodes_per_graph + r % k).collect::<Vec<_>>().into();
-                let source = match node_h {
+                let source = match nodes {
                     Some(h) => h,
-                    None => nodes()?,
+                    None => obs.node_features.ok_or_else(|| missing("node features"))?,
                 };
                 Some(tape.index_select(source, &rows)?)
             }
