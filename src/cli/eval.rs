@@ -1,13 +1,13 @@
 //! `mmdegat eval`: evaluate a checkpoint or a rule-based policy over evaluation episodes and
 //! print Fairness, Efficiency (normalised) and Composite as mean ± 95% CI (Student t). With
 //! `--out DIR` it writes the result beside the checkpoint's run or into a directory of its own,
-//! named by scenario ([`crate::experiment::run::eval_file`]).
+//! named by scenario ([`crate::experiment::layout::eval_file`]).
 
 use std::path::PathBuf;
 
 use crate::env::ScenarioConfig;
+use crate::experiment::evaluation::{self, EvalJob, EvalResult, EvalSummary, PolicyChoice};
 use crate::experiment::presets::{parse_scenario, scenario_label};
-use crate::experiment::run::{self, EvalJob, EvalResult, EvalSummary, PolicyChoice};
 use crate::experiment::ExpError;
 
 use super::CliError;
@@ -112,7 +112,7 @@ pub fn table(r: &EvalResult) -> String {
 
 /// Runs `mmdegat eval`.
 pub fn run(args: &EvalArgs) -> Result<(), CliError> {
-    let result = run::eval(&job(args)?)?;
+    let result = evaluation::eval(&job(args)?)?;
     if args.json {
         let text = serde_json::to_string_pretty(&result).map_err(CliError::Json)?;
         println!("{text}");

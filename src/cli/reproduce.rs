@@ -12,9 +12,9 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 
 use crate::experiment::interrupt;
+use crate::experiment::layout::{EVAL, MANIFEST};
 use crate::experiment::plan::{self, hms, RUNS};
 use crate::experiment::presets::{parse_scenario, ReproPreset};
-use crate::experiment::run::{EVAL, MANIFEST};
 use crate::experiment::{report, ExpError};
 
 use super::{Cli, CliError, Command};

@@ -1,5 +1,5 @@
 //! `mmdegat train`: resolve a training config from a preset, a scenario, a config file and
-//! flags, then run it into a run directory (see [`crate::experiment::run`] for the files).
+//! flags, then run it into a run directory (see [`crate::experiment::layout`] for the files).
 
 use std::path::PathBuf;
 

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use crate::experiment::run::MANIFEST;
+use crate::experiment::layout::MANIFEST;
 use crate::experiment::verify::{self, Options, Target, Verdict};
 
 use super::CliError;

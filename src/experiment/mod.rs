@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! presets (quick/study/paper) --plan--> jobs (one `mmdegat train`/`eval` line each)
-//!   --run (local, or a Slurm array)--> run directories (config, metrics, checkpoint, manifest, eval)
+//!   --train (run) and eval (evaluation), locally or as a Slurm array--> run directories (layout:
+//!     config, metrics, checkpoint, manifest, eval)
 //!   --report--> REPORT.md, per-seed CSV, summary JSON, learning-curve SVGs
 //!   --verify--> each run re-run from its manifest in a temporary directory, hashes compared
 //! ```
@@ -10,7 +11,11 @@
 //! - [`interrupt`]: SIGINT/SIGTERM stop a training run at its next checkpointable update.
 //! - [`presets`]: the three reproduction sizes, the methods and how a run's config is built.
 //! - [`plan`]: the grid of jobs as command lines, the job list and the Slurm script.
-//! - [`run`]: the train and eval runners, run directories, atomic checkpoints, manifests.
+//! - [`layout`]: the files of a run directory, evaluation file names, the directory's lock.
+//! - [`run_csv`]: the run CSVs' columns (defined once), the rows written, reading them by name.
+//! - [`run`]: the training driver: fresh and resumed runs, checkpoints, progress.
+//! - [`evaluation`]: evaluating a checkpoint or a rule-based policy on fixed layouts.
+//! - [`manifest`]: the manifest of a finished run or evaluation, with the git commit.
 //! - [`stats`]: mean and Student-t 95% confidence intervals.
 //! - [`report`]: aggregation of finished run directories into REPORT.md, CSV and JSON.
 //! - [`plot`]: learning curves and training diagnostics as SVG (plotters).
@@ -20,13 +25,17 @@
 //! Everything a run writes except `timing.csv` and the progress bar is a function of its config
 //! and seed, so the same inputs give byte-identical files.
 
+pub mod evaluation;
 pub mod interrupt;
+pub mod layout;
+pub mod manifest;
 pub mod paper;
 pub mod plan;
 pub mod plot;
 pub mod presets;
 pub mod report;
 pub mod run;
+pub mod run_csv;
 pub mod stats;
 pub mod verify;
 
@@ -204,6 +213,14 @@ pub(crate) fn write_atomic(path: &Path, text: &[u8]) -> Result<()> {
     let tmp = std::path::PathBuf::from(tmp);
     std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
     std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// A rayon pool of `threads` threads (at least one).
+pub fn pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .map_err(|e| ExpError::Usage(format!("cannot start {threads} threads: {e}")))
 }
 
 /// The SHA-256 of `bytes`, as lowercase hex.

@@ -32,17 +32,37 @@ use serde::Serialize;
 use crate::env::ScenarioConfig;
 use crate::rl::TrainConfig;
 
+use super::evaluation::{EvalResult, EvalSummary};
+use super::layout::{is_eval_file, EPISODES, MANIFEST, METRICS};
+use super::manifest::Manifest;
 use super::paper::{self, TABLE_II};
 use super::plot::{curves, small_multiples, Panel, Series};
 use super::presets::{scenario_hash, scenario_name, Method};
-use super::run::{is_eval_file, EvalResult, EvalSummary, Manifest, EPISODES, MANIFEST, METRICS};
+use super::run_csv::{header, CsvTable, UPDATE};
 use super::stats::{t_975, Summary};
-use super::{io_err, read_json, read_text, to_json, write_atomic, ExpError, Result};
+use super::{io_err, read_json, to_json, write_atomic, ExpError, Result};
 
 /// The report's Markdown file.
 pub const REPORT: &str = "REPORT.md";
 /// One row per scenario, method and seed.
 pub const PER_SEED: &str = "per_seed.csv";
+/// The columns of [`PER_SEED`]: an evaluation's scenario, method and run seed, its number of
+/// episodes, the means over them of the KPIs and the reward (the mean action), the KPIs' means
+/// with sampled actions (empty for the rule-based policies), and the scenario's hash.
+pub const PER_SEED_COLUMNS: &[&str] = &[
+    "scenario",
+    "method",
+    "seed",
+    "episodes",
+    "fairness",
+    "efficiency",
+    "composite",
+    "reward",
+    "sampled_fairness",
+    "sampled_efficiency",
+    "sampled_composite",
+    "scenario_hash",
+];
 /// The aggregated table as JSON.
 pub const SUMMARY: &str = "summary.json";
 
@@ -64,20 +84,15 @@ pub struct CurvePoint {
     pub max: f64,
 }
 
-/// Reads `episodes.csv` into the mean, min and max reward over actors of each episode index.
+/// Reads `episodes.csv` into the mean, min and max reward over actors of each episode index,
+/// from its `episode` and `reward` columns.
 pub fn read_episode_curve(path: &Path) -> Result<Vec<CurvePoint>> {
-    let text = read_text(path)?;
-    let bad = |line: &str| ExpError::Malformed {
-        path: path.display().to_string(),
-        what: "episodes CSV",
-        message: format!("bad row `{line}`"),
-    };
+    let table = CsvTable::read(path, "episodes CSV")?;
+    let (episode, reward) = (table.column("episode")?, table.column("reward")?);
     let mut by_episode: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let episode: usize = f.get(2).and_then(|s| s.parse().ok()).ok_or_else(|| bad(line))?;
-        let reward: f64 = f.get(4).and_then(|s| s.parse().ok()).ok_or_else(|| bad(line))?;
-        by_episode.entry(episode + 1).or_default().push(reward);
+    for row in &table.rows {
+        let e: usize = table.number(row, episode)?;
+        by_episode.entry(e + 1).or_default().push(table.number(row, reward)?);
     }
     Ok(by_episode.into_iter().map(|(episode, r)| band(episode, &r)).collect())
 }
@@ -116,29 +131,19 @@ struct Diagnostics {
 /// found by their header names, so a file of an older layout gives the panels it can; an empty
 /// cell (no gate for this model) is no point, and a cell that is not a number is an error.
 fn read_diagnostics(path: &Path) -> Result<Diagnostics> {
-    let text = read_text(path)?;
-    let bad = |message: String| ExpError::Malformed { path: path.display().to_string(), what: "metrics CSV", message };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name);
-    let update = column("update").ok_or_else(|| bad("no `update` column".into()))?;
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let table = CsvTable::read(path, "metrics CSV")?;
+    let update = table.column(UPDATE)?;
     let mut diagnostics = Diagnostics { panels: Vec::new(), missing: Vec::new() };
     for (title, columns) in DIAGNOSTICS {
         let mut series = Vec::new();
         for (name, legend) in columns {
-            let Some(i) = column(name) else { continue };
+            let Some(i) = table.find(name) else { continue };
             let mut points = Vec::new();
-            for row in &rows {
-                let cell =
-                    |j: usize| row.get(j).copied().ok_or_else(|| bad(format!("row `{}` is short", row.join(","))));
-                let value = cell(i)?;
-                if value.is_empty() {
+            for row in &table.rows {
+                if table.cell(row, i)?.is_empty() {
                     continue;
                 }
-                let number =
-                    |s: &str| s.parse::<f64>().map_err(|_| bad(format!("`{s}` in column {name} is not a number")));
-                points.push((number(cell(update)?)?, number(value)?));
+                points.push((table.number(row, update)?, table.number(row, i)?));
             }
             if !points.is_empty() {
                 series.push((legend.to_string(), points));
@@ -514,31 +519,7 @@ pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<Report
     std::fs::create_dir_all(out).map_err(io_err(out))?;
     let mut files = Vec::new();
 
-    let mut csv = String::from(
-        "scenario,method,seed,episodes,fairness,efficiency,composite,reward,\
-         sampled_fairness,sampled_efficiency,sampled_composite,scenario_hash\n",
-    );
-    for f in &found.evals {
-        let (e, s) = (&f.result, &f.result.summary);
-        let sampled = e.sampled.as_ref().map_or_else(
-            || ",,".to_owned(),
-            |x| format!("{},{},{}", x.summary.fairness.mean, x.summary.efficiency.mean, x.summary.composite.mean),
-        );
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{},{},{},{},{sampled},{}",
-            f.scenario.name,
-            e.method,
-            e.seed,
-            s.fairness.n,
-            s.fairness.mean,
-            s.efficiency.mean,
-            s.composite.mean,
-            s.reward.mean,
-            f.scenario.hash
-        );
-    }
-    write_atomic(&out.join(PER_SEED), csv.as_bytes())?;
+    write_atomic(&out.join(PER_SEED), per_seed_csv(&found.evals).as_bytes())?;
     files.push(PER_SEED.to_owned());
 
     let rows = table_rows(&found.evals);
@@ -555,6 +536,39 @@ pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<Report
     write_atomic(&out.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_owned());
     Ok(ReportOutcome { rows, files, notes: found.notes })
+}
+
+/// The cells of an evaluation's [`PER_SEED`] row, one per [`PER_SEED_COLUMNS`] name.
+fn per_seed_cells(f: &FoundEval) -> [String; PER_SEED_COLUMNS.len()] {
+    let (e, s) = (&f.result, &f.result.summary);
+    let sampled = |kpi: fn(&EvalSummary) -> &Summary| {
+        e.sampled.as_ref().map_or_else(String::new, |x| kpi(&x.summary).mean.to_string())
+    };
+    [
+        f.scenario.name.clone(),
+        e.method.clone(),
+        e.seed.to_string(),
+        s.fairness.n.to_string(),
+        s.fairness.mean.to_string(),
+        s.efficiency.mean.to_string(),
+        s.composite.mean.to_string(),
+        s.reward.mean.to_string(),
+        sampled(|x| &x.fairness),
+        sampled(|x| &x.efficiency),
+        sampled(|x| &x.composite),
+        f.scenario.hash.clone(),
+    ]
+}
+
+/// The contents of [`PER_SEED`]: its header and one row per evaluation, in the order given.
+fn per_seed_csv(evals: &[FoundEval]) -> String {
+    let mut csv = header(PER_SEED_COLUMNS);
+    csv.push('\n');
+    for f in evals {
+        csv.push_str(&per_seed_cells(f).join(","));
+        csv.push('\n');
+    }
+    csv
 }
 
 /// The part of a picture's file name that names each scenario: its readable name, with its hash
@@ -1252,6 +1266,75 @@ fn differences(rows: &[Row]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::kpi::Kpis;
+    use crate::experiment::evaluation::{EvalEpisode, SampledEval};
+    use crate::experiment::run_csv::METRICS_COLUMNS;
+
+    #[test]
+    fn the_report_reads_every_diagnostic_and_the_curve_from_the_run_csvs_as_written() {
+        let dir = std::env::temp_dir().join(format!("mmdegat-report-csvs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        crate::experiment::run_csv::tests::write_run_csvs(&dir);
+        for (_, columns) in DIAGNOSTICS {
+            for (name, _) in columns {
+                assert!(METRICS_COLUMNS.contains(name), "{name} is not a column of {METRICS}");
+            }
+        }
+        let d = read_diagnostics(&dir.join(METRICS)).unwrap();
+        assert!(d.missing.is_empty(), "{:?}", d.missing);
+        assert_eq!(d.panels.len(), DIAGNOSTICS.len());
+        for (panel, (title, columns)) in d.panels.iter().zip(DIAGNOSTICS) {
+            assert_eq!((panel.title.as_str(), panel.lines.len()), (title, columns.len()));
+            for (_, points) in &panel.lines {
+                assert_eq!(points.iter().map(|p| p.0).collect::<Vec<_>>(), [1.0, 2.0], "{title}: by update");
+            }
+        }
+        // Each update finished one episode per actor, with rewards -3 and -1.
+        let point = |episode| CurvePoint { episode, mean: -2.0, min: -3.0, max: -1.0 };
+        assert_eq!(read_episode_curve(&dir.join(EPISODES)).unwrap(), [point(1), point(2)]);
+        std::fs::write(dir.join(EPISODES), "update,actor,seed\n1,0,7\n").unwrap();
+        let err = read_episode_curve(&dir.join(EPISODES)).unwrap_err().to_string();
+        assert!(err.contains("episodes.csv") && err.contains("no `episode` column"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn per_seed_rows_have_a_cell_under_every_column_with_or_without_sampled_actions() {
+        let scenario = ScenarioId::of(&ScenarioConfig::default()).unwrap();
+        let kpis = Kpis { efficiency_bit_per_j: 900.0, efficiency_norm: 0.5, fairness: 0.75, composite: 0.625 };
+        let episodes = vec![EvalEpisode { seed: 1, reward: -2.0, kpis }, EvalEpisode { seed: 2, reward: -4.0, kpis }];
+        let summary = EvalSummary::of(&episodes);
+        let rule = EvalResult {
+            method: "greedy".into(),
+            scenario: scenario.name.clone(),
+            num_uavs: 4,
+            num_users: 100,
+            seed: 1,
+            episodes: episodes.clone(),
+            summary,
+            sampled: None,
+            manifest: Manifest::new("eval", 1, 1),
+        };
+        let learned =
+            EvalResult { method: "mm-degat".into(), sampled: Some(SampledEval { episodes, summary }), ..rule.clone() };
+        let found =
+            |result| FoundEval { result, scenario: scenario.clone(), input: 0, file: PathBuf::from("eval.json") };
+        let text = per_seed_csv(&[found(rule), found(learned)]);
+        let table = CsvTable::parse(&text, Path::new(PER_SEED), "per-seed CSV");
+        assert_eq!(table.header, PER_SEED_COLUMNS);
+        assert_eq!(table.rows.len(), 2);
+        for row in &table.rows {
+            assert_eq!(row.len(), PER_SEED_COLUMNS.len(), "`{}`", row.join(","));
+        }
+        let cell = |row: usize, name: &str| table.rows[row][table.column(name).unwrap()].clone();
+        assert_eq!((cell(0, "method"), cell(0, "sampled_composite")), ("greedy".into(), String::new()));
+        assert_eq!((cell(1, "method"), cell(1, "sampled_composite")), ("mm-degat".into(), "0.625".into()));
+        assert_eq!(
+            (cell(1, "episodes"), cell(1, "reward"), cell(1, "scenario_hash")),
+            ("2".into(), "-3".into(), scenario.hash)
+        );
+    }
 
     #[test]
     fn moving_average_is_trailing_and_shorter_at_the_start() {

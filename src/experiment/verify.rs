@@ -25,11 +25,12 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use super::evaluation::{self, EvalJob, EvalResult, PolicyChoice};
+use super::layout::{self, CHECKPOINT, CHECKPOINT_HASHES, CONFIG, EPISODES, EVAL, MANIFEST, METRICS};
+use super::manifest::{self, Manifest};
 use super::report::{self, REPORT};
-use super::run::{
-    self, csv_rows_up_to, EvalJob, EvalResult, Existing, Manifest, PolicyChoice, TrainJob, CHECKPOINT,
-    CHECKPOINT_HASHES, CONFIG, EPISODES, EVAL, MANIFEST, METRICS,
-};
+use super::run::{self, Existing, TrainJob};
+use super::run_csv::{csv_rows_from, csv_rows_up_to, CsvTable, UPDATE};
 use super::{io_err, read_json, read_text, sha256_hex, to_json, ExpError, Result};
 use crate::experiment::plan::RUNS;
 
@@ -42,7 +43,7 @@ pub enum Target {
         dir: PathBuf,
         /// The training run's manifest, when `manifest.json` is there.
         train: Option<Box<Manifest>>,
-        /// The evaluations ([`run::is_eval_file`]) by file name, sorted.
+        /// The evaluations ([`layout::is_eval_file`]) by file name, sorted.
         evals: Vec<(String, EvalResult)>,
     },
     /// A report (`REPORT.md`) built from the `runs/` directory beside it.
@@ -180,7 +181,7 @@ fn walk(dir: &Path, search: &mut Search) -> Result<()> {
     entries.sort();
     let mut evals = Vec::new();
     for p in entries.iter().filter(|p| p.is_file()) {
-        if let Some(name) = p.file_name().and_then(|n| n.to_str()).filter(|n| run::is_eval_file(n)) {
+        if let Some(name) = p.file_name().and_then(|n| n.to_str()).filter(|n| layout::is_eval_file(n)) {
             evals.push((name.to_owned(), read_json::<EvalResult>(p, "evaluation")?));
         }
     }
@@ -204,7 +205,7 @@ fn walk(dir: &Path, search: &mut Search) -> Result<()> {
 /// number of targets it concerns.
 pub fn notes(targets: &[Target]) -> Vec<String> {
     let version = env!("CARGO_PKG_VERSION");
-    let commit = run::git_commit();
+    let commit = manifest::git_commit();
     let isa = crate::autodiff::isa::Isa::current().name();
     let commit_name = |c: &Option<String>| c.clone().unwrap_or_else(|| "an unknown commit".into());
     let mut counts: std::collections::BTreeMap<String, usize> = std::collections::BTreeMap::new();
@@ -387,17 +388,12 @@ fn verify_run(
 /// records on: all of it, unless DIR's run was extended, which drops the hashes recorded before
 /// its length changed (see [`run::train`]); `missing` without the file.
 fn rerun_hashes(dir: &Path, out: &Path) -> Result<String> {
-    let ours = read_text(&dir.join(CHECKPOINT_HASHES))?;
-    let first = ours.lines().nth(1).and_then(|l| l.split(',').next()?.parse::<u64>().ok()).unwrap_or(u64::MAX);
+    let ours = CsvTable::read(&dir.join(CHECKPOINT_HASHES), "checkpoint hashes")?;
+    let update = ours.column(UPDATE)?;
+    let first = ours.rows.first().and_then(|row| ours.number::<u64>(row, update).ok()).unwrap_or(u64::MAX);
     let path = out.join(CHECKPOINT_HASHES);
     let Ok(theirs) = std::fs::read_to_string(&path) else { return Ok("missing".into()) };
-    let kept: String = theirs
-        .split_inclusive('\n')
-        .enumerate()
-        .filter(|(i, l)| *i == 0 || l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u >= first))
-        .map(|(_, l)| l)
-        .collect();
-    Ok(sha256_hex(kept.as_bytes()))
+    Ok(sha256_hex(csv_rows_from(&theirs, first, &path)?.as_bytes()))
 }
 
 /// Re-runs the evaluation in DIR's `file` as its manifest describes and compares the file it
@@ -416,7 +412,7 @@ fn rerun_eval(dir: &Path, file: &str, e: &EvalResult, options: &Options) -> Resu
         None => PolicyChoice::rule(&e.method)?,
     };
     let scenario = m.scenario.clone().ok_or_else(|| malformed("its manifest records no scenario"))?;
-    let mut again = run::eval(&EvalJob {
+    let mut again = evaluation::eval(&EvalJob {
         policy,
         scenario: Some(scenario),
         seeds: Some(m.episode_seeds.clone()),
