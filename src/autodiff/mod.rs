@@ -6,8 +6,9 @@
 //!      grad(param) -> d loss / d param
 //! ```
 //!
-//! - [`tape`]: the tape (a `Vec` of nodes with integer ids), [`Var`], the backward loop, the
-//!   inference mode and allocation reuse.
+//! - [`tape`]: the tape (a `Vec` of nodes with integer ids), [`Var`], the backward loop and the
+//!   inference mode.
+//! - [`pool`]: the buffers a tape recycles between steps (an allocation cache only).
 //! - [`ops`]: every op, its forward and backward side by side.
 //! - [`profile`]: an op-level profiler (time per op and input shapes, forward and backward).
 //! - [`rowgemm`]: the engine's own matrix kernel for the forward products (each output element an
@@ -41,6 +42,7 @@ pub mod gradcheck;
 pub mod isa;
 pub mod kernels;
 pub mod ops;
+pub mod pool;
 pub mod profile;
 pub mod rowgemm;
 pub mod scalar;
