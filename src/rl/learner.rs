@@ -1,105 +1,14 @@
-//! The learning half of an update: GAE on each actor's trajectory, PPO gradients of minibatches,
-//! an actor's local epochs (paper mode), and the statistics an update reports.
+//! What the learner accumulates over an update: sums of gradients, combined in a fixed order
+//! so that their mean has the same bits on any thread count, sums of the minibatches' loss
+//! statistics, and the explained variance the update reports.
 
-use rand::seq::SliceRandom;
-use rand_chacha::ChaCha8Rng;
+use crate::autodiff::Tensor;
 
-use crate::autodiff::{Tape, Tensor};
-use crate::env::Observation;
-use crate::nn::{clip_grad_norm, ActorCritic, Adam, NnError};
-
-use super::config::PpoConfig;
-use super::gae::{gae, Step};
-use super::obs::batch;
-use super::ppo::{normalize_advantages, ppo_loss, LossStats, Minibatch};
-use super::rollout::Transition;
+use super::ppo::LossStats;
+use super::update::ActorData;
 
 /// Gradients of every parameter, in store order.
 pub type Grads = Vec<Tensor<f32>>;
-
-/// One actor's trajectory with its advantages and value targets.
-#[derive(Clone)]
-pub struct ActorData {
-    /// The transitions, oldest first.
-    pub traj: Vec<Transition>,
-    /// GAE advantages.
-    pub adv: Vec<f64>,
-    /// Value targets.
-    pub ret: Vec<f64>,
-}
-
-/// GAE over one trajectory that ends in a truncation bootstrapped with `v_last` = V(s_T).
-pub fn actor_data(traj: Vec<Transition>, v_last: f32, gamma: f64, lambda: f64) -> ActorData {
-    let steps: Vec<Step> = (0..traj.len())
-        .map(|t| Step {
-            reward: traj[t].reward,
-            value: traj[t].value as f64,
-            next_value: traj.get(t + 1).map_or(v_last as f64, |n| n.value as f64),
-            terminal: false,
-            end: traj[t].end || t + 1 == traj.len(),
-        })
-        .collect();
-    let (adv, ret) = gae(&steps, gamma, lambda);
-    ActorData { traj, adv, ret }
-}
-
-/// A fresh shuffle of a trajectory's step indices from the actor's own stream.
-pub fn shuffled(len: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..len).collect();
-    order.shuffle(rng);
-    order
-}
-
-/// The PPO gradient of the minibatch `idx` of `d` under `model`'s current weights.
-pub fn minibatch_gradient(
-    model: &ActorCritic<f32>,
-    d: &ActorData,
-    idx: &[usize],
-    cfg: &PpoConfig,
-) -> Result<(Grads, LossStats), NnError> {
-    let obs: Vec<&Observation> = idx.iter().map(|&i| &d.traj[i].obs).collect();
-    let a_dim = d.traj[0].action.len();
-    let actions: Vec<f32> = idx.iter().flat_map(|&i| d.traj[i].action.iter().copied()).collect();
-    let mb = Minibatch {
-        obs: batch(&obs)?,
-        actions: Tensor::from_shape_vec(vec![idx.len(), a_dim], actions).map_err(|e| NnError::Batch(e.to_string()))?,
-        old_log_probs: idx.iter().map(|&i| d.traj[i].log_prob).collect(),
-        advantages: normalize_advantages(&idx.iter().map(|&i| d.adv[i]).collect::<Vec<_>>()),
-        returns: idx.iter().map(|&i| d.ret[i] as f32).collect(),
-        old_values: idx.iter().map(|&i| d.traj[i].value).collect(),
-    };
-    let mut tape = Tape::<f32>::new();
-    let bound = model.bind(&mut tape);
-    let (loss, stats) = ppo_loss(&mut tape, model, &bound, &mb, cfg)?;
-    tape.backward(loss)?;
-    Ok((bound.grads(&tape), stats))
-}
-
-/// Alg. 2 lines 11-13 for one actor: E epochs of minibatch steps on its own trajectory with a
-/// local copy of the weights and of the optimizer; returns the mean of the minibatch gradients
-/// (what the actor sends to the learner) and the loss statistics.
-pub fn local_epochs(
-    model: &ActorCritic<f32>,
-    adam: &Adam<f32>,
-    d: &ActorData,
-    orders: &[Vec<usize>],
-    cfg: &PpoConfig,
-) -> Result<(Grads, StatsAcc), NnError> {
-    let mut local = model.clone();
-    let mut local_adam = adam.clone();
-    let mut sum = GradSum::default();
-    let mut acc = StatsAcc::default();
-    for order in orders {
-        for idx in order.chunks(cfg.minibatch_size) {
-            let (mut g, s) = minibatch_gradient(&local, d, idx, cfg)?;
-            acc.add(&s);
-            sum.add(&g);
-            clip_grad_norm(&mut g, cfg.max_grad_norm);
-            local_adam.step(local.params_mut(), &g)?;
-        }
-    }
-    Ok((sum.mean().unwrap_or_default(), acc))
-}
 
 /// A running sum of gradients, combined in the order they are added.
 #[derive(Default)]

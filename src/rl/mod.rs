@@ -2,36 +2,47 @@
 //!
 //! ```text
 //! actors: env.step(clip(a)) <- a ~ N(mu, sigma) <- model(obs)  (inference tapes, batched)
-//!    -> rollout buffer -> GAE (advantages, value targets)
+//!    -> rollout buffer -> normalisation -> GAE (advantages, value targets)
 //!    -> minibatches -> PPO loss on a recording tape -> gradients
 //!    -> learner: average actors' gradients (fixed order) -> clip -> Adam -> new weights
 //! ```
 //!
+//! Start at [`update`]: one PPO update, end to end, in the order above.
+//!
+//! - [`update`]: one update (rollout, normalisation, GAE, epochs of minibatch steps, statistics);
+//!   the sync mode, and Alg. 1 with one actor.
+//! - [`modes`]: the paper's barrier and asynchronous modes (local epochs, U gradients per step).
+//! - [`trainer`]: the run's config and checks, the [`Trainer`] state, schedules, the report.
+//! - [`checkpoint`]: a run's [`TrainState`], taken and checked for bit-identical resume.
+//! - [`error`]: why training could not start or continue ([`TrainError`]).
 //! - [`config`]: hyper-parameters (Table II defaults) and the distributed mode.
+//! - [`rollout`]: actors, their seeded streams, stored transitions, the rollout itself.
 //! - [`gae`]: generalised advantage estimation with terminals and truncation.
+//! - [`ppo`]: the clipped-surrogate loss of eq. (28).
+//! - [`learner`]: gradient sums in a fixed order, loss statistics, explained variance.
 //! - [`gaussian`]: seeded sampling and log-density of the diagonal Gaussian policy.
-//! - [`learner`]: GAE per actor, minibatch gradients, local epochs, update statistics.
 //! - [`normalize`]: optional running observation/reward normalisation.
 //! - [`obs`]: env observations to network batches.
 //! - [`policy`]: a trained network as an env policy (mean action) for evaluation.
-//! - [`ppo`]: the clipped-surrogate loss of eq. (28).
-//! - [`rollout`]: actors, their seeded streams, stored transitions.
-//! - [`trainer`]: the actor-learner loop in sync and paper modes, checkpoints and resume.
 
+pub mod checkpoint;
 pub mod config;
+pub mod error;
 pub mod gae;
 pub mod gaussian;
 pub mod learner;
+pub mod modes;
 pub mod normalize;
 pub mod obs;
 pub mod policy;
 pub mod ppo;
 pub mod rollout;
 pub mod trainer;
+pub mod update;
 
+pub use checkpoint::TrainState;
 pub use config::{DistMode, PpoConfig, PpoConfigError};
+pub use error::TrainError;
 pub use policy::{ActionMode, LearnedPolicy};
-pub use trainer::{
-    observation_bytes, Experience, Timing, TrainConfig, TrainError, TrainState, Trainer, UpdateReport,
-    MAX_ROLLOUT_BYTES,
-};
+pub use trainer::{observation_bytes, Timing, TrainConfig, Trainer, UpdateReport, MAX_ROLLOUT_BYTES};
+pub use update::Experience;

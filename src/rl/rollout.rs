@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::autodiff::Tape;
 use crate::env::kpi::Kpis;
 use crate::env::{Env, EnvError, Observation};
-use crate::nn::{gaussian_log_prob, ActorCritic, NnError};
+use crate::nn::{gaussian_log_prob, ActorCritic, Bound, NnError};
 
 use super::gaussian;
 use super::normalize::{RewardScaler, RunningMeanStd};
@@ -78,7 +78,8 @@ pub struct Transition {
     pub log_prob: f32,
     /// `V_old(s)`.
     pub value: f32,
-    /// The reward (scaled once the rollout is complete, if reward normalisation is on).
+    /// The reward (scaled by the update once the rollout is complete, if reward normalisation
+    /// is on).
     pub reward: f64,
     /// The episode ended after this step (always a truncation at `T_max` in this env).
     pub end: bool,
@@ -176,11 +177,40 @@ impl Actor {
             kpis: Kpis::default(),
         };
     }
+
+    /// Steps the env with `action` clipped to `[-1, 1]`, adds the reward's parts to the running
+    /// episode, and normalises the new observation's node features with `obs_norm`. Returns the
+    /// transition (holding the unclipped action), the episode's report if it ended, and the raw
+    /// node features.
+    fn step(
+        &mut self,
+        action: Vec<f32>,
+        log_prob: f32,
+        value: f32,
+        obs_norm: Option<&RunningMeanStd>,
+    ) -> Result<StepOutcome, EnvError> {
+        let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+        let mut step = self.env.step(&clipped)?;
+        let raw = normalize_nodes(&mut step.obs, obs_norm);
+        let c = &mut self.current;
+        c.reward += step.reward;
+        c.reward_efficiency += step.parts.efficiency;
+        c.reward_fairness += step.parts.fairness;
+        c.penalty += step.parts.penalty;
+        let reward = step.reward;
+        let obs = std::mem::replace(&mut self.obs, step.obs);
+        let report = step.done.then(|| {
+            self.current.kpis = self.env.kpis();
+            self.episodes += 1;
+            self.current
+        });
+        Ok((Transition { obs, action, log_prob, value, reward, end: step.done }, report, raw))
+    }
 }
 
 /// What a rollout produced.
 pub struct Rollout {
-    /// One trajectory per actor.
+    /// One trajectory per actor, with raw rewards (the update scales them, if asked).
     pub trajectories: Vec<Vec<Transition>>,
     /// `V(s_T)` of every actor's last state reached (the bootstrap at the truncation).
     pub bootstrap: Vec<f32>,
@@ -217,6 +247,7 @@ fn normalize_nodes(obs: &mut Observation, stats: Option<&RunningMeanStd>) -> Vec
 /// step on the batch of all their observations (an inference tape); each actor samples from its
 /// own stream; the envs step in parallel. `obs_norm` (frozen for the whole rollout) normalises
 /// node features as they arrive, so the stored observations are exactly what the policy saw.
+/// An actor whose episode ended starts its next one after the bootstrap values are taken.
 pub fn collect(
     model: &ActorCritic<f32>,
     actors: &mut [Actor],
@@ -238,49 +269,10 @@ pub fn collect(
     }
     for _ in 0..steps {
         let t_inf = Instant::now();
-        tape.truncate(bound.len());
-        let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
-        let out = model.forward(&mut tape, &bound, &batch(&obs)?)?;
-        let a_dim = tape.shape(out.log_std)[0];
-        let log_std: Vec<f32> = tape.value(out.log_std).iter().copied().collect();
-        let value: Vec<f32> = tape.value(out.value).iter().copied().collect();
-        let means = tape.value(out.mean).as_slice().map(<[f32]>::to_vec).unwrap_or_default();
-        let actions: Vec<Vec<f32>> = actors
-            .iter_mut()
-            .zip(means.chunks_exact(a_dim))
-            .map(|(a, mu)| gaussian::sample(mu, &log_std, &mut a.action_rng))
-            .collect();
-        // log pi_old with the same tape code as the update's, so the first ratio is exactly 1.
-        let flat: Vec<f32> = actions.iter().flatten().copied().collect();
-        let av = tape.constant_from(&[n, a_dim], &flat).map_err(NnError::from)?;
-        let lp = gaussian_log_prob(&mut tape, out.mean, out.log_std, av)?;
-        let log_probs: Vec<f32> = tape.value(lp).iter().copied().collect();
+        let acting = act(model, &mut tape, &bound, actors)?;
         time.inference_s += t_inf.elapsed().as_secs_f64();
-
         let t_env = Instant::now();
-        let results: Vec<Result<StepOutcome, EnvError>> = actors
-            .par_iter_mut()
-            .zip(actions.into_par_iter())
-            .zip(log_probs.into_par_iter().zip(value.into_par_iter()))
-            .map(|((actor, action), (log_prob, value))| {
-                let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
-                let mut step = actor.env.step(&clipped)?;
-                let raw = normalize_nodes(&mut step.obs, obs_norm);
-                let c = &mut actor.current;
-                c.reward += step.reward;
-                c.reward_efficiency += step.parts.efficiency;
-                c.reward_fairness += step.parts.fairness;
-                c.penalty += step.parts.penalty;
-                let reward = step.reward;
-                let obs = std::mem::replace(&mut actor.obs, step.obs);
-                let report = step.done.then(|| {
-                    actor.current.kpis = actor.env.kpis();
-                    actor.episodes += 1;
-                    actor.current
-                });
-                Ok((Transition { obs, action, log_prob, value, reward, end: step.done }, report, raw))
-            })
-            .collect();
+        let results = step_envs(actors, acting, obs_norm);
         time.env_s += t_env.elapsed().as_secs_f64();
         for (i, r) in results.into_iter().enumerate() {
             let (t, report, raw) = r?;
@@ -289,26 +281,81 @@ pub fn collect(
             finished.extend(report);
         }
     }
-    // Bootstrap values of the states reached, before any reset (a truncation, not a termination).
     let t_inf = Instant::now();
-    tape.truncate(bound.len());
-    let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
-    let out = model.forward(&mut tape, &bound, &batch(&obs)?)?;
-    let bootstrap: Vec<f32> = tape.value(out.value).iter().copied().collect();
+    let bootstrap = state_values(model, &mut tape, &bound, actors)?;
     time.inference_s += t_inf.elapsed().as_secs_f64();
-    // Optional reward scaling, a rollout at a time (see `RewardScaler::scale_rollout`).
-    for (a, traj) in actors.iter_mut().zip(&mut trajectories) {
-        if let Some(scaler) = &mut a.reward_scaler {
-            let mut rewards: Vec<f64> = traj.iter().map(|t| t.reward).collect();
-            let ends: Vec<bool> = traj.iter().map(|t| t.end).collect();
-            scaler.scale_rollout(0, &mut rewards, &ends);
-            traj.iter_mut().zip(rewards).for_each(|(t, r)| t.reward = r);
-        }
-        if a.env.slot() >= a.env.config().episode_slots {
-            a.start_episode(fixed_seed);
-        }
+    for a in actors.iter_mut().filter(|a| a.env.slot() >= a.env.config().episode_slots) {
+        a.start_episode(fixed_seed);
     }
     Ok(Rollout { trajectories, bootstrap, finished, raw_nodes: raw_per_actor.concat() })
+}
+
+/// What the policy chose for one step of every actor, in actor order.
+struct Acting {
+    /// The unclipped sampled actions.
+    actions: Vec<Vec<f32>>,
+    /// `log pi_old(a|s)` of each action.
+    log_probs: Vec<f32>,
+    /// `V_old(s)` of each state acted in.
+    values: Vec<f32>,
+}
+
+/// The policy on the batch of every actor's observation, one forward pass on the inference tape
+/// (cleared back to the bound parameters first); each actor samples its action from its own
+/// stream.
+fn act(
+    model: &ActorCritic<f32>,
+    tape: &mut Tape<f32>,
+    bound: &Bound,
+    actors: &mut [Actor],
+) -> Result<Acting, RolloutError> {
+    tape.truncate(bound.len());
+    let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
+    let out = model.forward(tape, bound, &batch(&obs)?)?;
+    let a_dim = tape.shape(out.log_std)[0];
+    let log_std: Vec<f32> = tape.value(out.log_std).iter().copied().collect();
+    let values: Vec<f32> = tape.value(out.value).iter().copied().collect();
+    let means = tape.value(out.mean).as_slice().map(<[f32]>::to_vec).unwrap_or_default();
+    let actions: Vec<Vec<f32>> = actors
+        .iter_mut()
+        .zip(means.chunks_exact(a_dim))
+        .map(|(a, mu)| gaussian::sample(mu, &log_std, &mut a.action_rng))
+        .collect();
+    // log pi_old with the same tape code as the update's, so the first ratio is exactly 1.
+    let flat: Vec<f32> = actions.iter().flatten().copied().collect();
+    let av = tape.constant_from(&[actors.len(), a_dim], &flat).map_err(NnError::from)?;
+    let lp = gaussian_log_prob(tape, out.mean, out.log_std, av)?;
+    let log_probs: Vec<f32> = tape.value(lp).iter().copied().collect();
+    Ok(Acting { actions, log_probs, values })
+}
+
+/// Every actor's env takes its step with the policy's action, in parallel.
+fn step_envs(
+    actors: &mut [Actor],
+    acting: Acting,
+    obs_norm: Option<&RunningMeanStd>,
+) -> Vec<Result<StepOutcome, EnvError>> {
+    let Acting { actions, log_probs, values } = acting;
+    actors
+        .par_iter_mut()
+        .zip(actions.into_par_iter())
+        .zip(log_probs.into_par_iter().zip(values.into_par_iter()))
+        .map(|((actor, action), (log_prob, value))| actor.step(action, log_prob, value, obs_norm))
+        .collect()
+}
+
+/// `V(s)` of every actor's current state, before any reset: the bootstrap at a truncation (not
+/// a termination).
+fn state_values(
+    model: &ActorCritic<f32>,
+    tape: &mut Tape<f32>,
+    bound: &Bound,
+    actors: &[Actor],
+) -> Result<Vec<f32>, RolloutError> {
+    tape.truncate(bound.len());
+    let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
+    let out = model.forward(tape, bound, &batch(&obs)?)?;
+    Ok(tape.value(out.value).iter().copied().collect())
 }
 
 /// A rollout failed.
