@@ -9,7 +9,7 @@
 //! - [`tape`]: the tape (a `Vec` of nodes with integer ids), [`Var`], the backward loop and the
 //!   inference mode.
 //! - [`pool`]: the buffers a tape recycles between steps (an allocation cache only).
-//! - [`ops`]: every op, its forward and backward side by side.
+//! - [`ops`]: every op, one unit per op: its forward, its backward and its name side by side.
 //! - [`profile`]: an op-level profiler (time per op and input shapes, forward and backward).
 //! - [`rowgemm`]: the engine's own matrix kernel for the forward products (each output element an
 //!   in-order FMA chain, so a row's bits never depend on how many rows the product has).
@@ -50,5 +50,6 @@ pub mod tape;
 
 pub use error::{AutodiffError, Result};
 pub use gradcheck::{GradCheck, GradReport};
+pub use ops::custom::CustomBackward;
 pub use scalar::Real;
-pub use tape::{CustomBackward, Indices, Tape, Tensor, Var};
+pub use tape::{Indices, Tape, Tensor, Var};

@@ -4,10 +4,11 @@
 //!
 //! Each entry is keyed by the op's name and its input shapes, e.g. `matmul [64,2048]x[2048,256]`,
 //! so the same op at two sizes shows as two rows. Backward time is the time of that node's
-//! backward function. Forward time is the wall time from the previous node being recorded to
-//! this one: it is the op's own computation plus whatever the calling layer did in between
-//! (building an index vector, say), which is the honest cost of reaching that op. Timing every
-//! op adds two clock reads per op, so the profiled pass is slightly slower than an unprofiled one.
+//! `backward` call (the one call of the tape's reverse loop). Forward time is the wall time from
+//! the previous node being recorded to this one: it is the op's own computation plus whatever
+//! the calling layer did in between (building an index vector, say), which is the honest cost of
+//! reaching that op. Timing every op adds two clock reads per op, so the profiled pass is
+//! slightly slower than an unprofiled one.
 
 use std::collections::HashMap;
 use std::fmt::Write;

@@ -1,12 +1,23 @@
 //! The tape: a plain `Vec` of nodes addressed by integer ids ([`Var`]).
 //!
-//! Recording a computation appends one node per op, holding the op's output value and what its
-//! backward pass needs (the ids of its inputs, and any saved intermediate). Because a node can
-//! only refer to nodes recorded before it, the tape is already in topological order: backward is
-//! a single reverse loop over the `Vec` — no sort, no hash map, the same order every time — and
-//! one `match` that hands each node's gradient to its op's backward function. Every backward
-//! function *accumulates* (`+=`) into its inputs' gradients, so a value used twice receives both
-//! contributions.
+//! Recording a computation appends one node per op, holding the op's output value and the op
+//! itself: a small struct with the ids of its inputs and any saved intermediate, which
+//! implements the crate's `Backward` trait (its name, its inputs, its backward pass and, for
+//! ops that save pool buffers, how to give them back). Because a node can only refer to nodes
+//! recorded before it, the tape is already in topological order, and backward reads like
+//! micrograd's:
+//!
+//! ```text
+//! for node in nodes[..=output].rev():   // no sort, no hash map, the same order every time
+//!     if node has an op and a gradient g:
+//!         node.op.backward(acc, node.value, g)   // each input's grad += its contribution
+//! ```
+//!
+//! Every backward *accumulates* (`+=`) into its inputs' gradients, so a value used twice
+//! receives both contributions. With profiling on, the loop times that one call.
+//!
+//! Each op is one unit in its own file of [`super::ops`]: the struct, its `Backward` impl and its
+//! forward method on [`Tape`] side by side (the module docs there say how to add one).
 //!
 //! Two modes:
 //! - [`Tape::new`] records ops for backward.
@@ -20,13 +31,12 @@
 //! (the pool is [`super::pool`]).
 
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use ndarray::{ArrayD, IxDyn};
 
 use super::error::{AutodiffError, Result};
 use super::kernels;
-use super::ops;
 use super::pool::BufferPool;
 use super::profile::Profile;
 use super::scalar::Real;
@@ -49,100 +59,29 @@ impl Var {
     }
 }
 
-/// A user-supplied backward for [`Tape::custom`]: given the output gradient, the inputs' values
-/// and the output value, return one gradient per input (same shapes as the inputs).
-pub type CustomBackward<T> = Box<dyn Fn(&Tensor<T>, &[&Tensor<T>], &Tensor<T>) -> Vec<Tensor<T>> + Send + Sync>;
-
-/// How a node's value was computed, with what its backward needs. One variant per op family;
-/// each family's forward and backward live together in `autodiff::ops::*`.
-pub(crate) enum Op<T: Real> {
-    /// An input: a constant or a parameter. Nothing to propagate further.
-    Leaf,
-    /// Elementwise function of one input.
-    Unary { x: Var, kind: ops::unary::UnaryKind<T> },
-    /// Elementwise function of two inputs, numpy broadcasting.
-    Binary { a: Var, b: Var, kind: ops::binary::BinaryKind },
-    /// Sum (or mean, with `scale = 1/count`) over axes.
-    Sum { x: Var, axes: Vec<usize>, keepdim: bool, scale: T },
-    /// Matrix product, 2-D or batched.
-    Matmul { a: Var, b: Var },
-    /// Same data, new shape.
-    Reshape { x: Var },
-    /// Axis permutation.
-    Permute { x: Var, axes: Vec<usize> },
-    /// Concatenation along an axis.
-    Concat { xs: Vec<Var>, axis: usize },
-    /// A contiguous range along one axis.
-    Slice { x: Var, axis: usize, start: usize },
-    /// Gather rows by index.
-    IndexSelect { x: Var, index: Indices },
-    /// Sum rows into `num` segments by index.
-    ScatterAdd { x: Var, index: Indices },
-    /// Softmax within groups of rows given by an index.
-    SegmentSoftmax { x: Var, index: Indices, num: usize },
-    /// Softmax (or log-softmax) along an axis.
-    Softmax { x: Var, axis: usize, log: bool },
-    /// 2-D convolution via im2col + GEMM; `cols` are the saved im2col matrices.
-    Conv2d { x: Var, w: Var, b: Option<Var>, geom: ops::conv::ConvGeom, cols: Vec<T> },
-    /// Layer normalisation over the last axis, with saved normalised input and 1/std.
-    LayerNorm { x: Var, gamma: Var, beta: Var, xhat: Tensor<T>, rstd: Vec<T> },
-    /// Fused edge attention (`zi, zj, e, we, a`), with the edge grouping and the attention
-    /// weights saved for backward.
-    EdgeAttention { inputs: [Var; 5], saved: Box<ops::edge_attention::Saved<T>> },
-    /// An op defined outside the crate by its forward value and a backward closure.
-    Custom { inputs: Vec<Var>, backward: CustomBackward<T> },
-}
-
-impl<T: Real> Op<T> {
+/// One recorded op: its name, its inputs, its backward pass and what that pass needs saved.
+///
+/// Each op defines a struct holding its inputs (and any saved intermediate) next to its forward
+/// in `autodiff::ops::*`, and implements this trait for it; a recording tape keeps it boxed on
+/// the op's output node. Like micrograd's `_backward`, `backward` *accumulates*: it adds each
+/// input's contribution to that input's gradient slot (`acc.add`, or `+=` into `acc.slot`).
+pub(crate) trait Backward<T: Real>: Send + Sync {
     /// The op's name, as the profiler shows it.
-    fn name(&self) -> &'static str {
-        match self {
-            Op::Leaf => "leaf",
-            Op::Unary { kind, .. } => kind.name(),
-            Op::Binary { kind, .. } => kind.name(),
-            Op::Sum { .. } => "sum",
-            Op::Matmul { .. } => "matmul",
-            Op::Reshape { .. } => "reshape",
-            Op::Permute { .. } => "permute",
-            Op::Concat { .. } => "concat",
-            Op::Slice { .. } => "slice",
-            Op::IndexSelect { .. } => "index_select",
-            Op::ScatterAdd { .. } => "scatter_add",
-            Op::SegmentSoftmax { .. } => "segment_softmax",
-            Op::Softmax { log: false, .. } => "softmax",
-            Op::Softmax { log: true, .. } => "log_softmax",
-            Op::Conv2d { .. } => "conv2d",
-            Op::LayerNorm { .. } => "layer_norm",
-            Op::EdgeAttention { .. } => "edge_attention",
-            Op::Custom { .. } => "custom",
-        }
-    }
+    fn name(&self) -> &'static str;
 
-    /// The op's inputs, in order.
-    fn inputs(&self) -> Vec<Var> {
-        match self {
-            Op::Leaf => vec![],
-            Op::Unary { x, .. }
-            | Op::Sum { x, .. }
-            | Op::Reshape { x }
-            | Op::Permute { x, .. }
-            | Op::Slice { x, .. }
-            | Op::IndexSelect { x, .. }
-            | Op::ScatterAdd { x, .. }
-            | Op::SegmentSoftmax { x, .. }
-            | Op::Softmax { x, .. } => vec![*x],
-            Op::Binary { a, b, .. } | Op::Matmul { a, b } => vec![*a, *b],
-            Op::Concat { xs, .. } => xs.clone(),
-            Op::Conv2d { x, w, b, .. } => [Some(*x), Some(*w), *b].into_iter().flatten().collect(),
-            Op::LayerNorm { x, gamma, beta, .. } => vec![*x, *gamma, *beta],
-            Op::EdgeAttention { inputs, .. } => inputs.to_vec(),
-            Op::Custom { inputs, .. } => inputs.clone(),
-        }
-    }
+    /// The op's inputs, in order (the profiler labels an op with their shapes).
+    fn inputs(&self) -> Vec<Var>;
+
+    /// Accumulates the inputs' gradients from the op's output `y` and its gradient `g`.
+    fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>);
+
+    /// Gives the buffers the op saved for backward back to the pool when the tape is reset or
+    /// truncated (for ops that saved none, there is nothing to give back).
+    fn recycle(self: Box<Self>, _pool: &mut BufferPool<T>) {}
 }
 
 /// `a` in row-major layout, copying only when it is not already.
-fn row_major<T: Real>(a: Tensor<T>) -> Tensor<T> {
+pub(crate) fn row_major<T: Real>(a: Tensor<T>) -> Tensor<T> {
     if a.is_standard_layout() {
         a
     } else {
@@ -152,7 +91,9 @@ fn row_major<T: Real>(a: Tensor<T>) -> Tensor<T> {
 
 struct Node<T: Real> {
     value: Tensor<T>,
-    op: Op<T>,
+    /// How the value was computed, for backward; `None` for a leaf (a constant or parameter)
+    /// and for any value no gradient flows through.
+    op: Option<Box<dyn Backward<T>>>,
     requires_grad: bool,
 }
 
@@ -241,11 +182,8 @@ impl<T: Real> Tape<T> {
 
     fn recycle_node(&mut self, node: Node<T>) {
         self.pool.recycle(node.value);
-        match node.op {
-            Op::LayerNorm { xhat, .. } => self.pool.recycle(xhat),
-            Op::Conv2d { cols, .. } => self.pool.recycle_vec(cols),
-            Op::EdgeAttention { saved, .. } => self.pool.recycle_vec(saved.into_alpha()),
-            _ => {}
+        if let Some(op) = node.op {
+            op.recycle(&mut self.pool);
         }
     }
 
@@ -253,8 +191,8 @@ impl<T: Real> Tape<T> {
     /// weights into a tape that keeps its parameters (see [`Tape::truncate`]). The shape must
     /// not change; values computed from the leaf earlier are *not* recomputed.
     pub fn leaf_mut(&mut self, v: Var) -> Result<&mut Tensor<T>> {
-        match self.nodes[v.0].op {
-            Op::Leaf if self.nodes[v.0].value.is_standard_layout() => Ok(&mut self.nodes[v.0].value),
+        match &mut self.nodes[v.0] {
+            Node { op: None, value, .. } if value.is_standard_layout() => Ok(value),
             _ => Err(AutodiffError::Invalid { op: "leaf_mut", reason: format!("node {} is not a leaf", v.0) }),
         }
     }
@@ -291,7 +229,7 @@ impl<T: Real> Tape<T> {
         if let Some(p) = self.profile.as_mut() {
             p.mark = Some(Instant::now());
         }
-        self.nodes.push(Node { value: row_major(value), op: Op::Leaf, requires_grad });
+        self.nodes.push(Node { value: row_major(value), op: None, requires_grad });
         Var(self.nodes.len() - 1)
     }
 
@@ -336,26 +274,20 @@ impl<T: Real> Tape<T> {
         self.array(shape, buf)
     }
 
-    /// Appends an op's result. `inputs` decide whether it needs a gradient; on an inference tape
-    /// (or when no input needs one) the op and its saved data are dropped right here.
-    pub(crate) fn push(&mut self, value: Tensor<T>, inputs: &[Var], op: Op<T>) -> Var {
+    /// Appends an op's result. `inputs` decide whether it needs a gradient; only then is the op
+    /// boxed onto the node. On an inference tape (or when no input needs one) the op and its
+    /// saved data are dropped right here.
+    pub(crate) fn push(&mut self, value: Tensor<T>, inputs: &[Var], op: impl Backward<T> + 'static) -> Var {
         let label = self.profile.is_some().then(|| self.label(op.name(), inputs));
         if let (Some(label), Some(p)) = (label, self.profile.as_mut()) {
             let now = Instant::now();
-            p.add_forward(label, p.mark.map_or(std::time::Duration::ZERO, |m| now - m));
+            p.add_forward(label, p.mark.map_or(Duration::ZERO, |m| now - m));
             p.mark = Some(now);
         }
         let requires_grad = self.record && inputs.iter().any(|v| self.nodes[v.0].requires_grad);
-        let op = if requires_grad { op } else { Op::Leaf };
+        let op: Option<Box<dyn Backward<T>>> = if requires_grad { Some(Box::new(op)) } else { None };
         self.nodes.push(Node { value, op, requires_grad });
         Var(self.nodes.len() - 1)
-    }
-
-    /// Records an op defined outside the crate: its output `value` (computed by the caller from
-    /// the inputs' values) and a `backward` closure returning one gradient per input.
-    pub fn custom(&mut self, inputs: &[Var], value: Tensor<T>, backward: CustomBackward<T>) -> Var {
-        let op = Op::Custom { inputs: inputs.to_vec(), backward };
-        self.push(row_major(value), inputs, op)
     }
 
     /// Reverse-mode differentiation of a scalar (one-element) output: afterwards
@@ -392,19 +324,13 @@ impl<T: Real> Tape<T> {
         let mut grads = std::mem::take(&mut self.grads);
         for i in (0..=output.0).rev() {
             let Some(g) = grads[i].take() else { continue };
-            if self.nodes[i].requires_grad {
-                let node = &self.nodes[i];
-                let label = (self.profile.is_some() && !matches!(node.op, Op::Leaf))
-                    .then(|| self.label(node.op.name(), &node.op.inputs()));
-                if let Some(label) = label {
-                    let t0 = Instant::now();
-                    self.backward_node(i, &g, &mut grads);
-                    let d = t0.elapsed();
-                    if let Some(p) = self.profile.as_mut() {
-                        p.add_backward(label, d);
-                    }
-                } else {
-                    self.backward_node(i, &g, &mut grads);
+            let node = &self.nodes[i];
+            if let Some(op) = &node.op {
+                let timer = self.profile.is_some().then(Instant::now);
+                let mut acc = GradSlots { nodes: &self.nodes, grads: &mut grads, pool: &mut self.pool };
+                op.backward(&mut acc, &node.value, &g);
+                if let Some(t0) = timer {
+                    self.profile_backward(i, t0.elapsed());
                 }
             }
             grads[i] = Some(g);
@@ -413,45 +339,18 @@ impl<T: Real> Tape<T> {
         Ok(())
     }
 
-    /// The one dispatch from an op to its backward function (each next to its forward).
-    fn backward_node(&mut self, i: usize, g: &Tensor<T>, grads: &mut [Option<Tensor<T>>]) {
-        let mut acc = GradSlots { nodes: &self.nodes, grads, pool: &mut self.pool };
-        let node = &self.nodes[i];
-        let y = &node.value;
-        match &node.op {
-            Op::Leaf => {}
-            Op::Unary { x, kind } => ops::unary::backward(&mut acc, *x, kind, y, g),
-            Op::Binary { a, b, kind } => ops::binary::backward(&mut acc, *a, *b, *kind, g),
-            Op::Sum { x, axes, keepdim, scale } => ops::reduce::backward(&mut acc, *x, axes, *keepdim, *scale, g),
-            Op::Matmul { a, b } => ops::matmul::backward(&mut acc, *a, *b, g),
-            Op::Reshape { x } => ops::shape::reshape_backward(&mut acc, *x, g),
-            Op::Permute { x, axes } => ops::shape::permute_backward(&mut acc, *x, axes, g),
-            Op::Concat { xs, axis } => ops::shape::concat_backward(&mut acc, xs, *axis, g),
-            Op::Slice { x, axis, start } => ops::shape::slice_backward(&mut acc, *x, *axis, *start, g),
-            Op::IndexSelect { x, index } => ops::index::index_select_backward(&mut acc, *x, index, g),
-            Op::ScatterAdd { x, index } => ops::index::scatter_add_backward(&mut acc, *x, index, g),
-            Op::SegmentSoftmax { x, index, num } => {
-                ops::segment::segment_softmax_backward(&mut acc, *x, index, *num, y, g)
-            }
-            Op::Softmax { x, axis, log } => ops::softmax::backward(&mut acc, *x, *axis, *log, y, g),
-            Op::Conv2d { x, w, b, geom, cols } => ops::conv::backward(&mut acc, *x, *w, *b, geom, cols, g),
-            Op::LayerNorm { x, gamma, beta, xhat, rstd } => {
-                ops::norm::layer_norm_backward(&mut acc, *x, *gamma, *beta, xhat, rstd, g)
-            }
-            Op::EdgeAttention { inputs, saved } => ops::edge_attention::backward(&mut acc, *inputs, saved, y, g),
-            Op::Custom { inputs, backward } => {
-                let values: Vec<&Tensor<T>> = inputs.iter().map(|v| acc.value(*v)).collect();
-                let gs = backward(g, &values, y);
-                for (v, gv) in inputs.iter().zip(gs) {
-                    acc.add(*v, gv);
-                }
-            }
+    /// Adds one backward call of node `i`'s op, lasting `elapsed`, to the profile.
+    fn profile_backward(&mut self, i: usize, elapsed: Duration) {
+        let Some(op) = &self.nodes[i].op else { return };
+        let label = self.label(op.name(), &op.inputs());
+        if let Some(p) = self.profile.as_mut() {
+            p.add_backward(label, elapsed);
         }
     }
 }
 
-/// What a backward function sees: the recorded values (read-only) and the gradient slots it
-/// accumulates into.
+/// What an op's [`Backward::backward`] sees: the recorded values (read-only) and the gradient
+/// slots it accumulates into.
 pub(crate) struct GradSlots<'a, T: Real> {
     nodes: &'a [Node<T>],
     grads: &'a mut [Option<Tensor<T>>],
@@ -465,7 +364,7 @@ impl<'a, T: Real> GradSlots<'a, T> {
         &self.nodes[v.0].value
     }
 
-    /// Whether `v` wants a gradient (backward functions skip work for those that don't).
+    /// Whether `v` wants a gradient (an op's backward skips the work for inputs that don't).
     pub(crate) fn wants(&self, v: Var) -> bool {
         self.nodes[v.0].requires_grad
     }
@@ -525,7 +424,7 @@ impl<'a, T: Real> GradSlots<'a, T> {
         (&nodes[read.0].value, self.grads[write.0].as_mut().expect("slot was just filled"))
     }
 
-    /// The gradient slot of `v`, created as zeros if empty: for backward functions that
+    /// The gradient slot of `v`, created as zeros if empty: for backward passes that
     /// accumulate in place (scatter, col2im) without a temporary.
     pub(crate) fn slot(&mut self, v: Var) -> &mut Tensor<T> {
         if self.grads[v.0].is_none() {

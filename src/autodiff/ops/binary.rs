@@ -27,7 +27,7 @@ use ndarray::{Axis, IxDyn, Zip};
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_middle, map2_stretch, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
 /// An elementwise function of two inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -222,60 +222,78 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
 /// Writes one operand's gradient contribution from the expanded operands `(a, b)`.
 type GradKernel<'k, T> = dyn Fn(&[T], &[T], &mut [T]) + 'k;
 
-pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, a: Var, b: Var, kind: BinaryKind, g: &Tensor<T>) {
-    let out = g.shape().to_vec();
-    let gs = g.as_slice().expect("row-major");
-    let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
-    let (zero, one) = (T::zero(), T::one());
-    // d(a op b)/da as a function of (a, b, g), and likewise for b.
-    // `uses` says which operands the kernel reads: only those are expanded to the output's size
-    // (a broadcast operand it does not read would be copied for nothing).
-    let grad = |acc: &mut GradSlots<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
-        if acc.wants(v) {
-            let mut d = acc.overwritten(&out);
-            let (mut ba, mut bb) = (Vec::new(), Vec::new());
-            let ea: &[T] = if uses.0 { expanded(acc.value(a), &out, &mut ba) } else { &[] };
-            let eb: &[T] = if uses.1 { expanded(acc.value(b), &out, &mut bb) } else { &[] };
-            f(ea, eb, d.as_slice_mut().expect("row-major"));
-            let d = reduce_to_shape(d, shape);
-            acc.add(v, d);
-        }
-    };
-    match kind {
-        BinaryKind::Add | BinaryKind::Sub => {
-            // Constant derivatives: no operand values needed.
-            let sign = if kind == BinaryKind::Add { one } else { -one };
-            for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
-                if acc.wants(v) {
-                    let mut d = acc.overwritten(&out);
-                    map1(gs, d.as_slice_mut().expect("row-major"), move |gv| gv * s);
-                    acc.add(v, reduce_to_shape(d, shape));
+/// A recorded elementwise function of two inputs: backward reads the inputs' values.
+pub(crate) struct Binary {
+    a: Var,
+    b: Var,
+    kind: BinaryKind,
+}
+
+impl<T: Real> Backward<T> for Binary {
+    fn name(&self) -> &'static str {
+        self.kind.name()
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.a, self.b]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let Binary { a, b, kind } = *self;
+        let out = g.shape().to_vec();
+        let gs = g.as_slice().expect("row-major");
+        let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
+        let (zero, one) = (T::zero(), T::one());
+        // d(a op b)/da as a function of (a, b, g), and likewise for b.
+        // `uses` says which operands the kernel reads: only those are expanded to the output's size
+        // (a broadcast operand it does not read would be copied for nothing).
+        let grad = |acc: &mut GradSlots<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
+            if acc.wants(v) {
+                let mut d = acc.overwritten(&out);
+                let (mut ba, mut bb) = (Vec::new(), Vec::new());
+                let ea: &[T] = if uses.0 { expanded(acc.value(a), &out, &mut ba) } else { &[] };
+                let eb: &[T] = if uses.1 { expanded(acc.value(b), &out, &mut bb) } else { &[] };
+                f(ea, eb, d.as_slice_mut().expect("row-major"));
+                let d = reduce_to_shape(d, shape);
+                acc.add(v, d);
+            }
+        };
+        match kind {
+            BinaryKind::Add | BinaryKind::Sub => {
+                // Constant derivatives: no operand values needed.
+                let sign = if kind == BinaryKind::Add { one } else { -one };
+                for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
+                    if acc.wants(v) {
+                        let mut d = acc.overwritten(&out);
+                        map1(gs, d.as_slice_mut().expect("row-major"), move |gv| gv * s);
+                        acc.add(v, reduce_to_shape(d, shape));
+                    }
                 }
             }
-        }
-        BinaryKind::Mul => {
-            grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv * q));
-            grad(acc, b, &sb, (true, false), &|ea, _, d| map2(ea, gs, d, |p, gv| gv * p));
-        }
-        BinaryKind::Div => {
-            grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv / q));
-            grad(acc, b, &sb, (true, true), &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
-        }
-        BinaryKind::Minimum => {
-            grad(acc, a, &sa, (true, true), &|ea, eb, d| {
-                map3(ea, eb, gs, d, move |p, q, gv| if p <= q { gv } else { zero })
-            });
-            grad(acc, b, &sb, (true, true), &|ea, eb, d| {
-                map3(ea, eb, gs, d, move |p, q, gv| if p <= q { zero } else { gv })
-            });
-        }
-        BinaryKind::Maximum => {
-            grad(acc, a, &sa, (true, true), &|ea, eb, d| {
-                map3(ea, eb, gs, d, move |p, q, gv| if p >= q { gv } else { zero })
-            });
-            grad(acc, b, &sb, (true, true), &|ea, eb, d| {
-                map3(ea, eb, gs, d, move |p, q, gv| if p >= q { zero } else { gv })
-            });
+            BinaryKind::Mul => {
+                grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv * q));
+                grad(acc, b, &sb, (true, false), &|ea, _, d| map2(ea, gs, d, |p, gv| gv * p));
+            }
+            BinaryKind::Div => {
+                grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv / q));
+                grad(acc, b, &sb, (true, true), &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
+            }
+            BinaryKind::Minimum => {
+                grad(acc, a, &sa, (true, true), &|ea, eb, d| {
+                    map3(ea, eb, gs, d, move |p, q, gv| if p <= q { gv } else { zero })
+                });
+                grad(acc, b, &sb, (true, true), &|ea, eb, d| {
+                    map3(ea, eb, gs, d, move |p, q, gv| if p <= q { zero } else { gv })
+                });
+            }
+            BinaryKind::Maximum => {
+                grad(acc, a, &sa, (true, true), &|ea, eb, d| {
+                    map3(ea, eb, gs, d, move |p, q, gv| if p >= q { gv } else { zero })
+                });
+                grad(acc, b, &sb, (true, true), &|ea, eb, d| {
+                    map3(ea, eb, gs, d, move |p, q, gv| if p >= q { zero } else { gv })
+                });
+            }
         }
     }
 }
@@ -293,7 +311,7 @@ impl<T: Real> Tape<T> {
             BinaryKind::Minimum => forward_kernel(av, bv, &mut y, |p, q| if p <= q { p } else { q }),
             BinaryKind::Maximum => forward_kernel(av, bv, &mut y, |p, q| if p >= q { p } else { q }),
         }
-        Ok(self.push(y, &[a, b], Op::Binary { a, b, kind }))
+        Ok(self.push(y, &[a, b], Binary { a, b, kind }))
     }
 
     /// `a + b` (broadcasting).

@@ -41,9 +41,10 @@ use rayon::prelude::*;
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::wide;
+use crate::autodiff::pool::BufferPool;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
 /// Images per group for the batch-parallel weight gradient. Fixed (not derived from the thread
 /// count) so the summation order, and therefore every bit of `dW`, never depends on threads.
@@ -182,66 +183,83 @@ impl ConvGeom {
     }
 }
 
-pub(crate) fn backward<T: Real>(
-    acc: &mut GradSlots<'_, T>,
+/// A recorded convolution, with the im2col matrices of the whole batch saved for backward
+/// (`[B, C KH KW, OH OW]`, empty unless an input wants a gradient).
+pub(crate) struct Conv2d<T> {
     x: Var,
     w: Var,
     b: Option<Var>,
-    geom: &ConvGeom,
-    cols: &[T],
-    g: &Tensor<T>,
-) {
-    let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
-    let gs = g.as_slice().expect("row-major");
-    if let Some(b) = b.filter(|&b| acc.wants(b)) {
-        let mut db = acc.zeros(&[o]);
-        let d = db.as_slice_mut().expect("1-D");
-        for gb in gs.chunks_exact(o * np) {
-            for (oc, px) in gb.chunks_exact(np).enumerate() {
-                d[oc] += px.iter().copied().sum::<T>();
-            }
-        }
-        acc.add(b, db);
+    geom: ConvGeom,
+    cols: Vec<T>,
+}
+
+impl<T: Real> Backward<T> for Conv2d<T> {
+    fn name(&self) -> &'static str {
+        "conv2d"
     }
-    if acc.wants(w) {
-        // dW^T [kk, o] = sum_b cols_b g_b^T on the row kernel (g_b^T is the small transpose, o x np
-        // against cols' kk x np). Per-group partial sums in parallel, then combined in group
-        // order (fixed bits).
-        let partials: Vec<Vec<T>> = gs
-            .par_chunks(DW_GROUP * o * np)
-            .zip(cols.par_chunks(DW_GROUP * kk * np))
-            .map(|(gg, cg)| {
-                let mut part = vec![T::zero(); kk * o];
-                let mut gt = vec![T::zero(); np * o];
-                for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
-                    transpose(gb, o, np, &mut gt);
-                    gemm_rows_acc(cb, &gt, &mut part, kk, np, o);
+
+    fn inputs(&self) -> Vec<Var> {
+        [Some(self.x), Some(self.w), self.b].into_iter().flatten().collect()
+    }
+
+    fn recycle(self: Box<Self>, pool: &mut BufferPool<T>) {
+        pool.recycle_vec(self.cols);
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, w, b, geom, cols) = (self.x, self.w, self.b, &self.geom, &self.cols[..]);
+        let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
+        let gs = g.as_slice().expect("row-major");
+        if let Some(b) = b.filter(|&b| acc.wants(b)) {
+            let mut db = acc.zeros(&[o]);
+            let d = db.as_slice_mut().expect("1-D");
+            for gb in gs.chunks_exact(o * np) {
+                for (oc, px) in gb.chunks_exact(np).enumerate() {
+                    d[oc] += px.iter().copied().sum::<T>();
                 }
-                part
-            })
-            .collect();
-        let mut dwt = vec![T::zero(); kk * o];
-        for part in partials {
-            dwt.iter_mut().zip(part).for_each(|(d, p)| *d += p);
+            }
+            acc.add(b, db);
         }
-        let wshape = acc.value(w).shape().to_vec();
-        let mut dw = acc.overwritten(&wshape);
-        transpose(&dwt, kk, o, dw.as_slice_mut().expect("row-major"));
-        acc.add(w, dw);
-    }
-    if acc.wants(x) {
-        let img = geom.c_in * geom.h * geom.w;
-        let (wval, dx) = acc.value_and_slot(w, x);
-        // W^T once, row-major, so every image's product runs on the row kernel.
-        let wt: Vec<T> = wval.view().into_shape_with_order((o, kk)).expect("2-D").t().iter().copied().collect();
-        let dx = dx.as_slice_mut().expect("row-major");
-        dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
-            || vec![T::zero(); kk * np],
-            |dcols, (dxb, gb)| {
-                gemm_rows(&wt, gb, dcols, kk, o, np);
-                wide(|| geom.col2im(dcols, dxb));
-            },
-        );
+        if acc.wants(w) {
+            // dW^T [kk, o] = sum_b cols_b g_b^T on the row kernel (g_b^T is the small transpose,
+            // o x np against cols' kk x np). Per-group partial sums in parallel, then combined in
+            // group order (fixed bits).
+            let partials: Vec<Vec<T>> = gs
+                .par_chunks(DW_GROUP * o * np)
+                .zip(cols.par_chunks(DW_GROUP * kk * np))
+                .map(|(gg, cg)| {
+                    let mut part = vec![T::zero(); kk * o];
+                    let mut gt = vec![T::zero(); np * o];
+                    for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
+                        transpose(gb, o, np, &mut gt);
+                        gemm_rows_acc(cb, &gt, &mut part, kk, np, o);
+                    }
+                    part
+                })
+                .collect();
+            let mut dwt = vec![T::zero(); kk * o];
+            for part in partials {
+                dwt.iter_mut().zip(part).for_each(|(d, p)| *d += p);
+            }
+            let wshape = acc.value(w).shape().to_vec();
+            let mut dw = acc.overwritten(&wshape);
+            transpose(&dwt, kk, o, dw.as_slice_mut().expect("row-major"));
+            acc.add(w, dw);
+        }
+        if acc.wants(x) {
+            let img = geom.c_in * geom.h * geom.w;
+            let (wval, dx) = acc.value_and_slot(w, x);
+            // W^T once, row-major, so every image's product runs on the row kernel.
+            let wt: Vec<T> = wval.view().into_shape_with_order((o, kk)).expect("2-D").t().iter().copied().collect();
+            let dx = dx.as_slice_mut().expect("row-major");
+            dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
+                || vec![T::zero(); kk * np],
+                |dcols, (dxb, gb)| {
+                    gemm_rows(&wt, gb, dcols, kk, o, np);
+                    wide(|| geom.col2im(dcols, dxb));
+                },
+            );
+        }
     }
 }
 
@@ -289,7 +307,7 @@ impl<T: Real> Tape<T> {
         if !keep {
             self.pool.recycle_vec(std::mem::take(&mut cols));
         }
-        Ok(self.push(y, &inputs, Op::Conv2d { x, w, b: bias, geom, cols }))
+        Ok(self.push(y, &inputs, Conv2d { x, w, b: bias, geom, cols }))
     }
 }
 

@@ -66,8 +66,9 @@ use rayon::prelude::*;
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::wide;
 use crate::autodiff::ops::index::check_indices;
+use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Indices, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Indices, Tape, Tensor, Var};
 
 /// Receiving nodes per parallel chunk. A constant (never derived from the thread count) so
 /// chunk boundaries, and with them the order of every partial sum, are the same on any machine.
@@ -122,20 +123,13 @@ impl Csr {
 }
 
 /// What backward needs, saved on the op by a recording tape.
-pub(crate) struct Saved<T> {
+struct Saved<T> {
     src: Indices,
     by_dst: Csr,
     /// Attention weights `[E, H]` in CSR order (row `p` is edge `by_dst.order[p]`).
     alpha: Vec<T>,
     heads: usize,
     slope: T,
-}
-
-impl<T> Saved<T> {
-    /// The saved attention buffer, for the tape's pool.
-    pub(crate) fn into_alpha(self) -> Vec<T> {
-        self.alpha
-    }
 }
 
 /// The sizes of one call, validated.
@@ -407,100 +401,114 @@ fn add_partials<T: Real>(slot: &mut [T], partials: impl Iterator<Item = Vec<T>>,
     slot.iter_mut().zip(total.iter()).for_each(|(o, &v)| *o += v);
 }
 
-/// Accumulates the gradients of `inputs = [zi, zj, e, we, a]` (those that want one) from the
-/// output gradient `g` and the output `y` (the equations of the module docs).
-pub(crate) fn backward<T: Real>(
-    acc: &mut GradSlots<'_, T>,
+/// A recorded edge attention: the five inputs `[zi, zj, e, we, a]` and what backward needs.
+pub(crate) struct EdgeAttention<T> {
     inputs: [Var; 5],
-    s: &Saved<T>,
-    y: &Tensor<T>,
-    g: &Tensor<T>,
-) {
-    let [zi, zj, e, we, a] = inputs;
-    let want = Wants { zi: acc.wants(zi), zj: acc.wants(zj), e: acc.wants(e), we: acc.wants(we), a: acc.wants(a) };
-    let (n, d) = (acc.value(zi).shape()[0], acc.value(zi).shape()[1]);
-    let de = acc.value(e).shape()[1];
-    let flat = |v: Var| acc.value(v).as_slice().expect("row-major");
-    let x = Inputs {
-        zi: flat(zi),
-        zj: flat(zj),
-        e: flat(e),
-        we: flat(we),
-        a: flat(a),
-        src: &s.src,
-        dims: Dims { n, d, de, heads: s.heads, dh: d / s.heads },
-        slope: s.slope,
-    };
-    let (gs, ys) = (g.as_slice().expect("row-major"), y.as_slice().expect("row-major"));
-    let csr = &s.by_dst;
-    let num_edges = csr.order.len();
-    let chunks = n.div_ceil(NODE_CHUNK);
-    let nodes_of = |c: usize| {
-        let (lo, hi) = chunk_nodes(c, n);
-        hi - lo
-    };
-    let edges_of = |c: usize| {
-        let (lo, hi) = chunk_nodes(c, n);
-        csr.offsets[hi] - csr.offsets[lo]
-    };
+    saved: Saved<T>,
+}
 
-    // The pass over receiving nodes: dzi in place, dz and de into CSR-ordered buffers.
-    let mut dz_buf = acc.buffer(if want.zj { num_edges * d } else { 0 });
-    let mut de_buf = acc.buffer(if want.e { num_edges * de } else { 0 });
-    let partials: Vec<(Vec<T>, Vec<T>)> = {
-        let dzi_all: &mut [T] = if want.zi { acc.slot(zi).as_slice_mut().expect("row-major") } else { &mut [] };
-        let width = |w: bool, k: usize| if w { k } else { 0 };
-        let dzi = split_by(dzi_all, (0..chunks).map(|c| width(want.zi, nodes_of(c) * d)));
-        let dz = split_by(&mut dz_buf, (0..chunks).map(|c| width(want.zj, edges_of(c) * d)));
-        let dee = split_by(&mut de_buf, (0..chunks).map(|c| width(want.e, edges_of(c) * de)));
-        let tasks: Vec<_> = dzi.into_iter().zip(dz).zip(dee).enumerate().collect();
-        tasks
-            .into_par_iter()
-            .with_min_len(min_chunks_per_task(num_edges, chunks))
-            .map(|(c, ((dzi, dz), de))| {
-                let (lo, hi) = chunk_nodes(c, n);
-                wide(|| backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de }))
-            })
-            .collect()
-    };
+impl<T: Real> Backward<T> for EdgeAttention<T> {
+    fn name(&self) -> &'static str {
+        "edge_attention"
+    }
 
-    // dzj[j] = sum of dz over the edges leaving j: CSR positions grouped by sender (stably, so
-    // each row sums its edges in one fixed order), rows in parallel chunks.
-    if want.zj {
-        let by_src = Csr::group(csr.order.iter().map(|&k| s.src[k]), n);
-        let dzj = acc.slot(zj).as_slice_mut().expect("row-major");
-        let min_len = min_chunks_per_task(num_edges, chunks);
-        dzj.par_chunks_mut(NODE_CHUNK * d).with_min_len(min_len).enumerate().for_each(|(c, rows)| {
+    fn inputs(&self) -> Vec<Var> {
+        self.inputs.to_vec()
+    }
+
+    fn recycle(self: Box<Self>, pool: &mut BufferPool<T>) {
+        pool.recycle_vec(self.saved.alpha);
+    }
+
+    /// Accumulates the gradients of `inputs = [zi, zj, e, we, a]` (those that want one) from the
+    /// output gradient `g` and the output `y` (the equations of the module docs).
+    fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>) {
+        let ([zi, zj, e, we, a], s) = (self.inputs, &self.saved);
+        let want = Wants { zi: acc.wants(zi), zj: acc.wants(zj), e: acc.wants(e), we: acc.wants(we), a: acc.wants(a) };
+        let (n, d) = (acc.value(zi).shape()[0], acc.value(zi).shape()[1]);
+        let de = acc.value(e).shape()[1];
+        let flat = |v: Var| acc.value(v).as_slice().expect("row-major");
+        let x = Inputs {
+            zi: flat(zi),
+            zj: flat(zj),
+            e: flat(e),
+            we: flat(we),
+            a: flat(a),
+            src: &s.src,
+            dims: Dims { n, d, de, heads: s.heads, dh: d / s.heads },
+            slope: s.slope,
+        };
+        let (gs, ys) = (g.as_slice().expect("row-major"), y.as_slice().expect("row-major"));
+        let csr = &s.by_dst;
+        let num_edges = csr.order.len();
+        let chunks = n.div_ceil(NODE_CHUNK);
+        let nodes_of = |c: usize| {
             let (lo, hi) = chunk_nodes(c, n);
-            wide(|| {
-                for j in lo..hi {
-                    let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
-                    for &p in &by_src.order[by_src.span(j, j + 1)] {
-                        row.iter_mut().zip(&dz_buf[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
+            hi - lo
+        };
+        let edges_of = |c: usize| {
+            let (lo, hi) = chunk_nodes(c, n);
+            csr.offsets[hi] - csr.offsets[lo]
+        };
+
+        // The pass over receiving nodes: dzi in place, dz and de into CSR-ordered buffers.
+        let mut dz_buf = acc.buffer(if want.zj { num_edges * d } else { 0 });
+        let mut de_buf = acc.buffer(if want.e { num_edges * de } else { 0 });
+        let partials: Vec<(Vec<T>, Vec<T>)> = {
+            let dzi_all: &mut [T] = if want.zi { acc.slot(zi).as_slice_mut().expect("row-major") } else { &mut [] };
+            let width = |w: bool, k: usize| if w { k } else { 0 };
+            let dzi = split_by(dzi_all, (0..chunks).map(|c| width(want.zi, nodes_of(c) * d)));
+            let dz = split_by(&mut dz_buf, (0..chunks).map(|c| width(want.zj, edges_of(c) * d)));
+            let dee = split_by(&mut de_buf, (0..chunks).map(|c| width(want.e, edges_of(c) * de)));
+            let tasks: Vec<_> = dzi.into_iter().zip(dz).zip(dee).enumerate().collect();
+            tasks
+                .into_par_iter()
+                .with_min_len(min_chunks_per_task(num_edges, chunks))
+                .map(|(c, ((dzi, dz), de))| {
+                    let (lo, hi) = chunk_nodes(c, n);
+                    wide(|| backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de }))
+                })
+                .collect()
+        };
+
+        // dzj[j] = sum of dz over the edges leaving j: CSR positions grouped by sender (stably, so
+        // each row sums its edges in one fixed order), rows in parallel chunks.
+        if want.zj {
+            let by_src = Csr::group(csr.order.iter().map(|&k| s.src[k]), n);
+            let dzj = acc.slot(zj).as_slice_mut().expect("row-major");
+            let min_len = min_chunks_per_task(num_edges, chunks);
+            dzj.par_chunks_mut(NODE_CHUNK * d).with_min_len(min_len).enumerate().for_each(|(c, rows)| {
+                let (lo, hi) = chunk_nodes(c, n);
+                wide(|| {
+                    for j in lo..hi {
+                        let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
+                        for &p in &by_src.order[by_src.span(j, j + 1)] {
+                            row.iter_mut().zip(&dz_buf[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
+                        }
                     }
-                }
-            })
-        });
-    }
-    // de: back from CSR order to edge order (one row per edge, no sums across edges).
-    if want.e {
-        let dst_e = acc.slot(e).as_slice_mut().expect("row-major");
-        for (p, &k) in csr.order.iter().enumerate() {
-            dst_e[k * de..(k + 1) * de].iter_mut().zip(&de_buf[p * de..(p + 1) * de]).for_each(|(o, &v)| *o += v);
+                })
+            });
         }
-    }
-    acc.recycle_vec(dz_buf);
-    acc.recycle_vec(de_buf);
-    let (dwe_parts, da_parts): (Vec<Vec<T>>, Vec<Vec<T>>) = partials.into_iter().unzip();
-    if want.we {
-        let mut total = acc.buffer(de * d);
-        add_partials(acc.slot(we).as_slice_mut().expect("row-major"), dwe_parts.into_iter(), &mut total);
-        acc.recycle_vec(total);
-    }
-    if want.a {
-        let mut total = acc.buffer(d);
-        add_partials(acc.slot(a).as_slice_mut().expect("row-major"), da_parts.into_iter(), &mut total);
-        acc.recycle_vec(total);
+        // de: back from CSR order to edge order (one row per edge, no sums across edges).
+        if want.e {
+            let dst_e = acc.slot(e).as_slice_mut().expect("row-major");
+            for (p, &k) in csr.order.iter().enumerate() {
+                dst_e[k * de..(k + 1) * de].iter_mut().zip(&de_buf[p * de..(p + 1) * de]).for_each(|(o, &v)| *o += v);
+            }
+        }
+        acc.recycle_vec(dz_buf);
+        acc.recycle_vec(de_buf);
+        let (dwe_parts, da_parts): (Vec<Vec<T>>, Vec<Vec<T>>) = partials.into_iter().unzip();
+        if want.we {
+            let mut total = acc.buffer(de * d);
+            add_partials(acc.slot(we).as_slice_mut().expect("row-major"), dwe_parts.into_iter(), &mut total);
+            acc.recycle_vec(total);
+        }
+        if want.a {
+            let mut total = acc.buffer(d);
+            add_partials(acc.slot(a).as_slice_mut().expect("row-major"), da_parts.into_iter(), &mut total);
+            acc.recycle_vec(total);
+        }
     }
 }
 
@@ -612,8 +620,8 @@ impl<T: Real> Tape<T> {
             self.pool.recycle_vec(alpha_csr);
             Vec::new()
         };
-        let saved = Box::new(Saved { src: src.clone(), by_dst, alpha: alpha_saved, heads, slope });
-        let out = self.push(agg, &inputs, Op::EdgeAttention { inputs, saved });
+        let saved = Saved { src: src.clone(), by_dst, alpha: alpha_saved, heads, slope };
+        let out = self.push(agg, &inputs, EdgeAttention { inputs, saved });
         let alpha = self.constant(alpha);
         Ok((out, alpha))
     }

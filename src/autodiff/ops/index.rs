@@ -26,7 +26,7 @@
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Indices, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Indices, Tape, Tensor, Var};
 
 /// Checks every index is `< bound`.
 pub(crate) fn check_indices(op: &'static str, index: &[usize], bound: usize) -> Result<()> {
@@ -56,17 +56,51 @@ pub(crate) fn gather_rows<T: Real>(src: &[T], index: &[usize], out: &mut [T], rl
     }
 }
 
-pub(crate) fn index_select_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
-    let rl = row_len(g.shape());
-    let dx = acc.slot(x).as_slice_mut().expect("row-major");
-    scatter_rows(g.as_slice().expect("row-major"), index, dx, rl);
+/// A recorded row gather `y[e] = x[index[e]]`.
+pub(crate) struct IndexSelect {
+    x: Var,
+    index: Indices,
 }
 
-pub(crate) fn scatter_add_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, index: &[usize], g: &Tensor<T>) {
-    let shape = acc.value(x).shape().to_vec();
-    let mut dx = acc.zeros(&shape);
-    gather_rows(g.as_slice().expect("row-major"), index, dx.as_slice_mut().expect("row-major"), row_len(&shape));
-    acc.add(x, dx);
+impl<T: Real> Backward<T> for IndexSelect {
+    fn name(&self) -> &'static str {
+        "index_select"
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, index) = (self.x, &self.index[..]);
+        let rl = row_len(g.shape());
+        let dx = acc.slot(x).as_slice_mut().expect("row-major");
+        scatter_rows(g.as_slice().expect("row-major"), index, dx, rl);
+    }
+}
+
+/// A recorded segment sum `y[s] = sum_{e: index[e] = s} x[e]`.
+pub(crate) struct ScatterAdd {
+    x: Var,
+    index: Indices,
+}
+
+impl<T: Real> Backward<T> for ScatterAdd {
+    fn name(&self) -> &'static str {
+        "scatter_add"
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, index) = (self.x, &self.index[..]);
+        let shape = acc.value(x).shape().to_vec();
+        let mut dx = acc.zeros(&shape);
+        gather_rows(g.as_slice().expect("row-major"), index, dx.as_slice_mut().expect("row-major"), row_len(&shape));
+        acc.add(x, dx);
+    }
 }
 
 fn rows_shape(op: &'static str, shape: &[usize]) -> Result<()> {
@@ -87,7 +121,7 @@ impl<T: Real> Tape<T> {
         let mut y = self.overwritten(&out_shape);
         let rl = row_len(&shape);
         gather_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
-        Ok(self.push(y, &[x], Op::IndexSelect { x, index: index.clone() }))
+        Ok(self.push(y, &[x], IndexSelect { x, index: index.clone() }))
     }
 
     /// Segment sum: `y[s] = sum over e with index[e] = s of x[e]`, shape `[num, x.shape[1..]]`.
@@ -109,6 +143,6 @@ impl<T: Real> Tape<T> {
         let mut y = self.zeros(&out_shape);
         let rl = row_len(&shape);
         scatter_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
-        Ok(self.push(y, &[x], Op::ScatterAdd { x, index: index.clone() }))
+        Ok(self.push(y, &[x], ScatterAdd { x, index: index.clone() }))
     }
 }

@@ -31,7 +31,7 @@ use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm as par_gemm;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
 #[derive(Clone, Copy)]
 enum Layout {
@@ -67,63 +67,80 @@ fn layout(a: &[usize], b: &[usize]) -> Result<(Layout, Vec<usize>)> {
     }
 }
 
-pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, a: Var, b: Var, g: &Tensor<T>) {
-    let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
-    let (lay, _) = layout(&sa, &sb).expect("checked in forward");
-    // Per product: (batch entries, rows m, inner k, columns n) of `[m, k] x [k, n]`.
-    let (batch, m, k, n) = match lay {
-        Layout::Flat { rows } => (1, rows, sb[0], sb[1]),
-        Layout::Batched => (sa[0], sa[1], sa[2], sb[2]),
-    };
-    let gs = g.as_slice().expect("row-major");
-    let batched = matches!(lay, Layout::Batched);
-    if acc.wants(a) {
-        // dA = G B^T. With many rows, B^T is formed once and the row kernel runs; with few, the
-        // transposed copy of a large weight would cost more than the product, so the general
-        // GEMM reads B^T as a strided view.
-        let mut da = acc.overwritten(&sa);
-        let mut bt = acc.overwritten(&[if m >= ROW_KERNEL_MIN_ROWS { k * n } else { 0 }]);
-        {
-            let bs = acc.value(b).as_slice().expect("row-major");
-            let das = da.as_slice_mut().expect("row-major");
-            for i in 0..batch {
-                let bi = if batched { &bs[i * k * n..(i + 1) * k * n] } else { bs };
-                let (gi, di) = (&gs[i * m * n..(i + 1) * m * n], &mut das[i * m * k..(i + 1) * m * k]);
-                if m >= ROW_KERNEL_MIN_ROWS {
-                    let bts = bt.as_slice_mut().expect("1-D");
-                    transpose(bi, k, n, bts);
-                    gemm_rows(gi, bts, di, m, n, k);
-                } else {
-                    let bv = ArrayView2::from_shape((k, n), bi).expect("k x n");
-                    let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
-                    par_gemm(gv, bv.t(), T::zero(), ArrayViewMut2::from_shape((m, k), di).expect("m x k"));
-                }
-            }
-        }
-        acc.recycle(bt);
-        acc.add(a, da);
+/// The recorded product `a b`: backward reads the two inputs' values, nothing is saved.
+pub(crate) struct Matmul {
+    a: Var,
+    b: Var,
+}
+
+impl<T: Real> Backward<T> for Matmul {
+    fn name(&self) -> &'static str {
+        "matmul"
     }
-    if acc.wants(b) {
-        // dB = A^T G. With at least one full tile of columns the row kernel reads A by columns
-        // in place and is faster; narrower products stay on the general GEMM.
-        let mut db = acc.overwritten(&sb);
-        {
-            let as_ = acc.value(a).as_slice().expect("row-major");
-            let dbs = db.as_slice_mut().expect("row-major");
-            for i in 0..batch {
-                let ai = &as_[i * m * k..(i + 1) * m * k];
-                let gi = &gs[i * m * n..(i + 1) * m * n];
-                let di = if batched { &mut dbs[i * k * n..(i + 1) * k * n] } else { &mut dbs[..] };
-                if n >= ROW_KERNEL_MIN_COLS {
-                    gemm_rows_at(ai, gi, di, k, m, n, false);
-                } else {
-                    let av = ArrayView2::from_shape((m, k), ai).expect("m x k");
-                    let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
-                    par_gemm(av.t(), gv, T::zero(), ArrayViewMut2::from_shape((k, n), di).expect("k x n"));
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.a, self.b]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let Matmul { a, b } = *self;
+        let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
+        let (lay, _) = layout(&sa, &sb).expect("checked in forward");
+        // Per product: (batch entries, rows m, inner k, columns n) of `[m, k] x [k, n]`.
+        let (batch, m, k, n) = match lay {
+            Layout::Flat { rows } => (1, rows, sb[0], sb[1]),
+            Layout::Batched => (sa[0], sa[1], sa[2], sb[2]),
+        };
+        let gs = g.as_slice().expect("row-major");
+        let batched = matches!(lay, Layout::Batched);
+        if acc.wants(a) {
+            // dA = G B^T. With many rows, B^T is formed once and the row kernel runs; with few, the
+            // transposed copy of a large weight would cost more than the product, so the general
+            // GEMM reads B^T as a strided view.
+            let mut da = acc.overwritten(&sa);
+            let mut bt = acc.overwritten(&[if m >= ROW_KERNEL_MIN_ROWS { k * n } else { 0 }]);
+            {
+                let bs = acc.value(b).as_slice().expect("row-major");
+                let das = da.as_slice_mut().expect("row-major");
+                for i in 0..batch {
+                    let bi = if batched { &bs[i * k * n..(i + 1) * k * n] } else { bs };
+                    let (gi, di) = (&gs[i * m * n..(i + 1) * m * n], &mut das[i * m * k..(i + 1) * m * k]);
+                    if m >= ROW_KERNEL_MIN_ROWS {
+                        let bts = bt.as_slice_mut().expect("1-D");
+                        transpose(bi, k, n, bts);
+                        gemm_rows(gi, bts, di, m, n, k);
+                    } else {
+                        let bv = ArrayView2::from_shape((k, n), bi).expect("k x n");
+                        let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
+                        par_gemm(gv, bv.t(), T::zero(), ArrayViewMut2::from_shape((m, k), di).expect("m x k"));
+                    }
                 }
             }
+            acc.recycle(bt);
+            acc.add(a, da);
         }
-        acc.add(b, db);
+        if acc.wants(b) {
+            // dB = A^T G. With at least one full tile of columns the row kernel reads A by columns
+            // in place and is faster; narrower products stay on the general GEMM.
+            let mut db = acc.overwritten(&sb);
+            {
+                let as_ = acc.value(a).as_slice().expect("row-major");
+                let dbs = db.as_slice_mut().expect("row-major");
+                for i in 0..batch {
+                    let ai = &as_[i * m * k..(i + 1) * m * k];
+                    let gi = &gs[i * m * n..(i + 1) * m * n];
+                    let di = if batched { &mut dbs[i * k * n..(i + 1) * k * n] } else { &mut dbs[..] };
+                    if n >= ROW_KERNEL_MIN_COLS {
+                        gemm_rows_at(ai, gi, di, k, m, n, false);
+                    } else {
+                        let av = ArrayView2::from_shape((m, k), ai).expect("m x k");
+                        let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
+                        par_gemm(av.t(), gv, T::zero(), ArrayViewMut2::from_shape((k, n), di).expect("k x n"));
+                    }
+                }
+            }
+            acc.add(b, db);
+        }
     }
 }
 
@@ -155,7 +172,7 @@ impl<T: Real> Tape<T> {
                 }
             }
         }
-        Ok(self.push(y, &[a, b], Op::Matmul { a, b }))
+        Ok(self.push(y, &[a, b], Matmul { a, b }))
     }
 }
 

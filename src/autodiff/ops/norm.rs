@@ -23,47 +23,67 @@
 //! ```
 
 use crate::autodiff::error::{AutodiffError, Result};
+use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
-pub(crate) fn layer_norm_backward<T: Real>(
-    acc: &mut GradSlots<'_, T>,
+/// A recorded layer normalisation, with the normalised input `xhat` and each row's `1/std`
+/// saved for backward.
+pub(crate) struct LayerNorm<T> {
     x: Var,
     gamma: Var,
     beta: Var,
-    xhat: &Tensor<T>,
-    rstd: &[T],
-    g: &Tensor<T>,
-) {
-    let d = *xhat.shape().last().expect("rank >= 1");
-    let (xh, gs) = (xhat.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
-    if acc.wants(gamma) || acc.wants(beta) {
-        let (mut dg, mut db) = (vec![T::zero(); d], vec![T::zero(); d]);
-        for (xr, gr) in xh.chunks_exact(d).zip(gs.chunks_exact(d)) {
-            for i in 0..d {
-                dg[i] += gr[i] * xr[i];
-                db[i] += gr[i];
-            }
-        }
-        let (dg, db) = (Tensor::from_shape_vec(vec![d], dg), Tensor::from_shape_vec(vec![d], db));
-        acc.add(gamma, dg.expect("length d"));
-        acc.add(beta, db.expect("length d"));
+    xhat: Tensor<T>,
+    rstd: Vec<T>,
+}
+
+impl<T: Real> Backward<T> for LayerNorm<T> {
+    fn name(&self) -> &'static str {
+        "layer_norm"
     }
-    if acc.wants(x) {
-        let inv_d = T::one() / T::c(d as f64);
-        let (gam, dx) = acc.value_and_slot(gamma, x);
-        let (gam, dx) = (gam.as_slice().expect("1-D"), dx.as_slice_mut().expect("row-major"));
-        for (r, ((xr, gr), dr)) in xh.chunks_exact(d).zip(gs.chunks_exact(d)).zip(dx.chunks_exact_mut(d)).enumerate() {
-            let (mut m1, mut m2) = (T::zero(), T::zero());
-            for i in 0..d {
-                let dxh = gr[i] * gam[i];
-                m1 += dxh;
-                m2 += dxh * xr[i];
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x, self.gamma, self.beta]
+    }
+
+    fn recycle(self: Box<Self>, pool: &mut BufferPool<T>) {
+        pool.recycle(self.xhat);
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, gamma, beta, xhat, rstd) = (self.x, self.gamma, self.beta, &self.xhat, &self.rstd[..]);
+        let d = *xhat.shape().last().expect("rank >= 1");
+        let (xh, gs) = (xhat.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+        if acc.wants(gamma) || acc.wants(beta) {
+            let (mut dg, mut db) = (vec![T::zero(); d], vec![T::zero(); d]);
+            for (xr, gr) in xh.chunks_exact(d).zip(gs.chunks_exact(d)) {
+                for i in 0..d {
+                    dg[i] += gr[i] * xr[i];
+                    db[i] += gr[i];
+                }
             }
-            m1 *= inv_d;
-            m2 *= inv_d;
-            for i in 0..d {
-                dr[i] += rstd[r] * (gr[i] * gam[i] - m1 - xr[i] * m2);
+            let (dg, db) = (Tensor::from_shape_vec(vec![d], dg), Tensor::from_shape_vec(vec![d], db));
+            acc.add(gamma, dg.expect("length d"));
+            acc.add(beta, db.expect("length d"));
+        }
+        if acc.wants(x) {
+            let inv_d = T::one() / T::c(d as f64);
+            let (gam, dx) = acc.value_and_slot(gamma, x);
+            let (gam, dx) = (gam.as_slice().expect("1-D"), dx.as_slice_mut().expect("row-major"));
+            for (r, ((xr, gr), dr)) in
+                xh.chunks_exact(d).zip(gs.chunks_exact(d)).zip(dx.chunks_exact_mut(d)).enumerate()
+            {
+                let (mut m1, mut m2) = (T::zero(), T::zero());
+                for i in 0..d {
+                    let dxh = gr[i] * gam[i];
+                    m1 += dxh;
+                    m2 += dxh * xr[i];
+                }
+                m1 *= inv_d;
+                m2 *= inv_d;
+                for i in 0..d {
+                    dr[i] += rstd[r] * (gr[i] * gam[i] - m1 - xr[i] * m2);
+                }
             }
         }
     }
@@ -112,7 +132,7 @@ impl<T: Real> Tape<T> {
                 }
             }
         }
-        Ok(self.push(y, &[x, gamma, beta], Op::LayerNorm { x, gamma, beta, xhat, rstd }))
+        Ok(self.push(y, &[x, gamma, beta], LayerNorm { x, gamma, beta, xhat, rstd }))
     }
 }
 

@@ -19,43 +19,57 @@ use ndarray::{Axis, IxDyn};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
-pub(crate) fn backward<T: Real>(
-    acc: &mut GradSlots<'_, T>,
+/// A recorded sum (or mean, with `scale = 1/count`) over the sorted, deduplicated `axes`.
+pub(crate) struct Sum<T> {
     x: Var,
-    axes: &[usize],
+    axes: Vec<usize>,
     keepdim: bool,
     scale: T,
-    g: &Tensor<T>,
-) {
-    let xs = acc.value(x).shape().to_vec();
-    let mut dx = acc.zeros(&xs);
-    let gs = g.as_slice().expect("row-major");
-    let d = dx.as_slice_mut().expect("row-major");
-    match layout(&xs, axes) {
-        // Each output element fanned in one contiguous run (trailing axes) or one element of
-        // every row (leading axes): write the gradient straight back.
-        Layout::Trailing if !gs.is_empty() => {
-            let run = d.len() / gs.len();
-            d.chunks_exact_mut(run).zip(gs).for_each(|(c, &gv)| c.fill(gv * scale));
-        }
-        Layout::Leading if !gs.is_empty() => {
-            d.chunks_exact_mut(gs.len()).for_each(|row| row.iter_mut().zip(gs).for_each(|(o, &gv)| *o = gv * scale));
-        }
-        _ => {
-            let mut gk = g.view();
-            if !keepdim {
-                // Reinsert the reduced axes (ascending, so earlier insertions don't shift later ones).
-                for &ax in axes {
-                    gk = gk.insert_axis(Axis(ax));
-                }
-            }
-            let gb = gk.broadcast(IxDyn(&xs)).expect("reduced shape broadcasts back");
-            ndarray::Zip::from(&mut dx).and(&gb).for_each(|d, &gv| *d = gv * scale);
-        }
+}
+
+impl<T: Real> Backward<T> for Sum<T> {
+    fn name(&self) -> &'static str {
+        "sum"
     }
-    acc.add(x, dx);
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, axes, keepdim, scale) = (self.x, &self.axes, self.keepdim, self.scale);
+        let xs = acc.value(x).shape().to_vec();
+        let mut dx = acc.zeros(&xs);
+        let gs = g.as_slice().expect("row-major");
+        let d = dx.as_slice_mut().expect("row-major");
+        match layout(&xs, axes) {
+            // Each output element fanned in one contiguous run (trailing axes) or one element of
+            // every row (leading axes): write the gradient straight back.
+            Layout::Trailing if !gs.is_empty() => {
+                let run = d.len() / gs.len();
+                d.chunks_exact_mut(run).zip(gs).for_each(|(c, &gv)| c.fill(gv * scale));
+            }
+            Layout::Leading if !gs.is_empty() => {
+                d.chunks_exact_mut(gs.len())
+                    .for_each(|row| row.iter_mut().zip(gs).for_each(|(o, &gv)| *o = gv * scale));
+            }
+            _ => {
+                let mut gk = g.view();
+                if !keepdim {
+                    // Reinsert the reduced axes (ascending, so earlier insertions don't shift
+                    // later ones).
+                    for &ax in axes {
+                        gk = gk.insert_axis(Axis(ax));
+                    }
+                }
+                let gb = gk.broadcast(IxDyn(&xs)).expect("reduced shape broadcasts back");
+                ndarray::Zip::from(&mut dx).and(&gb).for_each(|d, &gv| *d = gv * scale);
+            }
+        }
+        acc.add(x, dx);
+    }
 }
 
 /// Where the reduced axes sit.
@@ -123,7 +137,7 @@ impl<T: Real> Tape<T> {
             shape.iter().enumerate().filter(|(i, _)| !axes.contains(i)).map(|(_, &d)| d).collect()
         };
         let y = self.array(&out_shape, data);
-        Ok(self.push(y, &[x], Op::Sum { x, axes, keepdim, scale }))
+        Ok(self.push(y, &[x], Sum { x, axes, keepdim, scale }))
     }
 
     /// Sum over `axes` (dropped from the shape unless `keepdim`).

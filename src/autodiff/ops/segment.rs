@@ -28,30 +28,41 @@
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::ops::index::{check_indices, row_len};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Indices, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Indices, Tape, Tensor, Var};
 
-pub(crate) fn segment_softmax_backward<T: Real>(
-    acc: &mut GradSlots<'_, T>,
+/// A recorded segment softmax over `num` segments: backward reads the output `y`.
+pub(crate) struct SegmentSoftmax {
     x: Var,
-    index: &[usize],
+    index: Indices,
     num: usize,
-    y: &Tensor<T>,
-    g: &Tensor<T>,
-) {
-    let rl = row_len(y.shape());
-    let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
-    // dot[s, c] = sum over the segment of y * g.
-    let mut dot = vec![T::zero(); num * rl];
-    for (e, &s) in index.iter().enumerate() {
-        for c in 0..rl {
-            dot[s * rl + c] += ys[e * rl + c] * gs[e * rl + c];
-        }
+}
+
+impl<T: Real> Backward<T> for SegmentSoftmax {
+    fn name(&self) -> &'static str {
+        "segment_softmax"
     }
-    let dx = acc.slot(x).as_slice_mut().expect("row-major");
-    for (e, &s) in index.iter().enumerate() {
-        for c in 0..rl {
-            let k = e * rl + c;
-            dx[k] += ys[k] * (gs[k] - dot[s * rl + c]);
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, index, num) = (self.x, &self.index[..], self.num);
+        let rl = row_len(y.shape());
+        let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+        // dot[s, c] = sum over the segment of y * g.
+        let mut dot = vec![T::zero(); num * rl];
+        for (e, &s) in index.iter().enumerate() {
+            for c in 0..rl {
+                dot[s * rl + c] += ys[e * rl + c] * gs[e * rl + c];
+            }
+        }
+        let dx = acc.slot(x).as_slice_mut().expect("row-major");
+        for (e, &s) in index.iter().enumerate() {
+            for c in 0..rl {
+                let k = e * rl + c;
+                dx[k] += ys[k] * (gs[k] - dot[s * rl + c]);
+            }
         }
     }
 }
@@ -98,7 +109,7 @@ impl<T: Real> Tape<T> {
                 }
             }
         }
-        Ok(self.push(y, &[x], Op::SegmentSoftmax { x, index: index.clone(), num }))
+        Ok(self.push(y, &[x], SegmentSoftmax { x, index: index.clone(), num }))
     }
 }
 

@@ -21,43 +21,111 @@ use ndarray::{Axis, IxDyn, Slice};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
-pub(crate) fn reshape_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, g: &Tensor<T>) {
-    let xs = acc.value(x).shape().to_vec();
-    let mut dx = acc.zeros(&xs);
-    dx.as_slice_mut().expect("row-major").copy_from_slice(g.as_slice().expect("row-major"));
-    acc.add(x, dx);
+/// A recorded reshape: backward copies the gradient back into the input's shape.
+pub(crate) struct Reshape {
+    x: Var,
 }
 
-pub(crate) fn permute_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, axes: &[usize], g: &Tensor<T>) {
-    let mut inverse = vec![0; axes.len()];
-    for (i, &a) in axes.iter().enumerate() {
-        inverse[a] = i;
+impl<T: Real> Backward<T> for Reshape {
+    fn name(&self) -> &'static str {
+        "reshape"
     }
-    let xs = acc.value(x).shape().to_vec();
-    let mut dx = acc.zeros(&xs);
-    dx.assign(&g.view().permuted_axes(IxDyn(&inverse)));
-    acc.add(x, dx);
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let x = self.x;
+        let xs = acc.value(x).shape().to_vec();
+        let mut dx = acc.zeros(&xs);
+        dx.as_slice_mut().expect("row-major").copy_from_slice(g.as_slice().expect("row-major"));
+        acc.add(x, dx);
+    }
 }
 
-pub(crate) fn concat_backward<T: Real>(acc: &mut GradSlots<'_, T>, xs: &[Var], axis: usize, g: &Tensor<T>) {
-    let mut start = 0;
-    for &x in xs {
-        let len = acc.value(x).shape()[axis];
-        if acc.wants(x) {
-            let shape = acc.value(x).shape().to_vec();
-            let mut dx = acc.zeros(&shape);
-            dx.assign(&g.slice_axis(Axis(axis), Slice::from(start..start + len)));
-            acc.add(x, dx);
+/// A recorded axis permutation: output axis `i` is input axis `axes[i]`.
+pub(crate) struct Permute {
+    x: Var,
+    axes: Vec<usize>,
+}
+
+impl<T: Real> Backward<T> for Permute {
+    fn name(&self) -> &'static str {
+        "permute"
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, axes) = (self.x, &self.axes);
+        let mut inverse = vec![0; axes.len()];
+        for (i, &a) in axes.iter().enumerate() {
+            inverse[a] = i;
         }
-        start += len;
+        let xs = acc.value(x).shape().to_vec();
+        let mut dx = acc.zeros(&xs);
+        dx.assign(&g.view().permuted_axes(IxDyn(&inverse)));
+        acc.add(x, dx);
     }
 }
 
-pub(crate) fn slice_backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, axis: usize, start: usize, g: &Tensor<T>) {
-    let len = g.shape()[axis];
-    acc.slot(x).slice_axis_mut(Axis(axis), Slice::from(start..start + len)).scaled_add(T::one(), g);
+/// A recorded concatenation of `xs` along `axis`.
+pub(crate) struct Concat {
+    xs: Vec<Var>,
+    axis: usize,
+}
+
+impl<T: Real> Backward<T> for Concat {
+    fn name(&self) -> &'static str {
+        "concat"
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        self.xs.clone()
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let (xs, axis) = (&self.xs, self.axis);
+        let mut start = 0;
+        for &x in xs {
+            let len = acc.value(x).shape()[axis];
+            if acc.wants(x) {
+                let shape = acc.value(x).shape().to_vec();
+                let mut dx = acc.zeros(&shape);
+                dx.assign(&g.slice_axis(Axis(axis), Slice::from(start..start + len)));
+                acc.add(x, dx);
+            }
+            start += len;
+        }
+    }
+}
+
+/// A recorded slice along `axis` from `start` (its length is the gradient's).
+pub(crate) struct AxisSlice {
+    x: Var,
+    axis: usize,
+    start: usize,
+}
+
+impl<T: Real> Backward<T> for AxisSlice {
+    fn name(&self) -> &'static str {
+        "slice"
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
+        let AxisSlice { x, axis, start } = *self;
+        let len = g.shape()[axis];
+        acc.slot(x).slice_axis_mut(Axis(axis), Slice::from(start..start + len)).scaled_add(T::one(), g);
+    }
 }
 
 impl<T: Real> Tape<T> {
@@ -73,7 +141,7 @@ impl<T: Real> Tape<T> {
         }
         let mut y = self.overwritten(shape);
         y.as_slice_mut().expect("row-major").copy_from_slice(self.value(x).as_slice().expect("row-major"));
-        Ok(self.push(y, &[x], Op::Reshape { x }))
+        Ok(self.push(y, &[x], Reshape { x }))
     }
 
     /// Reorders axes: output axis `i` is input axis `axes[i]`.
@@ -93,7 +161,7 @@ impl<T: Real> Tape<T> {
         let out_shape: Vec<usize> = axes.iter().map(|&a| shape[a]).collect();
         let mut y = self.overwritten(&out_shape);
         y.assign(&self.value(x).view().permuted_axes(IxDyn(axes)));
-        Ok(self.push(y, &[x], Op::Permute { x, axes: axes.to_vec() }))
+        Ok(self.push(y, &[x], Permute { x, axes: axes.to_vec() }))
     }
 
     /// Swaps two axes.
@@ -142,7 +210,7 @@ impl<T: Real> Tape<T> {
             y.slice_axis_mut(Axis(axis), Slice::from(start..start + len)).assign(v);
             start += len;
         }
-        Ok(self.push(y, xs, Op::Concat { xs: xs.to_vec(), axis }))
+        Ok(self.push(y, xs, Concat { xs: xs.to_vec(), axis }))
     }
 
     /// The elements `start..end` along `axis`.
@@ -161,6 +229,6 @@ impl<T: Real> Tape<T> {
         out_shape[axis] = end - start;
         let mut y = self.overwritten(&out_shape);
         y.assign(&self.value(x).slice_axis(Axis(axis), Slice::from(start..end)));
-        Ok(self.push(y, &[x], Op::Slice { x, axis, start }))
+        Ok(self.push(y, &[x], AxisSlice { x, axis, start }))
     }
 }

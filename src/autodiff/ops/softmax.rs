@@ -22,27 +22,44 @@ use ndarray::{Axis, Zip};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
-pub(crate) fn backward<T: Real>(
-    acc: &mut GradSlots<'_, T>,
+/// A recorded softmax (or log-softmax) along `axis`: backward reads the output `y`.
+pub(crate) struct Softmax {
     x: Var,
     axis: usize,
     log: bool,
-    y: &Tensor<T>,
-    g: &Tensor<T>,
-) {
-    let mut dx = acc.zeros(y.shape());
-    Zip::from(dx.lanes_mut(Axis(axis))).and(y.lanes(Axis(axis))).and(g.lanes(Axis(axis))).for_each(|mut d, yl, gl| {
-        if log {
-            let gsum: T = gl.iter().copied().sum();
-            Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = gv - yv.exp_fast() * gsum);
+}
+
+impl<T: Real> Backward<T> for Softmax {
+    fn name(&self) -> &'static str {
+        if self.log {
+            "log_softmax"
         } else {
-            let dot: T = yl.iter().zip(gl.iter()).map(|(&a, &b)| a * b).sum();
-            Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = yv * (gv - dot));
+            "softmax"
         }
-    });
-    acc.add(x, dx);
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>) {
+        let Softmax { x, axis, log } = *self;
+        let mut dx = acc.zeros(y.shape());
+        Zip::from(dx.lanes_mut(Axis(axis))).and(y.lanes(Axis(axis))).and(g.lanes(Axis(axis))).for_each(
+            |mut d, yl, gl| {
+                if log {
+                    let gsum: T = gl.iter().copied().sum();
+                    Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = gv - yv.exp_fast() * gsum);
+                } else {
+                    let dot: T = yl.iter().zip(gl.iter()).map(|(&a, &b)| a * b).sum();
+                    Zip::from(&mut d).and(&yl).and(&gl).for_each(|d, &yv, &gv| *d = yv * (gv - dot));
+                }
+            },
+        );
+        acc.add(x, dx);
+    }
 }
 
 impl<T: Real> Tape<T> {
@@ -62,7 +79,7 @@ impl<T: Real> Tape<T> {
                 Zip::from(&mut yl).and(&xl).for_each(|o, &v| *o = (v - m).exp_fast() / den);
             }
         });
-        Ok(self.push(y, &[x], Op::Softmax { x, axis, log }))
+        Ok(self.push(y, &[x], Softmax { x, axis, log }))
     }
 
     /// Softmax along `axis`.

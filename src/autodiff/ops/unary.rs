@@ -22,7 +22,7 @@
 
 use crate::autodiff::kernels::{map1, map2, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{GradSlots, Op, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
 
 /// An elementwise function of one input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,20 +126,37 @@ fn backward_kernel<T: Real>(kind: UnaryKind<T>, x: &[T], y: &[T], g: &[T], dx: &
     }
 }
 
-/// `dx += g * f'(x, y)`.
-pub(crate) fn backward<T: Real>(acc: &mut GradSlots<'_, T>, x: Var, kind: &UnaryKind<T>, y: &Tensor<T>, g: &Tensor<T>) {
-    let mut dx = acc.overwritten(g.shape());
-    let xs = acc.value(x).as_slice().expect("row-major");
-    let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
-    backward_kernel(*kind, xs, ys, gs, dx.as_slice_mut().expect("row-major"));
-    acc.add(x, dx);
+/// A recorded elementwise function: backward reads `x` and the output `y`.
+pub(crate) struct Unary<T> {
+    x: Var,
+    kind: UnaryKind<T>,
+}
+
+impl<T: Real> Backward<T> for Unary<T> {
+    fn name(&self) -> &'static str {
+        self.kind.name()
+    }
+
+    fn inputs(&self) -> Vec<Var> {
+        vec![self.x]
+    }
+
+    /// `dx += g * f'(x, y)`.
+    fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>) {
+        let (x, kind) = (self.x, &self.kind);
+        let mut dx = acc.overwritten(g.shape());
+        let xs = acc.value(x).as_slice().expect("row-major");
+        let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+        backward_kernel(*kind, xs, ys, gs, dx.as_slice_mut().expect("row-major"));
+        acc.add(x, dx);
+    }
 }
 
 impl<T: Real> Tape<T> {
     fn unary(&mut self, x: Var, kind: UnaryKind<T>) -> Var {
         let mut y = self.overwritten(self.shape(x).to_vec().as_slice());
         forward_kernel(kind, self.value(x).as_slice().expect("row-major"), y.as_slice_mut().expect("row-major"));
-        self.push(y, &[x], Op::Unary { x, kind })
+        self.push(y, &[x], Unary { x, kind })
     }
 
     /// `-x`.
