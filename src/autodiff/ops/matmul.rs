@@ -1,8 +1,13 @@
 //! Matrix products, the engine's main arithmetic. `C = A B` gives `dA += G B^T` and
 //! `dB += A^T G`. The forward product runs on the engine's row kernel
 //! ([`crate::autodiff::rowgemm`]), as does `dB` when it has at least one full tile of columns
-//! (`A^T` read in place by columns); `dA` and narrow `dB` use the general strided GEMM
-//! ([`crate::autodiff::gemm`]), which reads transposes as views.
+//! (`A^T` read in place by columns) and `dA` when it has many rows (`B^T` formed once); the
+//! other gradients use the general strided GEMM ([`crate::autodiff::gemm`]), which reads
+//! transposes as views.
+//!
+//! The same backward written the plain way, one `dot` per product, is
+//! [`matmul_backward_reference`]: read it first, then the fast one as the same two products on
+//! faster kernels (a test checks that they agree).
 //!
 //! Supported shapes:
 //! - `[m, k] x [k, n] -> [m, n]`
@@ -25,7 +30,7 @@
 //! assert_eq!(t.grad(b).unwrap().as_slice().unwrap(), &[1.0, 1.0, 2.0, 2.0]);
 //! ```
 
-use ndarray::{ArrayView2, ArrayViewMut2};
+use ndarray::{ArrayView2, ArrayViewMut2, Axis, Ix2};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm as par_gemm;
@@ -144,6 +149,62 @@ impl<T: Real> Backward<T> for Matmul {
     }
 }
 
+/// The matmul backward in plain tensor form: `dA = G B^T` and `dB = A^T G` for each product,
+/// with ndarray's `dot`, for inputs `a`, `b` (any shapes [`Tape::matmul`] accepts) and output
+/// gradient `g`; returns `(dA, dB)`.
+///
+/// It is the definition the tape's backward is tested against. That one computes the same
+/// products on faster kernels chosen by shape, so the two agree to rounding, and bit for bit
+/// where it uses the strided GEMM (the same `matrixmultiply` product `dot` runs).
+///
+/// ```
+/// use mmdegat::autodiff::ops::matmul::matmul_backward_reference;
+/// use mmdegat::autodiff::Tensor;
+/// let a = Tensor::from_shape_vec(vec![1, 2], vec![1.0, 2.0]).unwrap();
+/// let b = Tensor::from_shape_vec(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap();
+/// let (da, db) = matmul_backward_reference(&a, &b, &Tensor::ones(vec![1, 2])).unwrap();
+/// assert_eq!(da.as_slice().unwrap(), &[3.0, 7.0]); // row sums of B
+/// assert_eq!(db.as_slice().unwrap(), &[1.0, 1.0, 2.0, 2.0]); // A's entries along each row
+/// ```
+pub fn matmul_backward_reference<T: Real>(
+    a: &Tensor<T>,
+    b: &Tensor<T>,
+    g: &Tensor<T>,
+) -> Result<(Tensor<T>, Tensor<T>)> {
+    let (lay, out) = layout(a.shape(), b.shape())?;
+    if g.shape() != out {
+        return Err(AutodiffError::Shape {
+            op: "matmul_backward_reference",
+            lhs: out,
+            rhs: g.shape().to_vec(),
+            reason: "the output gradient must have the product's shape".into(),
+        });
+    }
+    match lay {
+        // One product; a batch sharing the right matrix is one product of its stacked rows.
+        Layout::Flat { rows } => {
+            let (k, n) = (b.shape()[0], b.shape()[1]);
+            let a2 = a.to_shape((rows, k)).expect("rows x k");
+            let b2 = b.to_shape((k, n)).expect("k x n");
+            let g2 = g.to_shape((rows, n)).expect("rows x n");
+            let da = g2.dot(&b2.t());
+            let db = a2.t().dot(&g2);
+            Ok((da.to_shape(a.shape()).expect("a's shape").into_owned(), db.into_dyn()))
+        }
+        // One product per batch entry.
+        Layout::Batched => {
+            let (mut da, mut db) = (Tensor::zeros(a.raw_dim()), Tensor::zeros(b.raw_dim()));
+            for i in 0..a.shape()[0] {
+                let [ai, bi, gi] =
+                    [a, b, g].map(|t| t.index_axis(Axis(0), i).into_dimensionality::<Ix2>().expect("2-D"));
+                da.index_axis_mut(Axis(0), i).assign(&gi.dot(&bi.t()));
+                db.index_axis_mut(Axis(0), i).assign(&ai.t().dot(&gi));
+            }
+            Ok((da, db))
+        }
+    }
+}
+
 /// Output columns from which a weight gradient runs on the row kernel (one full tile).
 const ROW_KERNEL_MIN_COLS: usize = 32;
 
@@ -180,7 +241,6 @@ impl<T: Real> Tape<T> {
 mod tests {
     use super::*;
     use crate::autodiff::checks::Gen;
-    use ndarray::Axis;
 
     fn naive(a: &Tensor<f64>, b: &Tensor<f64>) -> Vec<f64> {
         let (m, k, n) = (a.shape()[0], a.shape()[1], b.shape()[1]);
@@ -214,6 +274,59 @@ mod tests {
             assert!(close(tape.value(yb).index_axis(Axis(0), i).to_owned().as_slice().unwrap(), &naive(&ai2, &bi2)));
             assert!(close(tape.value(ys).index_axis(Axis(0), i).to_owned().as_slice().unwrap(), &naive(&ai2, &b)));
         }
+    }
+
+    /// The tape's `(dA, dB)` for the output gradient `g`.
+    fn fast_backward(a: &Tensor<f64>, b: &Tensor<f64>, g: &Tensor<f64>) -> (Tensor<f64>, Tensor<f64>) {
+        let mut tape = Tape::new();
+        let (ai, bi) = (tape.param(a.clone()), tape.param(b.clone()));
+        let y = tape.matmul(ai, bi).unwrap();
+        tape.backward_with(y, g.clone()).unwrap();
+        (tape.grad(ai).unwrap().clone(), tape.grad(bi).unwrap().clone())
+    }
+
+    fn bits(t: &Tensor<f64>) -> Vec<u64> {
+        t.iter().map(|v| v.to_bits()).collect()
+    }
+
+    fn max_diff(x: &Tensor<f64>, y: &Tensor<f64>) -> f64 {
+        assert_eq!(x.shape(), y.shape());
+        x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn backward_matches_the_plain_reference_on_every_layout_and_kernel() {
+        let mut gen = Gen::new(12);
+        // Every layout, with each gradient on the strided GEMM (dA with few rows, narrow dB) and
+        // on the row kernel (ROW_KERNEL_MIN_ROWS rows or more, ROW_KERNEL_MIN_COLS columns).
+        let cases: [(&[usize], &[usize]); 7] = [
+            (&[5, 7], &[7, 3]),
+            (&[6, 9], &[9, 40]),
+            (&[300, 8], &[8, 5]),
+            (&[3, 100, 4], &[4, 2]),
+            (&[2, 4, 6], &[6, 33]),
+            (&[2, 5, 7], &[2, 7, 3]),
+            (&[2, 260, 3], &[2, 3, 36]),
+        ];
+        for (sa, sb) in cases {
+            let (a, b) = (gen.uniform(sa, -1.0, 1.0), gen.uniform(sb, -1.0, 1.0));
+            let (_, out) = layout(sa, sb).unwrap();
+            let g = gen.uniform(&out, -1.0, 1.0);
+            let (da, db) = fast_backward(&a, &b, &g);
+            let (ra, rb) = matmul_backward_reference(&a, &b, &g).unwrap();
+            assert!(max_diff(&da, &ra) < 1e-12, "{sa:?}x{sb:?} dA: {}", max_diff(&da, &ra));
+            assert!(max_diff(&db, &rb) < 1e-12, "{sa:?}x{sb:?} dB: {}", max_diff(&db, &rb));
+            // The rows of one product: all of a's rows when b is shared, a batch entry's otherwise.
+            let m = if sb.len() == 2 { sa[..sa.len() - 1].iter().product() } else { sa[1] };
+            if m < ROW_KERNEL_MIN_ROWS {
+                assert_eq!(bits(&da), bits(&ra), "{sa:?}x{sb:?}: dA on the strided GEMM");
+            }
+            if sb[sb.len() - 1] < ROW_KERNEL_MIN_COLS {
+                assert_eq!(bits(&db), bits(&rb), "{sa:?}x{sb:?}: dB on the strided GEMM");
+            }
+        }
+        let (a, b) = (Tensor::<f64>::zeros(vec![2, 3]), Tensor::zeros(vec![3, 4]));
+        assert!(matmul_backward_reference(&a, &b, &Tensor::zeros(vec![2, 5])).is_err(), "g of the wrong shape");
     }
 
     #[test]
