@@ -388,6 +388,17 @@ fn local_reproduce_and_the_planned_jobs_write_the_same_files() {
         }
         assert!(bytes == &b[path], "{} differs between the local and the planned path", path.display());
     }
+    // Jobs side by side (`--jobs 3`) write the same files as one after another.
+    let side = scratch(SUITE, "side-by-side");
+    run_ok(&["reproduce", "--preset", "smoke", "--jobs", "3", "--out", &side.display().to_string()]);
+    let c = tree(&side);
+    assert_eq!(names(&a), names(&c));
+    for (path, bytes) in &a {
+        if path.file_name().is_some_and(|n| n == "timing.csv") {
+            continue;
+        }
+        assert!(bytes == &c[path], "{} differs between --jobs 1 and --jobs 3", path.display());
+    }
     // Running it again skips every finished job and rewrites the same report.
     let again = run_ok(&["reproduce", "--preset", "smoke", "--out", &local.display().to_string()]);
     assert_eq!(String::from_utf8_lossy(&again.stderr).matches("already done, skipped").count(), jobs.lines().count());

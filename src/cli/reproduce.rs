@@ -6,8 +6,16 @@
 //! training runs resumed (the lines carry `--resume`), so an interrupted `reproduce` continues
 //! where it stopped. SIGINT or SIGTERM stops it after the training update in flight (or the
 //! evaluation in flight), checkpoint written, and it exits 130 or 143 (see [`super::train::run`]).
+//!
+//! With `--jobs N` the jobs of each phase (every training run, then every evaluation, which reads
+//! the checkpoints) run N at a time, each on its own `--threads` pool. Jobs are independent and
+//! every result is bit-identical for any thread count, so only the wall time changes: on a 2-core
+//! machine two 1-thread runs side by side beat one 2-thread run after another. Errors are reported
+//! in job order once the jobs in flight have finished.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use clap::Parser;
 
@@ -34,6 +42,10 @@ pub struct ReproduceArgs {
     /// Rayon threads per job.
     #[arg(long, default_value_t = 2, value_parser = super::thread_count)]
     pub threads: usize,
+    /// Jobs run side by side, each with --threads threads (results do not depend on either);
+    /// progress is then printed as plain lines.
+    #[arg(long, default_value_t = 1, value_parser = super::thread_count)]
+    pub jobs: usize,
     /// Replace a different plan and re-run every job from scratch.
     #[arg(long)]
     pub force: bool,
@@ -44,7 +56,8 @@ pub struct ReproduceArgs {
 }
 
 /// Runs one job line of a plan, relative to `base`. Returns false when it was already done.
-fn run_line(line: &str, base: &Path, force: bool) -> Result<bool, CliError> {
+/// `lines` asks a training run for plain progress lines even on a terminal.
+fn run_line(line: &str, base: &Path, force: bool, lines: bool) -> Result<bool, CliError> {
     let cli = Cli::try_parse_from(line.split_whitespace())
         .map_err(|e| ExpError::Usage(format!("bad job line `{line}`: {}", e.kind())))?;
     match cli.command {
@@ -58,6 +71,7 @@ fn run_line(line: &str, base: &Path, force: bool) -> Result<bool, CliError> {
             a.resume &= !force;
             a.force = force;
             a.out = Some(out);
+            a.progress_lines = lines;
             super::train::run(&a)?;
         }
         Command::Eval(mut a) => {
@@ -74,6 +88,54 @@ fn run_line(line: &str, base: &Path, force: bool) -> Result<bool, CliError> {
         _ => return Err(ExpError::Usage(format!("job line `{line}` is neither train nor eval")).into()),
     }
     Ok(true)
+}
+
+/// Runs jobs `first..first + lines.len()` of the plan (of `total`), `jobs` at a time. A signal,
+/// or a job's error, stops the start of further jobs; the jobs in flight finish (a training run
+/// stops after its update in flight). The first error in job order is returned.
+fn run_phase(lines: &[String], first: usize, total: usize, dir: &Path, args: &ReproduceArgs) -> Result<(), CliError> {
+    let resume = || "the same `mmdegat reproduce` command".to_owned();
+    let results: Mutex<Vec<Option<Result<bool, CliError>>>> = Mutex::new(lines.iter().map(|_| None).collect());
+    let (next, stop) = (AtomicUsize::new(0), AtomicBool::new(false));
+    let worker = || loop {
+        if stop.load(Ordering::SeqCst) || interrupt::pending().is_some() {
+            return;
+        }
+        let i = next.fetch_add(1, Ordering::SeqCst);
+        let Some(line) = lines.get(i) else { return };
+        eprintln!("[{}/{total}] {line}", first + i + 1);
+        let r = run_line(line, dir, args.force, args.jobs > 1);
+        match &r {
+            Ok(false) => eprintln!("  [{}/{total}] already done, skipped", first + i + 1),
+            Ok(true) => {}
+            Err(_) => stop.store(true, Ordering::SeqCst),
+        }
+        results.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
+    };
+    std::thread::scope(|scope| {
+        for _ in 1..args.jobs.min(lines.len()) {
+            scope.spawn(worker);
+        }
+        worker();
+    });
+    let results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    for (i, r) in results.into_iter().enumerate() {
+        match r {
+            Some(Ok(_)) => {}
+            Some(Err(CliError::Interrupted { signal, stopped, .. })) => {
+                return Err(CliError::Interrupted { signal, stopped, resume: resume() })
+            }
+            Some(Err(e)) => return Err(e),
+            // Not started: a signal came, or another job failed (whose error comes first).
+            None => {
+                if let Some(signal) = interrupt::pending() {
+                    let stopped = format!("stopped by {} before job {}/{total}", signal.name(), first + i + 1);
+                    return Err(CliError::Interrupted { signal, stopped, resume: resume() });
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Runs `mmdegat reproduce`.
@@ -111,23 +173,9 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     }
     let total = grid.train.len() + grid.eval.len();
     interrupt::install();
-    // What continues an interrupted reproduction: the same command (finished jobs are skipped).
-    let resume = "the same `mmdegat reproduce` command".to_owned();
-    for (i, line) in grid.train.iter().chain(&grid.eval).enumerate() {
-        if let Some(signal) = interrupt::pending() {
-            let stopped = format!("stopped by {} before job {}/{total}", signal.name(), i + 1);
-            return Err(CliError::Interrupted { signal, stopped, resume });
-        }
-        eprintln!("[{}/{total}] {line}", i + 1);
-        match run_line(line, &dir, args.force) {
-            Ok(true) => {}
-            Ok(false) => eprintln!("  already done, skipped"),
-            Err(CliError::Interrupted { signal, stopped, .. }) => {
-                return Err(CliError::Interrupted { signal, stopped, resume })
-            }
-            Err(e) => return Err(e),
-        }
-    }
+    // Every training run first, then the evaluations, which read the checkpoints.
+    run_phase(&grid.train, 0, total, &dir, args)?;
+    run_phase(&grid.eval, grid.train.len(), total, &dir, args)?;
     let outcome = report::report(&[dir.join(RUNS)], &dir)?;
     for note in &outcome.notes {
         eprintln!("note: {note}");

@@ -69,6 +69,9 @@ pub struct TrainArgs {
     /// No progress (a bar on a terminal, otherwise a line every tenth of the run and every 30 s).
     #[arg(long)]
     pub quiet: bool,
+    /// Plain progress lines even on a terminal (set by `reproduce --jobs`, not a flag).
+    #[arg(skip)]
+    pub progress_lines: bool,
 }
 
 fn parse_mode(s: &str) -> Result<DistMode, ExpError> {
@@ -321,6 +324,7 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         checkpoint_every: args.checkpoint_every,
         max_updates: args.max_updates,
         progress: !args.quiet,
+        bar: !args.progress_lines,
         start_note: Some(sources.line()),
     };
     interrupt::install();

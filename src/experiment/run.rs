@@ -118,6 +118,9 @@ pub struct TrainJob {
     /// Report progress on stderr: a progress bar on a terminal, plain lines otherwise (see the
     /// module docs).
     pub progress: bool,
+    /// With `progress`, allow the bar on a terminal; false prints plain lines there too (runs side
+    /// by side, whose bars would overwrite each other).
+    pub bar: bool,
     /// A line printed on stderr (with `progress`) when the job starts a run from scratch:
     /// `train`'s account of where each config value came from.
     pub start_note: Option<String>,
@@ -411,13 +414,13 @@ struct ProgressLines {
 }
 
 impl Progress {
-    fn new(show: bool, dir: &Path, trainer: &Trainer) -> Self {
+    fn new(show: bool, bar: bool, dir: &Path, trainer: &Trainer) -> Self {
         use std::io::IsTerminal;
         let total = trainer.total_updates();
         if !show {
             return Progress::Hidden;
         }
-        if !std::io::stderr().is_terminal() {
+        if !bar || !std::io::stderr().is_terminal() {
             return Progress::Lines(ProgressLines {
                 dir: dir.display().to_string(),
                 total,
@@ -510,7 +513,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     }
     let pool = pool(job.threads)?;
     let total = trainer.total_updates();
-    let mut progress = Progress::new(job.progress, dir, &trainer);
+    let mut progress = Progress::new(job.progress, job.bar, dir, &trainer);
     let start = Instant::now();
     let first_steps = trainer.env_steps();
     let mut steps = first_steps;

@@ -335,6 +335,7 @@ fn verify_run(
         checkpoint_every: u64::MAX,
         max_updates: prefix.map(|(u, _)| *u),
         progress: options.progress,
+        bar: true,
         start_note: None,
     })?;
     match prefix {
