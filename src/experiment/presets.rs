@@ -343,7 +343,7 @@ pub fn learning_ppo() -> PpoConfig {
 /// reached a KL of 0.02 and a clip fraction of 0.25 while its training composite fell. With it
 /// (velocity features on, validation layouts, mean / sampled action): seed 2 0.612 / 0.750
 /// against 0.610 / 0.721 without, seed 3 0.591 / 0.778 against 0.506 / 0.650, the last updates'
-/// KL 0.003-0.004.
+/// KL 0.003-0.004; seed 1, measured after the study, 0.671 / 0.747 against 0.723 / 0.793.
 pub fn study_ppo() -> PpoConfig {
     PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), anneal_lr: true, ..learning_ppo() }
 }
