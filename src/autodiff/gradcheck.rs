@@ -25,7 +25,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::error::Result;
-use super::tape::{Tape, Tensor, Var};
+use super::tape::{row_major, Flat, Tape, Tensor, Var};
 
 /// Settings of a gradient check (see the module docs for the defaults' rationale).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,7 +103,7 @@ impl GradCheck {
     where
         F: Fn(&mut Tape<f64>, &[Var]) -> Result<Var>,
     {
-        let inputs: Vec<Tensor<f64>> = inputs.iter().map(|x| x.as_standard_layout().into_owned()).collect();
+        let inputs: Vec<Tensor<f64>> = inputs.iter().cloned().map(row_major).collect();
         // Analytic: one recorded pass, backward seeded with the projection.
         let mut tape = Tape::new();
         let vars: Vec<Var> = inputs.iter().map(|x| tape.param(x.clone())).collect();
@@ -128,14 +128,14 @@ impl GradCheck {
         let mut report = GradReport { checked: 0, max_abs_err: 0.0, max_ratio: 0.0, failures: Vec::new() };
         for i in 0..xs.len() {
             for e in 0..xs[i].len() {
-                let orig = xs[i].as_slice().expect("row-major input")[e];
-                xs[i].as_slice_mut().expect("row-major input")[e] = orig + self.eps;
+                let orig = xs[i].flat()[e];
+                xs[i].flat_mut()[e] = orig + self.eps;
                 let plus = loss(&xs)?;
-                xs[i].as_slice_mut().expect("row-major input")[e] = orig - self.eps;
+                xs[i].flat_mut()[e] = orig - self.eps;
                 let minus = loss(&xs)?;
-                xs[i].as_slice_mut().expect("row-major input")[e] = orig;
+                xs[i].flat_mut()[e] = orig;
                 let numeric = (plus - minus) / (2.0 * self.eps);
-                let a = analytic[i].as_slice().expect("row-major gradient")[e];
+                let a = analytic[i].flat()[e];
                 let err = (a - numeric).abs();
                 let ratio = err / (self.atol + self.rtol * numeric.abs());
                 report.checked += 1;

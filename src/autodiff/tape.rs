@@ -89,6 +89,30 @@ pub(crate) fn row_major<T: Real>(a: Tensor<T>) -> Tensor<T> {
     }
 }
 
+/// Flat views of a tensor's elements in row-major order, the form every op kernel reads and
+/// writes.
+///
+/// Every tensor a tape holds is in row-major (standard) layout: leaves and backward seeds pass
+/// through [`row_major`], and op outputs and gradients are built from pool buffers in that
+/// layout. So these views fail only on a broken invariant (a bug in this crate), never on user
+/// input, and the one `expect` that says so lives here instead of in every kernel call.
+pub(crate) trait Flat<T> {
+    /// The elements, row-major.
+    fn flat(&self) -> &[T];
+    /// The elements, row-major, writable.
+    fn flat_mut(&mut self) -> &mut [T];
+}
+
+impl<T> Flat<T> for Tensor<T> {
+    fn flat(&self) -> &[T] {
+        self.as_slice().expect("a tape tensor is row-major")
+    }
+
+    fn flat_mut(&mut self) -> &mut [T] {
+        self.as_slice_mut().expect("a tape tensor is row-major")
+    }
+}
+
 struct Node<T: Real> {
     value: Tensor<T>,
     /// How the value was computed, for backward; `None` for a leaf (a constant or parameter)
@@ -320,7 +344,7 @@ impl<T: Real> Tape<T> {
             self.pool.recycle(g);
         }
         self.grads.resize_with(self.nodes.len(), || None);
-        self.grads[output.0] = Some(seed);
+        self.grads[output.0] = Some(row_major(seed));
         let mut grads = std::mem::take(&mut self.grads);
         for i in (0..=output.0).rev() {
             let Some(g) = grads[i].take() else { continue };

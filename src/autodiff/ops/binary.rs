@@ -5,6 +5,12 @@
 //! over every axis it was stretched along ([`reduce_to_shape`]), since each stretched element fed
 //! every output position it was copied to.
 //!
+//! The backward written the plain way, every operand broadcast to the output's shape, multiplied
+//! by its partial derivative and summed back down with `sum_axis`, is
+//! [`binary_backward_reference`]: read it first. The recorded op computes the same numbers on
+//! flat loops that recognise the common broadcast patterns (a bias over rows, a per-row scale, a
+//! per-batch vector) and skip the expansion where they can; a test checks that the two agree.
+//!
 //! Broadcasting a bias `[3]` over the rows of `[2, 3]`; the bias's gradient is the output gradient
 //! summed over the rows it was stretched along:
 //!
@@ -27,7 +33,7 @@ use ndarray::{Axis, IxDyn, Zip};
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_middle, map2_stretch, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// An elementwise function of two inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,8 +108,8 @@ fn pattern(shape: &[usize], out: &[usize]) -> Pattern {
 fn forward_kernel<T: Real>(a: &Tensor<T>, b: &Tensor<T>, y: &mut Tensor<T>, f: impl Fn(T, T) -> T + Sync) {
     let out = y.shape().to_vec();
     let (pa, pb) = (pattern(a.shape(), &out), pattern(b.shape(), &out));
-    let (sa, sb) = (a.as_slice().expect("row-major"), b.as_slice().expect("row-major"));
-    let ys = y.as_slice_mut().expect("row-major");
+    let (sa, sb) = (a.flat(), b.flat());
+    let ys = y.flat_mut();
     match (pa, pb) {
         (Pattern::Full, Pattern::Full) => map2(sa, sb, ys, f),
         (Pattern::Full, Pattern::Cycle) => map2_cycle(sa, sb, ys, f),
@@ -122,7 +128,7 @@ fn forward_kernel<T: Real>(a: &Tensor<T>, b: &Tensor<T>, y: &mut Tensor<T>, f: i
 
 /// An operand's values at every output position, as one flat buffer (a copy unless `Full`).
 fn expanded<'v, T: Real>(v: &'v Tensor<T>, out: &[usize], buf: &'v mut Vec<T>) -> &'v [T] {
-    let vs = v.as_slice().expect("row-major");
+    let vs = v.flat();
     match pattern(v.shape(), out) {
         Pattern::Full => vs,
         Pattern::Cycle => {
@@ -181,7 +187,7 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
         return g;
     }
     let n: usize = shape.iter().product();
-    let gs = g.as_slice().expect("row-major");
+    let gs = g.flat();
     match pattern(shape, g.shape()) {
         Pattern::Cycle => {
             // Sum the repetitions in order: row after row.
@@ -204,19 +210,74 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
             }
             Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
         }
-        Pattern::Full | Pattern::Other => {
-            let mut r = g;
-            while r.ndim() > shape.len() {
-                r = r.sum_axis(Axis(0));
-            }
-            for (i, &s) in shape.iter().enumerate() {
-                if s == 1 && r.shape()[i] != 1 {
-                    r = r.sum_axis(Axis(i)).insert_axis(Axis(i));
-                }
-            }
-            r.as_standard_layout().into_owned()
+        Pattern::Full | Pattern::Other => sum_to_shape(g, shape),
+    }
+}
+
+/// The backward of `kind` in plain tensor form: with `A` and `B` the operands broadcast to the
+/// output's shape, `dA = sum_to_shape(G * d(a op b)/da)` and likewise for `dB`, where summing a
+/// broadcast axis away (`sum_axis`) is the adjoint of stretching it. Returns `(dA, dB)`.
+///
+/// It is the definition the recorded op's backward is tested against; that one takes the same
+/// products and sums on flat loops, so the two agree to rounding (the sums may run in another
+/// order).
+///
+/// ```
+/// use mmdegat::autodiff::ops::binary::{binary_backward_reference, BinaryKind};
+/// use mmdegat::autodiff::Tensor;
+/// let x = Tensor::from_shape_vec(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap();
+/// let w = Tensor::from_shape_vec(vec![2], vec![10.0, 100.0]).unwrap(); // stretched over the rows
+/// let (dx, dw) = binary_backward_reference(BinaryKind::Mul, &x, &w, &Tensor::ones(vec![2, 2])).unwrap();
+/// assert_eq!(dx.as_slice().unwrap(), &[10.0, 100.0, 10.0, 100.0]); // w at every position
+/// assert_eq!(dw.as_slice().unwrap(), &[4.0, 6.0]); // x summed over the rows w was copied to
+/// ```
+pub fn binary_backward_reference<T: Real>(
+    kind: BinaryKind,
+    a: &Tensor<T>,
+    b: &Tensor<T>,
+    g: &Tensor<T>,
+) -> Result<(Tensor<T>, Tensor<T>)> {
+    let out = broadcast_shape(kind.name(), a.shape(), b.shape())?;
+    if g.shape() != out {
+        return Err(AutodiffError::Shape {
+            op: "binary_backward_reference",
+            lhs: out,
+            rhs: g.shape().to_vec(),
+            reason: "the output gradient must have the broadcast shape".into(),
+        });
+    }
+    let ea = a.broadcast(IxDyn(&out)).expect("broadcast shape checked").to_owned();
+    let eb = b.broadcast(IxDyn(&out)).expect("broadcast shape checked").to_owned();
+    let (zero, one) = (T::zero(), T::one());
+    // Where the gradient goes for min and max: to `a` on ties, as in the forward's choice.
+    let pick = |a_wins: &dyn Fn(T, T) -> bool| {
+        let mask = Zip::from(&ea).and(&eb).map_collect(|&p, &q| if a_wins(p, q) { one } else { zero });
+        (g * &mask, g * &mask.mapv(|m| one - m))
+    };
+    let (da, db) = match kind {
+        BinaryKind::Add => (g.clone(), g.clone()),
+        BinaryKind::Sub => (g.clone(), g.mapv(|v| -v)),
+        BinaryKind::Mul => (g * &eb, g * &ea),
+        BinaryKind::Div => (g / &eb, Zip::from(g).and(&ea).and(&eb).map_collect(|&gv, &p, &q| -gv * p / (q * q))),
+        BinaryKind::Minimum => pick(&|p, q| p <= q),
+        BinaryKind::Maximum => pick(&|p, q| p >= q),
+    };
+    Ok((sum_to_shape(da, a.shape()), sum_to_shape(db, b.shape())))
+}
+
+/// `g` summed over the axes broadcasting stretched to reach it from `shape`: the leading axes
+/// `shape` lacks, then every axis where `shape` has length 1.
+fn sum_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
+    let mut r = g;
+    while r.ndim() > shape.len() {
+        r = r.sum_axis(Axis(0));
+    }
+    for (i, &s) in shape.iter().enumerate() {
+        if s == 1 && r.shape()[i] != 1 {
+            r = r.sum_axis(Axis(i)).insert_axis(Axis(i));
         }
     }
+    r.as_standard_layout().into_owned()
 }
 
 /// Writes one operand's gradient contribution from the expanded operands `(a, b)`.
@@ -241,7 +302,7 @@ impl<T: Real> Backward<T> for Binary {
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
         let Binary { a, b, kind } = *self;
         let out = g.shape().to_vec();
-        let gs = g.as_slice().expect("row-major");
+        let gs = g.flat();
         let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
         let (zero, one) = (T::zero(), T::one());
         // d(a op b)/da as a function of (a, b, g), and likewise for b.
@@ -253,7 +314,7 @@ impl<T: Real> Backward<T> for Binary {
                 let (mut ba, mut bb) = (Vec::new(), Vec::new());
                 let ea: &[T] = if uses.0 { expanded(acc.value(a), &out, &mut ba) } else { &[] };
                 let eb: &[T] = if uses.1 { expanded(acc.value(b), &out, &mut bb) } else { &[] };
-                f(ea, eb, d.as_slice_mut().expect("row-major"));
+                f(ea, eb, d.flat_mut());
                 let d = reduce_to_shape(d, shape);
                 acc.add(v, d);
             }
@@ -265,7 +326,7 @@ impl<T: Real> Backward<T> for Binary {
                 for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
                     if acc.wants(v) {
                         let mut d = acc.overwritten(&out);
-                        map1(gs, d.as_slice_mut().expect("row-major"), move |gv| gv * s);
+                        map1(gs, d.flat_mut(), move |gv| gv * s);
                         acc.add(v, reduce_to_shape(d, shape));
                     }
                 }
@@ -371,6 +432,52 @@ mod tests {
             .and(&b.broadcast(vec![3, 5, 4]).unwrap())
             .map_collect(|&x, &y| x.max(y));
         assert_eq!(tape.value(m), &want);
+    }
+
+    #[test]
+    fn backward_matches_the_plain_reference_on_every_broadcast_pattern() {
+        let mut gen = Gen::new(21);
+        // Same shapes, a bias over rows (Cycle), a per-row scale (Stretch), a per-batch vector
+        // (Middle), a general broadcast on both sides (Other), and each with the operands swapped.
+        let cases: [(&[usize], &[usize]); 6] = [
+            (&[3, 4], &[3, 4]),
+            (&[5, 4], &[4]),
+            (&[6, 3], &[6, 1]),
+            (&[2, 3, 4], &[2, 1, 4]),
+            (&[3, 1, 4], &[5, 1]),
+            (&[2, 3, 4, 5], &[2, 1, 1, 5]),
+        ];
+        let kinds = [
+            BinaryKind::Add,
+            BinaryKind::Sub,
+            BinaryKind::Mul,
+            BinaryKind::Div,
+            BinaryKind::Minimum,
+            BinaryKind::Maximum,
+        ];
+        for (sa, sb) in cases.iter().flat_map(|&(p, q)| [(p, q), (q, p)]) {
+            // Positive operands keep `div` away from 0; ties for min/max come from rounding to
+            // a coarse grid.
+            let round = |t: Tensor<f64>| t.mapv(|v| (v * 4.0).round() / 4.0);
+            let (a, b) = (round(gen.uniform(sa, 0.5, 2.0)), round(gen.uniform(sb, 0.5, 2.0)));
+            let out = broadcast_shape("t", sa, sb).unwrap();
+            let g = gen.uniform(&out, -1.0, 1.0);
+            for kind in kinds {
+                let mut tape = Tape::new();
+                let (ai, bi) = (tape.param(a.clone()), tape.param(b.clone()));
+                let y = tape.binary(ai, bi, kind).unwrap();
+                tape.backward_with(y, g.clone()).unwrap();
+                let (ra, rb) = binary_backward_reference(kind, &a, &b, &g).unwrap();
+                for (fast, reference, name) in [(tape.grad(ai).unwrap(), &ra, "a"), (tape.grad(bi).unwrap(), &rb, "b")]
+                {
+                    assert_eq!(fast.shape(), reference.shape());
+                    let diff = fast.iter().zip(reference).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+                    assert!(diff < 1e-12, "{kind:?} {sa:?} {sb:?} d{name}: {diff}");
+                }
+            }
+        }
+        let (a, b) = (Tensor::<f64>::zeros(vec![2, 3]), Tensor::zeros(vec![3]));
+        assert!(binary_backward_reference(BinaryKind::Add, &a, &b, &Tensor::zeros(vec![3])).is_err());
     }
 
     #[test]

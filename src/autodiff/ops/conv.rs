@@ -19,6 +19,11 @@
 //! threads; `dW` is summed over fixed-size groups of images in index order, so the result has the
 //! same bits for any thread count.
 //!
+//! The same convolution written as its definition, one loop nest per quantity and no im2col, is
+//! [`conv2d_reference`] (forward) and [`conv2d_backward_reference`] (`dx`, `dW`, `dbias`): read
+//! those first, then the fast path as the same sums regrouped into matrix products (tests check
+//! that they agree).
+//!
 //! A 2 x 2 kernel of ones over a 3 x 3 image sums each window; in backward, each pixel's gradient
 //! is the number of windows that cover it, and the bias's the number of output pixels:
 //!
@@ -44,7 +49,7 @@ use crate::autodiff::kernels::wide;
 use crate::autodiff::pool::BufferPool;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// Images per group for the batch-parallel weight gradient. Fixed (not derived from the thread
 /// count) so the summation order, and therefore every bit of `dW`, never depends on threads.
@@ -209,7 +214,7 @@ impl<T: Real> Backward<T> for Conv2d<T> {
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
         let (x, w, b, geom, cols) = (self.x, self.w, self.b, &self.geom, &self.cols[..]);
         let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
-        let gs = g.as_slice().expect("row-major");
+        let gs = g.flat();
         if let Some(b) = b.filter(|&b| acc.wants(b)) {
             let mut db = acc.zeros(&[o]);
             let d = db.as_slice_mut().expect("1-D");
@@ -243,7 +248,7 @@ impl<T: Real> Backward<T> for Conv2d<T> {
             }
             let wshape = acc.value(w).shape().to_vec();
             let mut dw = acc.overwritten(&wshape);
-            transpose(&dwt, kk, o, dw.as_slice_mut().expect("row-major"));
+            transpose(&dwt, kk, o, dw.flat_mut());
             acc.add(w, dw);
         }
         if acc.wants(x) {
@@ -251,7 +256,7 @@ impl<T: Real> Backward<T> for Conv2d<T> {
             let (wval, dx) = acc.value_and_slot(w, x);
             // W^T once, row-major, so every image's product runs on the row kernel.
             let wt: Vec<T> = wval.view().into_shape_with_order((o, kk)).expect("2-D").t().iter().copied().collect();
-            let dx = dx.as_slice_mut().expect("row-major");
+            let dx = dx.flat_mut();
             dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
                 || vec![T::zero(); kk * np],
                 |dcols, (dxb, gb)| {
@@ -285,8 +290,8 @@ impl<T: Real> Tape<T> {
         // recording, returned to the pool right away otherwise.
         let mut cols = self.pool.overwritten(geom.batch * kk * np);
         {
-            let xs = self.value(x).as_slice().expect("row-major");
-            let ws = self.value(w).as_slice().expect("row-major");
+            let xs = self.value(x).flat();
+            let ws = self.value(w).flat();
             let bv = bias.map(|b| self.value(b).as_slice().expect("1-D"));
             let img = geom.c_in * geom.h * geom.w;
             let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
@@ -298,7 +303,7 @@ impl<T: Real> Tape<T> {
                     }
                 }
             };
-            let ys = y.as_slice_mut().expect("row-major");
+            let ys = y.flat_mut();
             xs.par_chunks(img)
                 .zip(ys.par_chunks_mut(o * np))
                 .zip(cols.par_chunks_mut(kk * np))
@@ -311,29 +316,143 @@ impl<T: Real> Tape<T> {
     }
 }
 
+/// The input pixel `(row, column)` that kernel tap `(ki, kj)` of output pixel `(i, j)` reads,
+/// or `None` where the window hangs over the zero padding.
+fn tap(g: &ConvGeom, i: usize, j: usize, ki: usize, kj: usize) -> Option<(usize, usize)> {
+    let ih = (i * g.stride + ki).checked_sub(g.pad)?;
+    let iw = (j * g.stride + kj).checked_sub(g.pad)?;
+    (ih < g.h && iw < g.w).then_some((ih, iw))
+}
+
+/// The convolution as its definition: `y[n, o, i, j] = bias[o] + sum_{c, ki, kj}
+/// w[o, c, ki, kj] x[n, c, i s + ki - p, j s + kj - p]`, with `x` zero outside the image. No
+/// im2col, no GEMM; the recorded op is tested against it.
+///
+/// ```
+/// use mmdegat::autodiff::ops::conv::conv2d_reference;
+/// use mmdegat::autodiff::Tensor;
+/// let x = Tensor::from_shape_vec(vec![1, 1, 2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap();
+/// let w = Tensor::from_shape_vec(vec![1, 1, 1, 1], vec![10.0]).unwrap();
+/// let y = conv2d_reference(&x, &w, &Tensor::from_elem(vec![1], 0.5), 1, 0).unwrap();
+/// assert_eq!(y.as_slice().unwrap(), &[10.5, 20.5, 30.5, 40.5]);
+/// ```
+pub fn conv2d_reference<T: Real>(
+    x: &Tensor<T>,
+    w: &Tensor<T>,
+    bias: &Tensor<T>,
+    stride: usize,
+    pad: usize,
+) -> Result<Tensor<T>> {
+    let g = ConvGeom::new(x.shape(), w.shape(), stride, pad)?;
+    Ok(Tensor::from_shape_fn(vec![g.batch, g.c_out, g.oh, g.ow], |d| {
+        let (n, o, i, j) = (d[0], d[1], d[2], d[3]);
+        let mut acc = bias[[o]];
+        for c in 0..g.c_in {
+            for ki in 0..g.kh {
+                for kj in 0..g.kw {
+                    if let Some((ih, iw)) = tap(&g, i, j, ki, kj) {
+                        acc += w[[o, c, ki, kj]] * x[[n, c, ih, iw]];
+                    }
+                }
+            }
+        }
+        acc
+    }))
+}
+
+/// The convolution's backward as its definition, from the output gradient `gy`: every term
+/// `w[o, c, ki, kj] x[n, c, ih, iw]` of an output pixel sends `gy` times the other factor to each
+/// factor's gradient, and the bias collects `gy` over every pixel it was added to. Returns
+/// `(dx, dW, dbias)`. The recorded op computes the same sums as `g_b cols_b^T` and
+/// `col2im(W^T g_b)`; a test checks that they agree.
+///
+/// ```
+/// use mmdegat::autodiff::ops::conv::conv2d_backward_reference;
+/// use mmdegat::autodiff::Tensor;
+/// // A 2 x 2 kernel over a 3 x 3 image: with gy all ones, each pixel's gradient counts the windows
+/// // covering it, times the tap that covers it (here every tap is 1).
+/// let x = Tensor::from_shape_vec(vec![1, 1, 3, 3], (1..=9).map(f64::from).collect()).unwrap();
+/// let w = Tensor::from_elem(vec![1, 1, 2, 2], 1.0);
+/// let (dx, dw, db) = conv2d_backward_reference(&x, &w, &Tensor::ones(vec![1, 1, 2, 2]), 1, 0).unwrap();
+/// assert_eq!(dx.as_slice().unwrap(), &[1.0, 2.0, 1.0, 2.0, 4.0, 2.0, 1.0, 2.0, 1.0]);
+/// assert_eq!(dw.as_slice().unwrap(), &[12.0, 16.0, 24.0, 28.0]); // each tap's window sum
+/// assert_eq!(db.as_slice().unwrap(), &[4.0]); // four output pixels
+/// ```
+pub fn conv2d_backward_reference<T: Real>(
+    x: &Tensor<T>,
+    w: &Tensor<T>,
+    gy: &Tensor<T>,
+    stride: usize,
+    pad: usize,
+) -> Result<(Tensor<T>, Tensor<T>, Tensor<T>)> {
+    let g = ConvGeom::new(x.shape(), w.shape(), stride, pad)?;
+    let out = [g.batch, g.c_out, g.oh, g.ow];
+    if gy.shape() != out {
+        return Err(AutodiffError::Shape {
+            op: "conv2d_backward_reference",
+            lhs: out.to_vec(),
+            rhs: gy.shape().to_vec(),
+            reason: "the output gradient must have the output's shape".into(),
+        });
+    }
+    let (mut dx, mut dw, mut db) =
+        (Tensor::zeros(x.raw_dim()), Tensor::zeros(w.raw_dim()), Tensor::zeros(vec![g.c_out]));
+    for n in 0..g.batch {
+        for o in 0..g.c_out {
+            for i in 0..g.oh {
+                for j in 0..g.ow {
+                    let gv = gy[[n, o, i, j]];
+                    db[[o]] += gv;
+                    for c in 0..g.c_in {
+                        for ki in 0..g.kh {
+                            for kj in 0..g.kw {
+                                if let Some((ih, iw)) = tap(&g, i, j, ki, kj) {
+                                    dx[[n, c, ih, iw]] += gv * w[[o, c, ki, kj]];
+                                    dw[[o, c, ki, kj]] += gv * x[[n, c, ih, iw]];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok((dx, dw, db))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::autodiff::checks::Gen;
 
-    /// The definition, written as directly as possible: no im2col, no GEMM.
     fn naive(x: &Tensor<f64>, w: &Tensor<f64>, b: &Tensor<f64>, s: usize, p: usize) -> Tensor<f64> {
-        let g = ConvGeom::new(x.shape(), w.shape(), s, p).unwrap();
-        Tensor::from_shape_fn(vec![g.batch, g.c_out, g.oh, g.ow], |d| {
-            let (n, o, i, j) = (d[0], d[1], d[2], d[3]);
-            let mut acc = b[[o]];
-            for c in 0..g.c_in {
-                for ki in 0..g.kh {
-                    for kj in 0..g.kw {
-                        let (ih, iw) = ((i * s + ki) as isize - p as isize, (j * s + kj) as isize - p as isize);
-                        if ih >= 0 && iw >= 0 && (ih as usize) < g.h && (iw as usize) < g.w {
-                            acc += w[[o, c, ki, kj]] * x[[n, c, ih as usize, iw as usize]];
-                        }
-                    }
-                }
+        conv2d_reference(x, w, b, s, p).unwrap()
+    }
+
+    #[test]
+    fn backward_matches_the_definition() {
+        let mut gen = Gen::new(8);
+        for (b, c, h, w, o, k, s, p) in [(2, 2, 7, 6, 3, 3, 1, 1), (1, 3, 9, 9, 2, 5, 2, 2), (3, 1, 5, 5, 2, 2, 3, 0)] {
+            let (xv, wv, bv) = (
+                gen.uniform(&[b, c, h, w], -1.0, 1.0),
+                gen.uniform(&[o, c, k, k], -1.0, 1.0),
+                gen.uniform(&[o], -1.0, 1.0),
+            );
+            let mut tape = Tape::new();
+            let (xi, wi, bi) = (tape.param(xv.clone()), tape.param(wv.clone()), tape.param(bv.clone()));
+            let y = tape.conv2d(xi, wi, Some(bi), s, p).unwrap();
+            let gy = gen.uniform(tape.shape(y), -1.0, 1.0);
+            tape.backward_with(y, gy.clone()).unwrap();
+            let (rx, rw, rb) = conv2d_backward_reference(&xv, &wv, &gy, s, p).unwrap();
+            for (fast, reference, name) in [(xi, rx, "dx"), (wi, rw, "dW"), (bi, rb, "dbias")] {
+                let fast = tape.grad(fast).unwrap();
+                assert_eq!(fast.shape(), reference.shape());
+                let err = (fast - &reference).mapv(f64::abs).fold(0.0, |a: f64, &v| a.max(v));
+                assert!(err < 1e-12, "geometry {:?}: {name} max error {err}", (b, c, h, w, o, k, s, p));
             }
-            acc
-        })
+        }
+        let (x, w) = (Tensor::<f64>::zeros(vec![1, 1, 3, 3]), Tensor::zeros(vec![1, 1, 2, 2]));
+        assert!(conv2d_backward_reference(&x, &w, &Tensor::zeros(vec![1, 1, 3, 3]), 1, 0).is_err());
     }
 
     #[test]

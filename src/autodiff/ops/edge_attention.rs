@@ -68,7 +68,7 @@ use crate::autodiff::kernels::wide;
 use crate::autodiff::ops::index::check_indices;
 use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Indices, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Indices, Tape, Tensor, Var};
 
 /// Receiving nodes per parallel chunk. A constant (never derived from the thread count) so
 /// chunk boundaries, and with them the order of every partial sum, are the same on any machine.
@@ -427,7 +427,7 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
         let want = Wants { zi: acc.wants(zi), zj: acc.wants(zj), e: acc.wants(e), we: acc.wants(we), a: acc.wants(a) };
         let (n, d) = (acc.value(zi).shape()[0], acc.value(zi).shape()[1]);
         let de = acc.value(e).shape()[1];
-        let flat = |v: Var| acc.value(v).as_slice().expect("row-major");
+        let flat = |v: Var| acc.value(v).flat();
         let x = Inputs {
             zi: flat(zi),
             zj: flat(zj),
@@ -438,7 +438,7 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
             dims: Dims { n, d, de, heads: s.heads, dh: d / s.heads },
             slope: s.slope,
         };
-        let (gs, ys) = (g.as_slice().expect("row-major"), y.as_slice().expect("row-major"));
+        let (gs, ys) = (g.flat(), y.flat());
         let csr = &s.by_dst;
         let num_edges = csr.order.len();
         let chunks = n.div_ceil(NODE_CHUNK);
@@ -455,7 +455,7 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
         let mut dz_buf = acc.buffer(if want.zj { num_edges * d } else { 0 });
         let mut de_buf = acc.buffer(if want.e { num_edges * de } else { 0 });
         let partials: Vec<(Vec<T>, Vec<T>)> = {
-            let dzi_all: &mut [T] = if want.zi { acc.slot(zi).as_slice_mut().expect("row-major") } else { &mut [] };
+            let dzi_all: &mut [T] = if want.zi { acc.slot(zi).flat_mut() } else { &mut [] };
             let width = |w: bool, k: usize| if w { k } else { 0 };
             let dzi = split_by(dzi_all, (0..chunks).map(|c| width(want.zi, nodes_of(c) * d)));
             let dz = split_by(&mut dz_buf, (0..chunks).map(|c| width(want.zj, edges_of(c) * d)));
@@ -475,7 +475,7 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
         // each row sums its edges in one fixed order), rows in parallel chunks.
         if want.zj {
             let by_src = Csr::group(csr.order.iter().map(|&k| s.src[k]), n);
-            let dzj = acc.slot(zj).as_slice_mut().expect("row-major");
+            let dzj = acc.slot(zj).flat_mut();
             let min_len = min_chunks_per_task(num_edges, chunks);
             dzj.par_chunks_mut(NODE_CHUNK * d).with_min_len(min_len).enumerate().for_each(|(c, rows)| {
                 let (lo, hi) = chunk_nodes(c, n);
@@ -491,7 +491,7 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
         }
         // de: back from CSR order to edge order (one row per edge, no sums across edges).
         if want.e {
-            let dst_e = acc.slot(e).as_slice_mut().expect("row-major");
+            let dst_e = acc.slot(e).flat_mut();
             for (p, &k) in csr.order.iter().enumerate() {
                 dst_e[k * de..(k + 1) * de].iter_mut().zip(&de_buf[p * de..(p + 1) * de]).for_each(|(o, &v)| *o += v);
             }
@@ -501,12 +501,12 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
         let (dwe_parts, da_parts): (Vec<Vec<T>>, Vec<Vec<T>>) = partials.into_iter().unzip();
         if want.we {
             let mut total = acc.buffer(de * d);
-            add_partials(acc.slot(we).as_slice_mut().expect("row-major"), dwe_parts.into_iter(), &mut total);
+            add_partials(acc.slot(we).flat_mut(), dwe_parts.into_iter(), &mut total);
             acc.recycle_vec(total);
         }
         if want.a {
             let mut total = acc.buffer(d);
-            add_partials(acc.slot(a).as_slice_mut().expect("row-major"), da_parts.into_iter(), &mut total);
+            add_partials(acc.slot(a).flat_mut(), da_parts.into_iter(), &mut total);
             acc.recycle_vec(total);
         }
     }
@@ -584,7 +584,7 @@ impl<T: Real> Tape<T> {
         let mut agg = self.zeros(&[n, d]);
         let mut alpha_csr = self.pool.zeros(num_edges * heads);
         {
-            let flat = |v: Var| self.value(v).as_slice().expect("row-major");
+            let flat = |v: Var| self.value(v).flat();
             let x = Inputs { zi: flat(zi), zj: flat(zj), e: flat(e), we: flat(we), a: flat(a), src, dims, slope };
             let chunks = n.div_ceil(NODE_CHUNK);
             let lens = (0..chunks).map(|c| {
@@ -592,8 +592,7 @@ impl<T: Real> Tape<T> {
                 (by_dst.offsets[hi] - by_dst.offsets[lo]) * heads
             });
             let alpha_parts = split_by(&mut alpha_csr, lens);
-            agg.as_slice_mut()
-                .expect("row-major")
+            agg.flat_mut()
                 .par_chunks_mut(NODE_CHUNK * d)
                 .with_min_len(min_chunks_per_task(num_edges, chunks))
                 .zip(alpha_parts)
@@ -605,7 +604,7 @@ impl<T: Real> Tape<T> {
         }
         let mut alpha = self.zeros(&[num_edges, heads]);
         {
-            let out = alpha.as_slice_mut().expect("row-major");
+            let out = alpha.flat_mut();
             for (p, &k) in by_dst.order.iter().enumerate() {
                 out[k * heads..(k + 1) * heads].copy_from_slice(&alpha_csr[p * heads..(p + 1) * heads]);
             }

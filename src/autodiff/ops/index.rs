@@ -26,7 +26,7 @@
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Indices, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Indices, Tape, Tensor, Var};
 
 /// Checks every index is `< bound`.
 pub(crate) fn check_indices(op: &'static str, index: &[usize], bound: usize) -> Result<()> {
@@ -74,8 +74,8 @@ impl<T: Real> Backward<T> for IndexSelect {
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
         let (x, index) = (self.x, &self.index[..]);
         let rl = row_len(g.shape());
-        let dx = acc.slot(x).as_slice_mut().expect("row-major");
-        scatter_rows(g.as_slice().expect("row-major"), index, dx, rl);
+        let dx = acc.slot(x).flat_mut();
+        scatter_rows(g.flat(), index, dx, rl);
     }
 }
 
@@ -98,7 +98,7 @@ impl<T: Real> Backward<T> for ScatterAdd {
         let (x, index) = (self.x, &self.index[..]);
         let shape = acc.value(x).shape().to_vec();
         let mut dx = acc.zeros(&shape);
-        gather_rows(g.as_slice().expect("row-major"), index, dx.as_slice_mut().expect("row-major"), row_len(&shape));
+        gather_rows(g.flat(), index, dx.flat_mut(), row_len(&shape));
         acc.add(x, dx);
     }
 }
@@ -120,7 +120,7 @@ impl<T: Real> Tape<T> {
         out_shape[0] = index.len();
         let mut y = self.overwritten(&out_shape);
         let rl = row_len(&shape);
-        gather_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
+        gather_rows(self.value(x).flat(), index, y.flat_mut(), rl);
         Ok(self.push(y, &[x], IndexSelect { x, index: index.clone() }))
     }
 
@@ -142,7 +142,7 @@ impl<T: Real> Tape<T> {
         out_shape[0] = num;
         let mut y = self.zeros(&out_shape);
         let rl = row_len(&shape);
-        scatter_rows(self.value(x).as_slice().expect("row-major"), index, y.as_slice_mut().expect("row-major"), rl);
+        scatter_rows(self.value(x).flat(), index, y.flat_mut(), rl);
         Ok(self.push(y, &[x], ScatterAdd { x, index: index.clone() }))
     }
 }

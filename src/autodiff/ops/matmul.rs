@@ -36,7 +36,7 @@ use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::gemm::gemm as par_gemm;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 #[derive(Clone, Copy)]
 enum Layout {
@@ -96,7 +96,7 @@ impl<T: Real> Backward<T> for Matmul {
             Layout::Flat { rows } => (1, rows, sb[0], sb[1]),
             Layout::Batched => (sa[0], sa[1], sa[2], sb[2]),
         };
-        let gs = g.as_slice().expect("row-major");
+        let gs = g.flat();
         let batched = matches!(lay, Layout::Batched);
         if acc.wants(a) {
             // dA = G B^T. With many rows, B^T is formed once and the row kernel runs; with few, the
@@ -105,8 +105,8 @@ impl<T: Real> Backward<T> for Matmul {
             let mut da = acc.overwritten(&sa);
             let mut bt = acc.overwritten(&[if m >= ROW_KERNEL_MIN_ROWS { k * n } else { 0 }]);
             {
-                let bs = acc.value(b).as_slice().expect("row-major");
-                let das = da.as_slice_mut().expect("row-major");
+                let bs = acc.value(b).flat();
+                let das = da.flat_mut();
                 for i in 0..batch {
                     let bi = if batched { &bs[i * k * n..(i + 1) * k * n] } else { bs };
                     let (gi, di) = (&gs[i * m * n..(i + 1) * m * n], &mut das[i * m * k..(i + 1) * m * k]);
@@ -129,8 +129,8 @@ impl<T: Real> Backward<T> for Matmul {
             // in place and is faster; narrower products stay on the general GEMM.
             let mut db = acc.overwritten(&sb);
             {
-                let as_ = acc.value(a).as_slice().expect("row-major");
-                let dbs = db.as_slice_mut().expect("row-major");
+                let as_ = acc.value(a).flat();
+                let dbs = db.flat_mut();
                 for i in 0..batch {
                     let ai = &as_[i * m * k..(i + 1) * m * k];
                     let gi = &gs[i * m * n..(i + 1) * m * n];
@@ -220,8 +220,8 @@ impl<T: Real> Tape<T> {
         // The forward product runs on `rowgemm`, whose rows do not depend on how many rows the
         // product has (see there); the backward products keep the general strided GEMM.
         let n = out_shape[out_shape.len() - 1];
-        let (av, bv) = (self.value(a).as_slice().expect("row-major"), self.value(b).as_slice().expect("row-major"));
-        let ys = y.as_slice_mut().expect("row-major");
+        let (av, bv) = (self.value(a).flat(), self.value(b).flat());
+        let ys = y.flat_mut();
         match lay {
             Layout::Flat { rows } => gemm_rows(av, bv, ys, rows, av.len() / rows.max(1), n),
             Layout::Batched => {

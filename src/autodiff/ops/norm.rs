@@ -25,7 +25,7 @@
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// A recorded layer normalisation, with the normalised input `xhat` and each row's `1/std`
 /// saved for backward.
@@ -53,7 +53,7 @@ impl<T: Real> Backward<T> for LayerNorm<T> {
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
         let (x, gamma, beta, xhat, rstd) = (self.x, self.gamma, self.beta, &self.xhat, &self.rstd[..]);
         let d = *xhat.shape().last().expect("rank >= 1");
-        let (xh, gs) = (xhat.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+        let (xh, gs) = (xhat.flat(), g.flat());
         if acc.wants(gamma) || acc.wants(beta) {
             let (mut dg, mut db) = (vec![T::zero(); d], vec![T::zero(); d]);
             for (xr, gr) in xh.chunks_exact(d).zip(gs.chunks_exact(d)) {
@@ -69,7 +69,7 @@ impl<T: Real> Backward<T> for LayerNorm<T> {
         if acc.wants(x) {
             let inv_d = T::one() / T::c(d as f64);
             let (gam, dx) = acc.value_and_slot(gamma, x);
-            let (gam, dx) = (gam.as_slice().expect("1-D"), dx.as_slice_mut().expect("row-major"));
+            let (gam, dx) = (gam.as_slice().expect("1-D"), dx.flat_mut());
             for (r, ((xr, gr), dr)) in
                 xh.chunks_exact(d).zip(gs.chunks_exact(d)).zip(dx.chunks_exact_mut(d)).enumerate()
             {
@@ -114,11 +114,11 @@ impl<T: Real> Tape<T> {
         let mut y = self.overwritten(&shape);
         let mut rstd = vec![T::zero(); rows];
         {
-            let xs = self.value(x).as_slice().expect("row-major");
+            let xs = self.value(x).flat();
             let (gam, bet) = (self.value(gamma).as_slice().expect("1-D"), self.value(beta).as_slice().expect("1-D"));
             let inv_d = T::one() / T::c(d as f64);
-            let xh = xhat.as_slice_mut().expect("row-major");
-            let ys = y.as_slice_mut().expect("row-major");
+            let xh = xhat.flat_mut();
+            let ys = y.flat_mut();
             for r in 0..rows {
                 let row = &xs[r * d..(r + 1) * d];
                 let mean = row.iter().copied().sum::<T>() * inv_d;

@@ -19,7 +19,7 @@ use ndarray::{Axis, IxDyn};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// A recorded sum (or mean, with `scale = 1/count`) over the sorted, deduplicated `axes`.
 pub(crate) struct Sum<T> {
@@ -42,8 +42,8 @@ impl<T: Real> Backward<T> for Sum<T> {
         let (x, axes, keepdim, scale) = (self.x, &self.axes, self.keepdim, self.scale);
         let xs = acc.value(x).shape().to_vec();
         let mut dx = acc.zeros(&xs);
-        let gs = g.as_slice().expect("row-major");
-        let d = dx.as_slice_mut().expect("row-major");
+        let gs = g.flat();
+        let d = dx.flat_mut();
         match layout(&xs, axes) {
             // Each output element fanned in one contiguous run (trailing axes) or one element of
             // every row (leading axes): write the gradient straight back.
@@ -112,7 +112,7 @@ impl<T: Real> Tape<T> {
         // the common cases; both are plain loops. Anything else goes through ndarray.
         let n: usize = kept.iter().product();
         let mut data = self.pool.zeros(n);
-        let xs = self.value(x).as_slice().expect("row-major");
+        let xs = self.value(x).flat();
         let kind = layout(&shape, &axes);
         if n == 0 || xs.is_empty() {
             // Nothing to sum: a sum over an empty axis is zero.

@@ -28,7 +28,7 @@
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::ops::index::{check_indices, row_len};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Indices, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Indices, Tape, Tensor, Var};
 
 /// A recorded segment softmax over `num` segments: backward reads the output `y`.
 pub(crate) struct SegmentSoftmax {
@@ -49,7 +49,7 @@ impl<T: Real> Backward<T> for SegmentSoftmax {
     fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>) {
         let (x, index, num) = (self.x, &self.index[..], self.num);
         let rl = row_len(y.shape());
-        let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
+        let (ys, gs) = (y.flat(), g.flat());
         // dot[s, c] = sum over the segment of y * g.
         let mut dot = vec![T::zero(); num * rl];
         for (e, &s) in index.iter().enumerate() {
@@ -57,7 +57,7 @@ impl<T: Real> Backward<T> for SegmentSoftmax {
                 dot[s * rl + c] += ys[e * rl + c] * gs[e * rl + c];
             }
         }
-        let dx = acc.slot(x).as_slice_mut().expect("row-major");
+        let dx = acc.slot(x).flat_mut();
         for (e, &s) in index.iter().enumerate() {
             for c in 0..rl {
                 let k = e * rl + c;
@@ -84,8 +84,8 @@ impl<T: Real> Tape<T> {
         let rl = row_len(&shape);
         let mut y = self.overwritten(&shape);
         {
-            let xs = self.value(x).as_slice().expect("row-major");
-            let ys = y.as_slice_mut().expect("row-major");
+            let xs = self.value(x).flat();
+            let ys = y.flat_mut();
             let mut max = vec![T::neg_infinity(); num * rl];
             for (e, &s) in index.iter().enumerate() {
                 for c in 0..rl {

@@ -21,7 +21,7 @@ use ndarray::{Axis, IxDyn, Slice};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// A recorded reshape: backward copies the gradient back into the input's shape.
 pub(crate) struct Reshape {
@@ -41,7 +41,7 @@ impl<T: Real> Backward<T> for Reshape {
         let x = self.x;
         let xs = acc.value(x).shape().to_vec();
         let mut dx = acc.zeros(&xs);
-        dx.as_slice_mut().expect("row-major").copy_from_slice(g.as_slice().expect("row-major"));
+        dx.flat_mut().copy_from_slice(g.flat());
         acc.add(x, dx);
     }
 }
@@ -140,7 +140,7 @@ impl<T: Real> Tape<T> {
             });
         }
         let mut y = self.overwritten(shape);
-        y.as_slice_mut().expect("row-major").copy_from_slice(self.value(x).as_slice().expect("row-major"));
+        y.flat_mut().copy_from_slice(self.value(x).flat());
         Ok(self.push(y, &[x], Reshape { x }))
     }
 

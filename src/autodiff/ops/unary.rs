@@ -22,7 +22,7 @@
 
 use crate::autodiff::kernels::{map1, map2, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// An elementwise function of one input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -145,9 +145,9 @@ impl<T: Real> Backward<T> for Unary<T> {
     fn backward(&self, acc: &mut GradSlots<'_, T>, y: &Tensor<T>, g: &Tensor<T>) {
         let (x, kind) = (self.x, &self.kind);
         let mut dx = acc.overwritten(g.shape());
-        let xs = acc.value(x).as_slice().expect("row-major");
-        let (ys, gs) = (y.as_slice().expect("row-major"), g.as_slice().expect("row-major"));
-        backward_kernel(*kind, xs, ys, gs, dx.as_slice_mut().expect("row-major"));
+        let xs = acc.value(x).flat();
+        let (ys, gs) = (y.flat(), g.flat());
+        backward_kernel(*kind, xs, ys, gs, dx.flat_mut());
         acc.add(x, dx);
     }
 }
@@ -155,7 +155,7 @@ impl<T: Real> Backward<T> for Unary<T> {
 impl<T: Real> Tape<T> {
     fn unary(&mut self, x: Var, kind: UnaryKind<T>) -> Var {
         let mut y = self.overwritten(self.shape(x).to_vec().as_slice());
-        forward_kernel(kind, self.value(x).as_slice().expect("row-major"), y.as_slice_mut().expect("row-major"));
+        forward_kernel(kind, self.value(x).flat(), y.flat_mut());
         self.push(y, &[x], Unary { x, kind })
     }
 
