@@ -238,14 +238,7 @@ pub fn binary_backward_reference<T: Real>(
     g: &Tensor<T>,
 ) -> Result<(Tensor<T>, Tensor<T>)> {
     let out = broadcast_shape(kind.name(), a.shape(), b.shape())?;
-    if g.shape() != out {
-        return Err(AutodiffError::Shape {
-            op: "binary_backward_reference",
-            lhs: out,
-            rhs: g.shape().to_vec(),
-            reason: "the output gradient must have the broadcast shape".into(),
-        });
-    }
+    super::check_output_grad("binary_backward_reference", &out, g.shape())?;
     let ea = a.broadcast(IxDyn(&out)).expect("broadcast shape checked").to_owned();
     let eb = b.broadcast(IxDyn(&out)).expect("broadcast shape checked").to_owned();
     let (zero, one) = (T::zero(), T::one());

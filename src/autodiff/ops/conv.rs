@@ -387,14 +387,7 @@ pub fn conv2d_backward_reference<T: Real>(
 ) -> Result<(Tensor<T>, Tensor<T>, Tensor<T>)> {
     let g = ConvGeom::new(x.shape(), w.shape(), stride, pad)?;
     let out = [g.batch, g.c_out, g.oh, g.ow];
-    if gy.shape() != out {
-        return Err(AutodiffError::Shape {
-            op: "conv2d_backward_reference",
-            lhs: out.to_vec(),
-            rhs: gy.shape().to_vec(),
-            reason: "the output gradient must have the output's shape".into(),
-        });
-    }
+    super::check_output_grad("conv2d_backward_reference", &out, gy.shape())?;
     let (mut dx, mut dw, mut db) =
         (Tensor::zeros(x.raw_dim()), Tensor::zeros(w.raw_dim()), Tensor::zeros(vec![g.c_out]));
     for n in 0..g.batch {
@@ -425,14 +418,12 @@ mod tests {
     use super::*;
     use crate::autodiff::checks::Gen;
 
-    fn naive(x: &Tensor<f64>, w: &Tensor<f64>, b: &Tensor<f64>, s: usize, p: usize) -> Tensor<f64> {
-        conv2d_reference(x, w, b, s, p).unwrap()
-    }
-
+    /// Forward and backward of the recorded op against the loop-nest definitions.
     #[test]
-    fn backward_matches_the_definition() {
-        let mut gen = Gen::new(8);
+    fn forward_and_backward_match_the_definition() {
+        let mut gen = Gen::new(7);
         for (b, c, h, w, o, k, s, p) in [(2, 2, 7, 6, 3, 3, 1, 1), (1, 3, 9, 9, 2, 5, 2, 2), (3, 1, 5, 5, 2, 2, 3, 0)] {
+            let geometry = (b, c, h, w, o, k, s, p);
             let (xv, wv, bv) = (
                 gen.uniform(&[b, c, h, w], -1.0, 1.0),
                 gen.uniform(&[o, c, k, k], -1.0, 1.0),
@@ -441,37 +432,25 @@ mod tests {
             let mut tape = Tape::new();
             let (xi, wi, bi) = (tape.param(xv.clone()), tape.param(wv.clone()), tape.param(bv.clone()));
             let y = tape.conv2d(xi, wi, Some(bi), s, p).unwrap();
+            let max_err = |a: &Tensor<f64>, b: &Tensor<f64>| {
+                assert_eq!(a.shape(), b.shape(), "geometry {geometry:?}");
+                (a - b).mapv(f64::abs).fold(0.0, |m: f64, &v| m.max(v))
+            };
+            let err = max_err(tape.value(y), &conv2d_reference(&xv, &wv, &bv, s, p).unwrap());
+            assert!(err < 1e-12, "geometry {geometry:?}: forward max error {err}");
             let gy = gen.uniform(tape.shape(y), -1.0, 1.0);
             tape.backward_with(y, gy.clone()).unwrap();
             let (rx, rw, rb) = conv2d_backward_reference(&xv, &wv, &gy, s, p).unwrap();
-            for (fast, reference, name) in [(xi, rx, "dx"), (wi, rw, "dW"), (bi, rb, "dbias")] {
-                let fast = tape.grad(fast).unwrap();
-                assert_eq!(fast.shape(), reference.shape());
-                let err = (fast - &reference).mapv(f64::abs).fold(0.0, |a: f64, &v| a.max(v));
-                assert!(err < 1e-12, "geometry {:?}: {name} max error {err}", (b, c, h, w, o, k, s, p));
+            for (v, reference, name) in [(xi, rx, "dx"), (wi, rw, "dW"), (bi, rb, "dbias")] {
+                let err = max_err(tape.grad(v).unwrap(), &reference);
+                assert!(err < 1e-12, "geometry {geometry:?}: {name} max error {err}");
             }
         }
         let (x, w) = (Tensor::<f64>::zeros(vec![1, 1, 3, 3]), Tensor::zeros(vec![1, 1, 2, 2]));
-        assert!(conv2d_backward_reference(&x, &w, &Tensor::zeros(vec![1, 1, 3, 3]), 1, 0).is_err());
-    }
-
-    #[test]
-    fn forward_matches_the_definition() {
-        let mut gen = Gen::new(7);
-        for (b, c, h, w, o, k, s, p) in [(2, 2, 7, 6, 3, 3, 1, 1), (1, 3, 9, 9, 2, 5, 2, 2), (2, 1, 5, 5, 2, 2, 3, 0)] {
-            let (xv, wv, bv) = (
-                gen.uniform(&[b, c, h, w], -1.0, 1.0),
-                gen.uniform(&[o, c, k, k], -1.0, 1.0),
-                gen.uniform(&[o], -1.0, 1.0),
-            );
-            let mut tape = Tape::new();
-            let (xi, wi, bi) = (tape.constant(xv.clone()), tape.constant(wv.clone()), tape.constant(bv.clone()));
-            let y = tape.conv2d(xi, wi, Some(bi), s, p).unwrap();
-            let want = naive(&xv, &wv, &bv, s, p);
-            assert_eq!(tape.shape(y), want.shape());
-            let err = (tape.value(y) - &want).mapv(f64::abs).fold(0.0, |a: f64, &v| a.max(v));
-            assert!(err < 1e-12, "geometry {:?}: max error {err}", (b, c, h, w, o, k, s, p));
-        }
+        assert!(
+            conv2d_backward_reference(&x, &w, &Tensor::zeros(vec![1, 1, 3, 3]), 1, 0).is_err(),
+            "gy of the wrong shape"
+        );
     }
 
     #[test]

@@ -172,14 +172,7 @@ pub fn matmul_backward_reference<T: Real>(
     g: &Tensor<T>,
 ) -> Result<(Tensor<T>, Tensor<T>)> {
     let (lay, out) = layout(a.shape(), b.shape())?;
-    if g.shape() != out {
-        return Err(AutodiffError::Shape {
-            op: "matmul_backward_reference",
-            lhs: out,
-            rhs: g.shape().to_vec(),
-            reason: "the output gradient must have the product's shape".into(),
-        });
-    }
+    super::check_output_grad("matmul_backward_reference", &out, g.shape())?;
     match lay {
         // One product; a batch sharing the right matrix is one product of its stacked rows.
         Layout::Flat { rows } => {

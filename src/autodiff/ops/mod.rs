@@ -28,3 +28,17 @@ pub mod segment;
 pub mod shape;
 pub mod softmax;
 pub mod unary;
+
+/// The error a `*_backward_reference` gives for an output gradient `g` of the wrong shape: the
+/// shape of the op's output `out` against `g`'s.
+pub(crate) fn check_output_grad(op: &'static str, out: &[usize], g: &[usize]) -> crate::autodiff::error::Result<()> {
+    if out == g {
+        return Ok(());
+    }
+    Err(crate::autodiff::error::AutodiffError::Shape {
+        op,
+        lhs: out.to_vec(),
+        rhs: g.to_vec(),
+        reason: "the output gradient must have the output's shape".into(),
+    })
+}
