@@ -344,6 +344,7 @@ pub fn conv2d_reference<T: Real>(
     pad: usize,
 ) -> Result<Tensor<T>> {
     let g = ConvGeom::new(x.shape(), w.shape(), stride, pad)?;
+    super::check_output_grad("conv2d_reference (bias)", &[g.c_out], bias.shape())?;
     Ok(Tensor::from_shape_fn(vec![g.batch, g.c_out, g.oh, g.ow], |d| {
         let (n, o, i, j) = (d[0], d[1], d[2], d[3]);
         let mut acc = bias[[o]];
@@ -451,6 +452,8 @@ mod tests {
             conv2d_backward_reference(&x, &w, &Tensor::zeros(vec![1, 1, 3, 3]), 1, 0).is_err(),
             "gy of the wrong shape"
         );
+        let bias = Tensor::zeros(vec![2]);
+        assert!(conv2d_reference(&x, &w, &bias, 1, 0).is_err(), "a bias of the wrong length");
     }
 
     #[test]

@@ -29,8 +29,8 @@ pub mod shape;
 pub mod softmax;
 pub mod unary;
 
-/// The error a `*_backward_reference` gives for an output gradient `g` of the wrong shape: the
-/// shape of the op's output `out` against `g`'s.
+/// The error a reference function gives for an argument of the wrong shape (an output gradient
+/// `g`, or conv's bias): the shape it must have, `out`, against `g`'s.
 pub(crate) fn check_output_grad(op: &'static str, out: &[usize], g: &[usize]) -> crate::autodiff::error::Result<()> {
     if out == g {
         return Ok(());
@@ -39,6 +39,6 @@ pub(crate) fn check_output_grad(op: &'static str, out: &[usize], g: &[usize]) ->
         op,
         lhs: out.to_vec(),
         rhs: g.to_vec(),
-        reason: "the output gradient must have the output's shape".into(),
+        reason: "wrong shape for this argument (an output gradient must have the output's shape)".into(),
     })
 }
