@@ -33,7 +33,7 @@ use ndarray::{Axis, IxDyn, Zip};
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_middle, map2_stretch, map3};
 use crate::autodiff::scalar::Real;
-use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
+use crate::autodiff::tape::{row_major, Backward, Flat, GradSlots, Tape, Tensor, Var};
 
 /// An elementwise function of two inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -186,6 +186,8 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
     if g.shape() == shape {
         return g;
     }
+    // A caller's `g` may be a transposed or sliced array; the flat loops need it row-major.
+    let g = row_major(g);
     let n: usize = shape.iter().product();
     let gs = g.flat();
     match pattern(shape, g.shape()) {
@@ -480,5 +482,9 @@ mod tests {
         assert_eq!(r.shape(), &[3, 1]);
         let want: f64 = (0..2).flat_map(|i| (0..4).map(move |k| (i, k))).map(|(i, k)| g[[i, 1, k]]).sum();
         assert_eq!(r[[1, 0]], want);
+        // A transposed (column-major) gradient from a caller sums the same as its row-major copy.
+        let t = Tensor::from_shape_fn(vec![4, 3], |d| (d[0] * 3 + d[1]) as f64).reversed_axes();
+        assert!(!t.is_standard_layout());
+        assert_eq!(reduce_to_shape(t.clone(), &[1, 4]), reduce_to_shape(t.as_standard_layout().into_owned(), &[1, 4]));
     }
 }
