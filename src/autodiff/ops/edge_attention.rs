@@ -39,6 +39,10 @@
 //! combined in chunk order and the chunks never depend on the thread count, so every bit of
 //! every result is the same for any number of threads.
 //!
+//! [`Tape::edge_attention_reference`] computes the same from plain tensor ops (gathers, a
+//! product, LeakyReLU, segment softmax, a scatter-add), one line per formula above: read it
+//! first. The fused op below is the fast path the DEGAT layers call.
+//!
 //! With attention vectors `a = 0` every score is 0, so node 1's two incoming edges get weight 1/2
 //! each and its output is the mean of their `z`; node 0, with only its self-loop, gets that edge's
 //! `z` with weight 1:
@@ -624,6 +628,70 @@ impl<T: Real> Tape<T> {
         let alpha = self.constant(alpha);
         Ok((out, alpha))
     }
+
+    /// The same computation as [`Tape::edge_attention`], written as the plain tensor ops of the
+    /// module docs' formulas, with the same arguments and results: the version to read.
+    /// Each line is one op, and backward is theirs: `z` gathered and summed, LeakyReLU, the
+    /// per-head scores as a product with a block matrix built from `a`, [`Tape::segment_softmax`]
+    /// over each node's incoming edges, the weights spread back over their head's columns, and
+    /// a [`Tape::scatter_add`] into the receiving nodes. It materialises every `[E, D]`
+    /// intermediate that the fused op avoids; the tests check the two against each other, values
+    /// and all five gradients, to 1e-12. Unlike the fused op, its `alpha` is differentiable.
+    ///
+    /// ```
+    /// use mmdegat::autodiff::{Indices, Tape, Tensor};
+    /// let mut t = Tape::<f64>::new();
+    /// let m = |t: &mut Tape<f64>, shape: Vec<usize>, v: Vec<f64>| t.param(Tensor::from_shape_vec(shape, v).unwrap());
+    /// let zi = m(&mut t, vec![2, 2], vec![0.0, 0.0, 10.0, 20.0]);
+    /// let zj = m(&mut t, vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]);
+    /// let e = m(&mut t, vec![3, 1], vec![1.0, 2.0, 3.0]);
+    /// let we = m(&mut t, vec![1, 2], vec![1.0, -1.0]);
+    /// let a = m(&mut t, vec![1, 2], vec![0.3, -0.1]);
+    /// let (src, dst): (Indices, Indices) = (vec![0, 1, 0].into(), vec![1, 1, 0].into());
+    /// let (fast, _) = t.edge_attention(zi, zj, e, we, a, &src, &dst, 2, 0.2).unwrap();
+    /// let (plain, _) = t.edge_attention_reference(zi, zj, e, we, a, &src, &dst, 2, 0.2).unwrap();
+    /// assert!(t.value(fast).iter().zip(t.value(plain)).all(|(x, y)| (x - y).abs() < 1e-12));
+    /// ```
+    #[allow(clippy::too_many_arguments)]
+    pub fn edge_attention_reference(
+        &mut self,
+        zi: Var,
+        zj: Var,
+        e: Var,
+        we: Var,
+        a: Var,
+        src: &Indices,
+        dst: &Indices,
+        num_nodes: usize,
+        slope: T,
+    ) -> Result<(Var, Var)> {
+        let dims = self.edge_attention_dims([zi, zj, e, we, a], src, dst, num_nodes)?;
+        let Dims { d, heads, dh, .. } = dims;
+        // z_k = zi[dst_k] + zj[src_k] + e_k we
+        let z_dst = self.index_select(zi, dst)?;
+        let z_src = self.index_select(zj, src)?;
+        let z_edge = self.matmul(e, we)?;
+        let z = self.add(z_dst, z_src)?;
+        let z = self.add(z, z_edge)?;
+        // s_k,h = sum_{c in h} a[c] LReLU(z_k[c]): LReLU(z) [E, D] times a block matrix [D, H]
+        // whose column h holds head h's part of `a` and zeros elsewhere.
+        let in_head = |c: usize, h: usize| if c / dh == h { T::one() } else { T::zero() };
+        let mask: Vec<T> = (0..d * heads).map(|i| in_head(i / heads, i % heads)).collect();
+        let mask = self.constant_from(&[d, heads], &mask)?;
+        let a_col = self.reshape(a, &[d, 1])?;
+        let a_blocks = self.mul(a_col, mask)?;
+        let act = self.leaky_relu(z, slope);
+        let score = self.matmul(act, a_blocks)?;
+        // alpha_k,h: softmax over the edges into each node.
+        let alpha = self.segment_softmax(score, dst, num_nodes)?;
+        // y_i[c] = sum_{k -> i} alpha_k,h(c) z_k[c]: alpha [E, H] spread to [E, D] by the
+        // transposed block pattern, times z, summed into the receiving nodes.
+        let spread: Vec<T> = (0..heads * d).map(|i| in_head(i % d, i / d)).collect();
+        let spread = self.constant_from(&[heads, d], &spread)?;
+        let weights = self.matmul(alpha, spread)?;
+        let messages = self.mul(z, weights)?;
+        Ok((self.scatter_add(messages, dst, num_nodes)?, alpha))
+    }
 }
 
 #[cfg(test)]
@@ -655,30 +723,8 @@ mod tests {
         Case { src, dst, n, inputs }
     }
 
-    /// The same computation from the separate tape ops the DEGAT layer used before this op
-    /// existed: gathers, a sum, LeakyReLU, per-head scores as a product with a block matrix,
-    /// segment softmax, the weights spread back over each head's columns, and a segment sum.
     fn composed<T: Real>(t: &mut Tape<T>, v: &[Var], src: &Indices, dst: &Indices, n: usize) -> Result<(Var, Var)> {
-        let (heads, dh) = (t.shape(v[4])[0], t.shape(v[4])[1]);
-        let d = heads * dh;
-        let zd = t.index_select(v[0], dst)?;
-        let zs = t.index_select(v[1], src)?;
-        let ze = t.matmul(v[2], v[3])?;
-        let z = t.add(zd, zs)?;
-        let z = t.add(z, ze)?;
-        let block = |c: usize, h: usize| if c / dh == h { T::one() } else { T::zero() };
-        let mask: Vec<T> = (0..d * heads).map(|i| block(i / heads, i % heads)).collect();
-        let mask = t.constant_from(&[d, heads], &mask)?;
-        let spread: Vec<T> = (0..heads * d).map(|i| block(i % d, i / d)).collect();
-        let spread = t.constant_from(&[heads, d], &spread)?;
-        let a_col = t.reshape(v[4], &[d, 1])?;
-        let a_blocks = t.mul(a_col, mask)?;
-        let act = t.leaky_relu(z, T::c(0.2));
-        let score = t.matmul(act, a_blocks)?;
-        let alpha = t.segment_softmax(score, dst, n)?;
-        let cols = t.matmul(alpha, spread)?;
-        let msg = t.mul(z, cols)?;
-        Ok((t.scatter_add(msg, dst, n)?, alpha))
+        t.edge_attention_reference(v[0], v[1], v[2], v[3], v[4], src, dst, n, T::c(0.2))
     }
 
     fn fused<T: Real>(t: &mut Tape<T>, v: &[Var], src: &Indices, dst: &Indices, n: usize) -> Result<(Var, Var)> {

@@ -6,6 +6,9 @@
 //! Backward, per segment and column (the softmax Jacobian `diag(y) - y y^T` applied to `g`):
 //! `dx[e] = y[e] (g[e] - sum_{e' in s} y[e'] g[e'])`.
 //!
+//! This op has no separate fast path: its forward and backward are the plain loops over the
+//! rows that these formulas describe, so the code below is its own reference.
+//!
 //! Three equal scores in segment 0 get weight 1/3 each and the lone row of segment 1 weight 1;
 //! the gradient of `y_0` is `y_0 (1 - y_0) = 2/9` for row 0 and `-y_0 y_1 = -1/9` for rows 1, 2:
 //!

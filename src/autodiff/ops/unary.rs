@@ -1,7 +1,13 @@
 //! Elementwise functions of one tensor: `y = f(x)`, so `dx += g * f'(x)`.
 //!
-//! Each kind's derivative is written next to it in [`UnaryKind`]'s docs and in `backward`. Where
-//! the derivative is cheaper from the output (exp, sqrt, tanh, sigmoid, elu) it uses `y`.
+//! Two versions of every kind, side by side:
+//! - **the definition**, [`UnaryKind::value`] and [`UnaryKind::derivative`]: `f(x)` and `f'(x)`
+//!   for one number, written from `x` alone with libm's functions. Read these to learn the op.
+//! - **the fast loops**, `forward_kernel` and `backward_kernel`: the kind is matched once, then a
+//!   monomorphised loop runs over the whole tensor (so it vectorises); `f32` uses the
+//!   vectorisable `exp`/`tanh` of [`Real`], and the derivative is taken from the output `y`
+//!   where that is cheaper (exp, sqrt, tanh, sigmoid, elu). A test checks the loops against the
+//!   definition for every kind, in `f64` to 1e-12 and in `f32` to a few ulp.
 //!
 //! The derivatives of tanh (`1 - y^2`) and ReLU (`[x > 0]`), read back after `backward`:
 //!
@@ -53,6 +59,103 @@ pub enum UnaryKind<T> {
     Elu(T),
     /// `y = min(max(x, lo), hi)`; `dy/dx = [lo < x < hi]`.
     Clamp(T, T),
+}
+
+impl<T: Real> UnaryKind<T> {
+    /// The definition: `f(x)` for one number (libm's `exp` and `tanh`; the fast loops may use
+    /// [`Real::exp_fast`] and [`Real::tanh_fast`]).
+    ///
+    /// ```
+    /// use mmdegat::autodiff::ops::unary::UnaryKind;
+    /// assert_eq!(UnaryKind::Clamp(-1.0, 1.0).value(3.0f64), 1.0);
+    /// assert!((UnaryKind::<f64>::Sigmoid.value(0.0) - 0.5).abs() < 1e-15);
+    /// ```
+    pub fn value(self, x: T) -> T {
+        let (zero, one) = (T::zero(), T::one());
+        match self {
+            UnaryKind::Neg => -x,
+            UnaryKind::AddScalar(c) => x + c,
+            UnaryKind::MulScalar(c) => c * x,
+            UnaryKind::Exp => x.exp(),
+            UnaryKind::Log => x.ln(),
+            UnaryKind::Sqrt => x.sqrt(),
+            UnaryKind::Square => x * x,
+            UnaryKind::Tanh => x.tanh(),
+            UnaryKind::Sigmoid => one / (one + (-x).exp()),
+            UnaryKind::Relu => x.max(zero),
+            UnaryKind::LeakyRelu(s) => {
+                if x > zero {
+                    x
+                } else {
+                    s * x
+                }
+            }
+            UnaryKind::Elu(a) => {
+                if x > zero {
+                    x
+                } else {
+                    a * x.exp_m1()
+                }
+            }
+            UnaryKind::Clamp(lo, hi) => x.max(lo).min(hi),
+        }
+    }
+
+    /// The definition of the derivative: `f'(x)` for one number, from `x` alone. At a kink
+    /// (ReLU and its relatives at 0, clamp at its bounds) it takes the one-sided value the
+    /// fast loops use: the slope of the flat side.
+    ///
+    /// ```
+    /// use mmdegat::autodiff::ops::unary::UnaryKind;
+    /// let x = 0.3f64;
+    /// assert!((UnaryKind::Tanh.derivative(x) - (1.0 - x.tanh().powi(2))).abs() < 1e-15);
+    /// assert_eq!(UnaryKind::Relu.derivative(0.0f64), 0.0);
+    /// ```
+    pub fn derivative(self, x: T) -> T {
+        let (zero, one) = (T::zero(), T::one());
+        match self {
+            UnaryKind::Neg => -one,
+            UnaryKind::AddScalar(_) => one,
+            UnaryKind::MulScalar(c) => c,
+            UnaryKind::Exp => x.exp(),
+            UnaryKind::Log => one / x,
+            UnaryKind::Sqrt => one / (T::c(2.0) * x.sqrt()),
+            UnaryKind::Square => T::c(2.0) * x,
+            UnaryKind::Tanh => one - x.tanh() * x.tanh(),
+            UnaryKind::Sigmoid => {
+                let y = self.value(x);
+                y * (one - y)
+            }
+            UnaryKind::Relu => {
+                if x > zero {
+                    one
+                } else {
+                    zero
+                }
+            }
+            UnaryKind::LeakyRelu(s) => {
+                if x > zero {
+                    one
+                } else {
+                    s
+                }
+            }
+            UnaryKind::Elu(a) => {
+                if x > zero {
+                    one
+                } else {
+                    a * x.exp()
+                }
+            }
+            UnaryKind::Clamp(lo, hi) => {
+                if x > lo && x < hi {
+                    one
+                } else {
+                    zero
+                }
+            }
+        }
+    }
 }
 
 impl<T> UnaryKind<T> {
@@ -210,5 +313,71 @@ impl<T: Real> Tape<T> {
     /// Clamp into `[lo, hi]` (gradient zero outside, as in PPO's ratio clipping).
     pub fn clamp(&mut self, x: Var, lo: T, hi: T) -> Var {
         self.unary(x, UnaryKind::Clamp(lo, hi))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autodiff::checks::Gen;
+
+    /// Every kind once, with the constants the layers use.
+    fn kinds<T: Real>() -> Vec<UnaryKind<T>> {
+        use UnaryKind::*;
+        let c = T::c;
+        vec![
+            Neg,
+            AddScalar(c(0.7)),
+            MulScalar(c(-1.3)),
+            Exp,
+            Log,
+            Sqrt,
+            Square,
+            Tanh,
+            Sigmoid,
+            Relu,
+            LeakyRelu(c(0.2)),
+            Elu(c(1.0)),
+            Clamp(c(-0.5), c(0.8)),
+        ]
+    }
+
+    /// The fast loops against the definition on 2 000 inputs per kind, kinks included
+    /// (0 and the clamp bounds), positive inputs for log and sqrt. Returns the largest error
+    /// relative to `1 + |reference|`, of the values and of `g f'(x)`.
+    fn worst<T: Real>() -> f64 {
+        let mut gen = Gen::new(11);
+        let mut worst = 0.0f64;
+        for kind in kinds::<T>() {
+            let positive = matches!(kind, UnaryKind::Log | UnaryKind::Sqrt);
+            let (lo, hi) = if positive { (1e-3, 6.0) } else { (-6.0, 6.0) };
+            let mut x: Vec<T> = gen.uniform(&[2000], lo, hi).iter().map(|&v| T::c(v)).collect();
+            if !positive {
+                x[..4].copy_from_slice(&[T::zero(), T::c(-0.5), T::c(0.8), -T::zero()]);
+            }
+            let g: Vec<T> = gen.uniform(&[2000], -2.0, 2.0).iter().map(|&v| T::c(v)).collect();
+            let mut y = vec![T::zero(); x.len()];
+            forward_kernel(kind, &x, &mut y);
+            let mut dx = vec![T::zero(); x.len()];
+            backward_kernel(kind, &x, &y, &g, &mut dx);
+            for i in 0..x.len() {
+                let (v, d) = (kind.value(x[i]).f64(), (g[i] * kind.derivative(x[i])).f64());
+                let err_v = (y[i].f64() - v).abs() / (1.0 + v.abs());
+                let err_d = (dx[i].f64() - d).abs() / (1.0 + d.abs());
+                assert!(err_v.is_finite() && err_d.is_finite(), "{} at {}", kind.name(), x[i]);
+                worst = worst.max(err_v).max(err_d);
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn the_fast_loops_compute_the_definition_for_every_kind() {
+        // f64: the same libm functions, so only the order of a few operations differs.
+        let w64 = worst::<f64>();
+        assert!(w64 < 1e-12, "f64: {w64}");
+        // f32: the polynomial exp and the exp-built tanh are within a few ulp of libm.
+        let w32 = worst::<f32>();
+        assert!(w32 < 1e-5, "f32: {w32}");
     }
 }
