@@ -5,18 +5,20 @@
 //! the array is cut, so this never changes a bit. The closures are generic parameters, so each
 //! op gets its own monomorphised loop: the op kind is matched once per call, not once per element.
 //!
-//! Each loop runs inside [`wide`], which compiles it a second time for AVX-512 and picks that
-//! copy on CPUs that have it, unless `MMDEGAT_NO_AVX512` or `MMDEGAT_PORTABLE` says otherwise
-//! ([`super::isa`]): the crate is built for baseline x86-64 (4-lane SSE2), and the
-//! same loop over 16 lanes is what makes a branch-free `exp` or `tanh` cheap. Vector width does
-//! not change results: Rust never contracts `a * b + c` into an FMA or reorders float
-//! arithmetic, so both copies compute every element with the same operations.
+//! Each loop runs inside [`wide`], which compiles it twice more, for AVX-512 and for AVX2, and
+//! picks the copy that [`super::isa::Isa::current`] names (the best the CPU has, unless
+//! `MMDEGAT_NO_AVX512` or `MMDEGAT_PORTABLE` says otherwise): the crate is built for baseline
+//! x86-64 (4-lane SSE2), and the same loop over 8 or 16 lanes is what makes a branch-free `exp`
+//! or `tanh` cheap. Vector width does not change results: Rust never contracts `a * b + c` into
+//! an FMA or reorders float arithmetic, so every copy computes every element with the same
+//! operations.
 
 use rayon::prelude::*;
 
 use super::scalar::Real;
 
-/// Runs `body`, compiled for AVX-512 when [`super::isa::Isa::current`] allows it (see the module docs).
+/// Runs `body`, compiled for AVX-512 or AVX2 when [`super::isa::Isa::current`] allows it (see
+/// the module docs).
 #[inline(always)]
 pub fn wide<R>(body: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
@@ -25,11 +27,17 @@ pub fn wide<R>(body: impl FnOnce() -> R) -> R {
         unsafe fn avx512<R>(body: impl FnOnce() -> R) -> R {
             body()
         }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2<R>(body: impl FnOnce() -> R) -> R {
+            body()
+        }
         use super::isa::Isa;
-        if Isa::current() == Isa::Avx512 {
-            // SAFETY: `Isa::current` is never above `Isa::detect`, so the CPU has the features
-            // the copy was compiled for.
-            return unsafe { avx512(body) };
+        match Isa::current() {
+            // SAFETY (both): `Isa::current` is never above `Isa::detect`, so the CPU has the
+            // features the copy was compiled for.
+            Isa::Avx512 => return unsafe { avx512(body) },
+            Isa::Avx2 => return unsafe { avx2(body) },
+            Isa::Portable => {}
         }
     }
     body()

@@ -21,9 +21,10 @@
 //! block of `KC` rows stays in cache across all row tiles. Columns left over after the full
 //! panels run the same tiles on a zero-padded copy of those columns of `B`.
 //!
-//! The tiles exist twice: plain Rust over fixed-size arrays and `mul_add` (`Chain`), compiled
-//! for AVX-512, for AVX2 + FMA and portably; and explicit AVX-512 intrinsics for `f32`
-//! (`avx512::F32`), because the compiled portable loop re-reads `B` in every FMA. Both compute
+//! The tiles exist three times: plain Rust over fixed-size arrays and `mul_add` (`Chain`),
+//! compiled for AVX-512, for AVX2 + FMA and portably; and explicit intrinsics for `f32` on
+//! AVX-512 (`avx512::F32`) and on AVX2 (`avx2::F32`, which splits a tile into sub-tiles that fit
+//! its 16 registers), because the compiled portable loop re-reads `B` in every FMA. All compute
 //! the same chain. Portably `mul_add` may be a correctly rounded software FMA: the same bits, but
 //! slow on an x86 CPU without FMA (from before about 2013).
 
@@ -211,9 +212,16 @@ fn serial<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j
                 unsafe { serial_avx512(job, a, b, c, m, j0, j1) }
             }
         }
-        // SAFETY: `Isa::current` is never above `Isa::detect`, which found AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { serial_avx2(job, a, b, c, m, j0, j1) },
+        Isa::Avx2 => {
+            if let (Some(a), Some(b), Some(c)) = (as_f32(a), as_f32(b), Out::as_f32(c)) {
+                // SAFETY: `Isa::current` is never above `Isa::detect`, which found AVX2 and FMA.
+                unsafe { serial_avx2_f32(job, a, b, c, m, j0, j1) }
+            } else {
+                // SAFETY: as above.
+                unsafe { serial_avx2(job, a, b, c, m, j0, j1) }
+            }
+        }
         _ => blocks::<T, Chain>(job, a, b, c, m, j0, j1),
     }
 }
@@ -243,6 +251,12 @@ unsafe fn serial_avx512_f32(job: Job, a: &[f32], b: &[f32], c: Out<f32>, m: usiz
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn serial_avx512<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
     blocks::<T, Chain>(job, a, b, c, m, j0, j1)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn serial_avx2_f32(job: Job, a: &[f32], b: &[f32], c: Out<f32>, m: usize, j0: usize, j1: usize) {
+    blocks::<f32, avx2::F32>(job, a, b, c, m, j0, j1)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -369,6 +383,147 @@ mod avx512 {
                 for (r, accr) in acc.iter().enumerate() {
                     for (v, x) in accr.iter().enumerate().take(vs) {
                         _mm512_storeu_ps(c.ptr.add(r * n + j + v * L), *x);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The `f32` AVX2 kernel, with explicit vector registers, for the same reason as the AVX-512
+/// one. AVX2 has 16 vector registers of 8 lanes, too few for a whole `8 x 32` tile (32
+/// accumulators), so a tile is computed as sub-tiles of at most 8 accumulators (4 rows by 16
+/// columns, 2 rows by 32, or 1 row by 64), each walking all `kc` steps: per step it loads the
+/// sub-tile's slice of a `b` row once and broadcasts one element of each of its `a` rows. Each
+/// element is still its own in-order FMA chain (`_mm256_fmadd_ps` is a fused multiply-add), so
+/// the bits are those of every other copy.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Lhs, Out, Tiles};
+    use std::arch::x86_64::{
+        __m256, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+
+    /// Lanes of a vector.
+    const L: usize = 8;
+    /// Accumulators of one sub-tile (half the vector registers; the rest hold `b` and `a`).
+    const ACC: usize = 8;
+
+    /// Only reached through `serial_avx2_f32`, i.e. on CPUs with AVX2 and FMA.
+    pub(super) struct F32;
+
+    /// Rows `r0..r0 + RS` and vectors `v0..v0 + VS` of the tile at columns `j..`, over `kc` steps.
+    ///
+    /// # Safety
+    /// The caller has bounded every read of `a` and `b` and owns those elements of `c`; the CPU
+    /// has AVX2 and FMA.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sub<const RS: usize, const VS: usize>(
+        a: Lhs<'_, f32>,
+        b: &[f32],
+        c: Out<f32>,
+        kc: usize,
+        j: usize,
+        load: bool,
+        r0: usize,
+        v0: usize,
+    ) {
+        let n = c.n;
+        let col = j + v0 * L;
+        let mut acc: [[__m256; VS]; RS] = [[_mm256_setzero_ps(); VS]; RS];
+        if load {
+            for (r, accr) in acc.iter_mut().enumerate() {
+                for (v, x) in accr.iter_mut().enumerate() {
+                    *x = _mm256_loadu_ps(c.ptr.add((r0 + r) * n + col + v * L));
+                }
+            }
+        }
+        let (ap, bp) = (a.a.as_ptr().add(r0 * a.rs), b.as_ptr().add(col));
+        for p in 0..kc {
+            let brow = bp.add(p * n);
+            let mut bv: [__m256; VS] = [_mm256_setzero_ps(); VS];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = _mm256_loadu_ps(brow.add(v * L));
+            }
+            for (r, accr) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*ap.add(r * a.rs + p * a.cs));
+                for v in 0..VS {
+                    accr[v] = _mm256_fmadd_ps(av, bv[v], accr[v]);
+                }
+            }
+        }
+        for (r, accr) in acc.iter().enumerate() {
+            for (v, x) in accr.iter().enumerate() {
+                _mm256_storeu_ps(c.ptr.add((r0 + r) * n + col + v * L), *x);
+            }
+        }
+    }
+
+    /// Rows `r0..r0 + RS` across all `W / L` vectors of the tile, `VS` vectors at a time.
+    ///
+    /// # Safety
+    /// As [`sub`].
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rows<const RS: usize, const VS: usize, const W: usize>(
+        a: Lhs<'_, f32>,
+        b: &[f32],
+        c: Out<f32>,
+        kc: usize,
+        j: usize,
+        load: bool,
+        r0: usize,
+    ) {
+        let mut v0 = 0;
+        while v0 < W / L {
+            sub::<RS, VS>(a, b, c, kc, j, load, r0, v0);
+            v0 += VS;
+        }
+    }
+
+    impl Tiles<f32> for F32 {
+        #[inline(always)]
+        fn tile<const R: usize, const W: usize>(
+            a: Lhs<'_, f32>,
+            b: &[f32],
+            c: Out<f32>,
+            kc: usize,
+            j: usize,
+            load: bool,
+        ) {
+            let n = c.n;
+            assert!(
+                W.is_multiple_of(2 * L)
+                    && a.a.len() > (R - 1) * a.rs + (kc - 1) * a.cs
+                    && b.len() >= (kc - 1) * n + j + W,
+                "tile bounds"
+            );
+            // SAFETY: the assert bounds every read of `a` and `b` (sub-tiles stay inside the
+            // tile's R rows and W columns); `c` is written inside the tile its caller owns; the
+            // CPU has AVX2 and FMA (see the type's docs).
+            unsafe {
+                match R {
+                    // One row: up to 64 columns per sub-tile, so 8 chains hide the FMA latency.
+                    1 if W.is_multiple_of(ACC * L) => rows::<1, ACC, W>(a, b, c, kc, j, load, 0),
+                    1 if W.is_multiple_of(4 * L) => rows::<1, 4, W>(a, b, c, kc, j, load, 0),
+                    1 => rows::<1, 2, W>(a, b, c, kc, j, load, 0),
+                    2 if W.is_multiple_of(4 * L) => rows::<2, 4, W>(a, b, c, kc, j, load, 0),
+                    2 => rows::<2, 2, W>(a, b, c, kc, j, load, 0),
+                    3 => rows::<3, 2, W>(a, b, c, kc, j, load, 0),
+                    _ => {
+                        // Groups of 4 rows by 16 columns, then the 0-3 rows left.
+                        let mut r0 = 0;
+                        while R - r0 >= 4 {
+                            rows::<4, 2, W>(a, b, c, kc, j, load, r0);
+                            r0 += 4;
+                        }
+                        match R - r0 {
+                            3 => rows::<3, 2, W>(a, b, c, kc, j, load, r0),
+                            2 => rows::<2, 2, W>(a, b, c, kc, j, load, r0),
+                            1 => rows::<1, 2, W>(a, b, c, kc, j, load, r0),
+                            _ => {}
+                        }
                     }
                 }
             }
