@@ -62,6 +62,7 @@ pub const OPS: &[&str] = &[
     "slice",
     "index_select",
     "scatter_add",
+    "spmm",
     "segment_softmax",
     "softmax",
     "log_softmax",
@@ -315,6 +316,13 @@ fn segment_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
         "scatter_add",
         vec![g.uniform(&[7, 3], -1.0, 1.0)],
         Box::new(move |t, v| t.scatter_add(v[0], &i2, 5)),
+    ));
+    let (src, dst): (Indices, Indices) = (Arc::from(vec![4, 0, 4, 2, 1, 0, 3]), idx.clone());
+    out.push(check(
+        "spmm repeated+empty, x and w",
+        "spmm",
+        vec![g.uniform(&[5, 3], -1.0, 1.0), g.uniform(&[7, 1], -1.0, 1.0)],
+        Box::new(move |t, v| t.spmm(v[0], v[1], &src, &dst, 5)),
     ));
     out.push(check(
         "segment_softmax [7,2] repeated+empty",

@@ -53,9 +53,8 @@ impl GcnLayer {
     /// Runs the layer on `h [n, d_in]`; `norm` is [`gcn_norm`] of the same edges (a constant).
     pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, h: Var, norm: Var, g: Edges<'_>) -> Result<Var> {
         let hw = self.lin.forward(tape, p, h)?;
-        let msg = tape.index_select(hw, g.src)?;
-        let msg = tape.mul(msg, norm)?;
-        let agg = tape.scatter_add(msg, g.dst, g.num_nodes)?;
+        // sum over edges j -> i of norm_e (W h_j + b): one sparse-dense product.
+        let agg = tape.spmm(hw, norm, g.src, g.dst, g.num_nodes)?;
         Ok(tape.relu(agg))
     }
 }
