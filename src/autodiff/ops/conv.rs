@@ -15,9 +15,10 @@
 //!
 //! Shapes: `x [B, C, H, W]`, `w [O, C, KH, KW]`, `bias [O]`, `y [B, O, OH, OW]` with
 //! `OH = (H + 2 pad - KH) / stride + 1` (floor), likewise `OW`. The im2col matrices are saved for
-//! backward (recording tapes only). Images are independent, so the batch is split across rayon
-//! threads; `dW` is summed over fixed-size groups of images in index order, so the result has the
-//! same bits for any thread count.
+//! backward (recording tapes only). The op checks shapes and hands flat slices to the fast path
+//! below it, [`crate::autodiff::kernels::conv`], which does the im2col, the products and the split
+//! of the batch across rayon threads (`dW` summed over fixed-size groups of images in index order,
+//! so the result has the same bits for any thread count).
 //!
 //! The same convolution written as its definition, one loop nest per quantity and no im2col, is
 //! [`conv2d_reference`] (forward) and [`conv2d_backward_reference`] (`dx`, `dW`, `dbias`): read
@@ -42,18 +43,11 @@
 //! assert_eq!(t.grad(bias).unwrap().as_slice().unwrap(), &[4.0]);
 //! ```
 
-use rayon::prelude::*;
-
 use crate::autodiff::error::{AutodiffError, Result};
-use crate::autodiff::kernels::wide;
+use crate::autodiff::kernels::conv as conv_kernels;
 use crate::autodiff::pool::BufferPool;
-use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
-
-/// Images per group for the batch-parallel weight gradient. Fixed (not derived from the thread
-/// count) so the summation order, and therefore every bit of `dW`, never depends on threads.
-const DW_GROUP: usize = 8;
 
 /// The geometry of one convolution call.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,67 +119,6 @@ impl ConvGeom {
     pub fn pixels(&self) -> usize {
         self.oh * self.ow
     }
-
-    /// For kernel offset `k` along an axis, the output positions `o` whose input coordinate
-    /// `o stride + k - pad` lies inside `0..len`, as a half-open range.
-    fn valid(&self, k: usize, len: usize, out: usize) -> (usize, usize) {
-        let (s, p) = (self.stride, self.pad);
-        // o s + k >= p  <=>  o >= ceil((p - k) / s)
-        let lo = if k >= p { 0 } else { (p - k).div_ceil(s) };
-        // o s + k - p <= len - 1  <=>  o <= (len - 1 + p - k) / s
-        let hi = if len + p > k { ((len - 1 + p - k) / s + 1).min(out) } else { 0 };
-        (lo.min(hi), hi)
-    }
-
-    /// Unrolls one image `x_b` (`[C, H, W]`) into `cols` (`[C KH KW, OH OW]`), writing every
-    /// element (zeros where a patch hangs over the padding), so `cols` may hold anything before.
-    fn im2col<T: Real>(&self, x: &[T], cols: &mut [T]) {
-        let (np, s) = (self.pixels(), self.stride);
-        for c in 0..self.c_in {
-            for ki in 0..self.kh {
-                let (oh0, oh1) = self.valid(ki, self.h, self.oh);
-                for kj in 0..self.kw {
-                    let (ow0, ow1) = self.valid(kj, self.w, self.ow);
-                    let row = &mut cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
-                    for (oh, dst) in row.chunks_exact_mut(self.ow).enumerate() {
-                        if !(oh0..oh1).contains(&oh) {
-                            dst.fill(T::zero());
-                            continue;
-                        }
-                        let ih = oh * s + ki - self.pad;
-                        let src = &x[(c * self.h + ih) * self.w..][..self.w];
-                        dst[..ow0].fill(T::zero());
-                        for ow in ow0..ow1 {
-                            dst[ow] = src[ow * s + kj - self.pad];
-                        }
-                        dst[ow1..].fill(T::zero());
-                    }
-                }
-            }
-        }
-    }
-
-    /// The adjoint of [`ConvGeom::im2col`]: accumulates `cols` back onto one image's gradient.
-    fn col2im<T: Real>(&self, cols: &[T], dx: &mut [T]) {
-        let (np, s) = (self.pixels(), self.stride);
-        for c in 0..self.c_in {
-            for ki in 0..self.kh {
-                let (oh0, oh1) = self.valid(ki, self.h, self.oh);
-                for kj in 0..self.kw {
-                    let (ow0, ow1) = self.valid(kj, self.w, self.ow);
-                    let row = &cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
-                    for oh in oh0..oh1 {
-                        let ih = oh * s + ki - self.pad;
-                        let dst = &mut dx[(c * self.h + ih) * self.w..][..self.w];
-                        let src = &row[oh * self.ow..][..self.ow];
-                        for ow in ow0..ow1 {
-                            dst[ow * s + kj - self.pad] += src[ow];
-                        }
-                    }
-                }
-            }
-        }
-    }
 }
 
 /// A recorded convolution, with the im2col matrices of the whole batch saved for backward
@@ -213,57 +146,24 @@ impl<T: Real> Backward<T> for Conv2d<T> {
 
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
         let (x, w, b, geom, cols) = (self.x, self.w, self.b, &self.geom, &self.cols[..]);
-        let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
-        let gs = g.flat();
+        let (o, gs) = (geom.c_out, g.flat());
         if let Some(b) = b.filter(|&b| acc.wants(b)) {
+            // dbias = sum over images and pixels of g.
             let mut db = acc.zeros(&[o]);
-            let d = db.as_slice_mut().expect("1-D");
-            for gb in gs.chunks_exact(o * np) {
-                for (oc, px) in gb.chunks_exact(np).enumerate() {
-                    d[oc] += px.iter().copied().sum::<T>();
-                }
-            }
+            conv_kernels::bias_grad(geom, gs, db.flat_mut());
             acc.add(b, db);
         }
         if acc.wants(w) {
-            // dW^T [kk, o] = sum_b cols_b g_b^T on the row kernel (g_b^T is the small transpose,
-            // o x np against cols' kk x np). Per-group partial sums in parallel, then combined in
-            // group order (fixed bits).
-            let partials: Vec<Vec<T>> = gs
-                .par_chunks(DW_GROUP * o * np)
-                .zip(cols.par_chunks(DW_GROUP * kk * np))
-                .map(|(gg, cg)| {
-                    let mut part = vec![T::zero(); kk * o];
-                    let mut gt = vec![T::zero(); np * o];
-                    for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
-                        transpose(gb, o, np, &mut gt);
-                        gemm_rows_acc(cb, &gt, &mut part, kk, np, o);
-                    }
-                    part
-                })
-                .collect();
-            let mut dwt = vec![T::zero(); kk * o];
-            for part in partials {
-                dwt.iter_mut().zip(part).for_each(|(d, p)| *d += p);
-            }
+            // dW = sum over images of g_b cols_b^T.
             let wshape = acc.value(w).shape().to_vec();
             let mut dw = acc.overwritten(&wshape);
-            transpose(&dwt, kk, o, dw.flat_mut());
+            conv_kernels::weight_grad(geom, gs, cols, dw.flat_mut());
             acc.add(w, dw);
         }
         if acc.wants(x) {
-            let img = geom.c_in * geom.h * geom.w;
+            // dx_b += col2im(W^T g_b).
             let (wval, dx) = acc.value_and_slot(w, x);
-            // W^T once, row-major, so every image's product runs on the row kernel.
-            let wt: Vec<T> = wval.view().into_shape_with_order((o, kk)).expect("2-D").t().iter().copied().collect();
-            let dx = dx.flat_mut();
-            dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
-                || vec![T::zero(); kk * np],
-                |dcols, (dxb, gb)| {
-                    gemm_rows(&wt, gb, dcols, kk, o, np);
-                    wide(|| geom.col2im(dcols, dxb));
-                },
-            );
+            conv_kernels::input_grad(geom, wval.flat(), gs, dx.flat_mut());
         }
     }
 }
@@ -290,24 +190,8 @@ impl<T: Real> Tape<T> {
         // recording, returned to the pool right away otherwise.
         let mut cols = self.pool.overwritten(geom.batch * kk * np);
         {
-            let xs = self.value(x).flat();
-            let ws = self.value(w).flat();
-            let bv = bias.map(|b| self.value(b).as_slice().expect("1-D"));
-            let img = geom.c_in * geom.h * geom.w;
-            let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
-                wide(|| geom.im2col(xb, cb));
-                gemm_rows(ws, cb, yb, o, kk, np);
-                if let Some(bv) = bv {
-                    for (row, &bo) in yb.chunks_exact_mut(np).zip(bv) {
-                        row.iter_mut().for_each(|v| *v += bo);
-                    }
-                }
-            };
-            let ys = y.flat_mut();
-            xs.par_chunks(img)
-                .zip(ys.par_chunks_mut(o * np))
-                .zip(cols.par_chunks_mut(kk * np))
-                .for_each(|((xb, yb), cb)| one_image(xb, yb, cb));
+            let bv = bias.map(|b| self.value(b).flat());
+            conv_kernels::forward(&geom, self.value(x).flat(), self.value(w).flat(), bv, y.flat_mut(), &mut cols);
         }
         if !keep {
             self.pool.recycle_vec(std::mem::take(&mut cols));

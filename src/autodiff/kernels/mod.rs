@@ -1,4 +1,5 @@
-//! Elementwise loops over flat slices, shared by the ops.
+//! Elementwise loops over flat slices, shared by the ops, and [`conv`], the convolution's fast
+//! path (im2col, the row kernel, the batch split across threads).
 //!
 //! Every op's values are row-major, so elementwise work is a loop over slices. Large arrays are
 //! cut into fixed-size chunks processed by rayon. An elementwise result does not depend on how
@@ -16,6 +17,8 @@
 use rayon::prelude::*;
 
 use super::scalar::Real;
+
+pub mod conv;
 
 /// Runs `body`, compiled for AVX-512 or AVX2 when [`super::isa::Isa::current`] allows it (see
 /// the module docs).
