@@ -406,11 +406,6 @@ impl<'a, T: Real> GradSlots<'a, T> {
         ArrayD::from_shape_vec(IxDyn(shape), buf).expect("internal: buffer length matches shape")
     }
 
-    /// Returns a scratch array to the pool.
-    pub(crate) fn recycle(&mut self, t: Tensor<T>) {
-        self.pool.recycle(t);
-    }
-
     /// A zero-filled scratch buffer of `len` elements from the pool (give it back with
     /// [`GradSlots::recycle_vec`]).
     pub(crate) fn buffer(&mut self, len: usize) -> Vec<T> {

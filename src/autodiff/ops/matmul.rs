@@ -1,9 +1,7 @@
 //! Matrix products, the engine's main arithmetic. `C = A B` gives `dA += G B^T` and
 //! `dB += A^T G`. The forward product runs on the engine's row kernel
-//! ([`crate::autodiff::rowgemm`]), as does `dB` when it has at least one full tile of columns
-//! (`A^T` read in place by columns) and `dA` when it has many rows (`B^T` formed once); the
-//! other gradients use the general strided GEMM ([`crate::autodiff::gemm`]), which reads
-//! transposes as views.
+//! ([`crate::autodiff::rowgemm`]); the two gradient products go through
+//! [`crate::autodiff::kernels::products`], which picks a kernel for each by its shape.
 //!
 //! The same backward written the plain way, one `dot` per product, is
 //! [`matmul_backward_reference`]: read it first, then the fast one as the same two products on
@@ -30,11 +28,11 @@
 //! assert_eq!(t.grad(b).unwrap().as_slice().unwrap(), &[1.0, 1.0, 2.0, 2.0]);
 //! ```
 
-use ndarray::{ArrayView2, ArrayViewMut2, Axis, Ix2};
+use ndarray::{Axis, Ix2};
 
 use crate::autodiff::error::{AutodiffError, Result};
-use crate::autodiff::gemm::gemm as par_gemm;
-use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
+use crate::autodiff::kernels::products;
+use crate::autodiff::rowgemm::gemm_rows;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
@@ -99,49 +97,28 @@ impl<T: Real> Backward<T> for Matmul {
         let gs = g.flat();
         let batched = matches!(lay, Layout::Batched);
         if acc.wants(a) {
-            // dA = G B^T. With many rows, B^T is formed once and the row kernel runs; with few, the
-            // transposed copy of a large weight would cost more than the product, so the general
-            // GEMM reads B^T as a strided view.
+            // dA = G B^T, for each product.
             let mut da = acc.overwritten(&sa);
-            let mut bt = acc.overwritten(&[if m >= ROW_KERNEL_MIN_ROWS { k * n } else { 0 }]);
             {
-                let bs = acc.value(b).flat();
-                let das = da.flat_mut();
+                let (bs, das) = (acc.value(b).flat(), da.flat_mut());
                 for i in 0..batch {
                     let bi = if batched { &bs[i * k * n..(i + 1) * k * n] } else { bs };
                     let (gi, di) = (&gs[i * m * n..(i + 1) * m * n], &mut das[i * m * k..(i + 1) * m * k]);
-                    if m >= ROW_KERNEL_MIN_ROWS {
-                        let bts = bt.as_slice_mut().expect("1-D");
-                        transpose(bi, k, n, bts);
-                        gemm_rows(gi, bts, di, m, n, k);
-                    } else {
-                        let bv = ArrayView2::from_shape((k, n), bi).expect("k x n");
-                        let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
-                        par_gemm(gv, bv.t(), T::zero(), ArrayViewMut2::from_shape((m, k), di).expect("m x k"));
-                    }
+                    products::grad_lhs(gi, bi, di, m, n, k);
                 }
             }
-            acc.recycle(bt);
             acc.add(a, da);
         }
         if acc.wants(b) {
-            // dB = A^T G. With at least one full tile of columns the row kernel reads A by columns
-            // in place and is faster; narrower products stay on the general GEMM.
+            // dB = A^T G, for each product.
             let mut db = acc.overwritten(&sb);
             {
-                let as_ = acc.value(a).flat();
-                let dbs = db.flat_mut();
+                let (as_, dbs) = (acc.value(a).flat(), db.flat_mut());
                 for i in 0..batch {
                     let ai = &as_[i * m * k..(i + 1) * m * k];
                     let gi = &gs[i * m * n..(i + 1) * m * n];
                     let di = if batched { &mut dbs[i * k * n..(i + 1) * k * n] } else { &mut dbs[..] };
-                    if n >= ROW_KERNEL_MIN_COLS {
-                        gemm_rows_at(ai, gi, di, k, m, n, false);
-                    } else {
-                        let av = ArrayView2::from_shape((m, k), ai).expect("m x k");
-                        let gv = ArrayView2::from_shape((m, n), gi).expect("m x n");
-                        par_gemm(av.t(), gv, T::zero(), ArrayViewMut2::from_shape((k, n), di).expect("k x n"));
-                    }
+                    products::grad_rhs(ai, gi, di, m, k, n);
                 }
             }
             acc.add(b, db);
@@ -198,13 +175,6 @@ pub fn matmul_backward_reference<T: Real>(
     }
 }
 
-/// Output columns from which a weight gradient runs on the row kernel (one full tile).
-const ROW_KERNEL_MIN_COLS: usize = 32;
-
-/// Rows from which an input gradient runs on the row kernel, paying for a transposed copy of
-/// the right operand (`k n` elements against the product's `m k n` multiply-adds).
-const ROW_KERNEL_MIN_ROWS: usize = 256;
-
 impl<T: Real> Tape<T> {
     /// Matrix product (see the module docs for the accepted shapes).
     pub fn matmul(&mut self, a: Var, b: Var) -> Result<Var> {
@@ -234,6 +204,7 @@ impl<T: Real> Tape<T> {
 mod tests {
     use super::*;
     use crate::autodiff::checks::Gen;
+    use crate::autodiff::kernels::products::{ROW_KERNEL_MIN_COLS, ROW_KERNEL_MIN_ROWS};
 
     fn naive(a: &Tensor<f64>, b: &Tensor<f64>) -> Vec<f64> {
         let (m, k, n) = (a.shape()[0], a.shape()[1], b.shape()[1]);
