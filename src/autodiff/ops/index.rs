@@ -11,7 +11,8 @@
 //!   messages, and adds the same products in the same edge order, so it gives those three ops'
 //!   bits exactly (a test checks it).
 //!
-//! The two are each other's adjoint. Rows are everything after axis 0, handled as flat slices.
+//! `index_select` and `scatter_add` are each other's adjoint. Rows are everything after axis 0,
+//! handled as flat slices.
 //!
 //! Selecting rows `[2, 0, 2]`: the backward scatter gives each source row the number of times it
 //! was picked; `scatter_add` sums rows into segments:
