@@ -8,6 +8,27 @@ use super::init::tensor;
 use super::params::{Bound, ParamId, ParamStore};
 
 /// `LN(x) = gamma (x - mean) / sqrt(var + eps) + beta` over the last axis.
+///
+/// With the initial `gamma = 1`, `beta = 0`, the row `[1, 2, 3]` (mean 2, variance 2/3) becomes
+/// `[-1, 0, 1] / sqrt(2/3 + eps)`; every row is normalised on its own:
+///
+/// ```
+/// use mmdegat::autodiff::{Tape, Tensor};
+/// use mmdegat::nn::{norm::LayerNorm, ParamStore};
+///
+/// let mut store = ParamStore::<f64>::new();
+/// let ln = LayerNorm::new(&mut store, "ln", 3).unwrap();
+/// let mut tape = Tape::new();
+/// let p = store.bind(&mut tape);
+/// let x = tape.constant(Tensor::from_shape_vec(vec![2, 3], vec![1.0, 2.0, 3.0, 10.0, 10.0, 40.0]).unwrap());
+/// let y = ln.forward(&mut tape, &p, x).unwrap();
+/// let s = (2.0f64 / 3.0 + 1e-5).sqrt();
+/// let want = [-1.0 / s, 0.0, 1.0 / s];
+/// let got = tape.value(y).as_slice().unwrap().to_vec();
+/// assert!(got[..3].iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-12));
+/// // The second row, [10, 10, 40], has mean 20 and variance 200: [-1, -1, 2] / sqrt(2 + eps / 100).
+/// assert!((got[5] - 2.0 / (2.0f64 + 1e-7).sqrt()).abs() < 1e-12);
+/// ```
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
     /// Scale `[d]`.

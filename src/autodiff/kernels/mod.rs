@@ -1,6 +1,7 @@
 //! Elementwise loops over flat slices, shared by the ops; [`conv`], the convolution's fast path
-//! (im2col, the row kernel, the batch split across threads); and [`products`], which kernel each
-//! of a matrix product's gradients runs on.
+//! (im2col, the row kernel, the batch split across threads); [`edge_attention`], the fused
+//! attention's per-node loops and their chunking across threads; and [`products`], which kernel
+//! each of a matrix product's gradients runs on.
 //!
 //! Every op's values are row-major, so elementwise work is a loop over slices. Large arrays are
 //! cut into fixed-size chunks processed by rayon. An elementwise result does not depend on how
@@ -20,6 +21,7 @@ use rayon::prelude::*;
 use super::scalar::Real;
 
 pub mod conv;
+pub mod edge_attention;
 pub mod products;
 
 /// Runs `body`, compiled for AVX-512 or AVX2 when [`super::isa::Isa::current`] allows it (see

@@ -27,17 +27,10 @@
 //! The op returns `alpha [E, H]` as a second output, a *constant*: no gradient flows through it
 //! (the layers return it for inspection; training losses never read it).
 //!
-//! Layout and cost. Edges are grouped by receiving node into a CSR with a stable counting sort
-//! (edge order kept within a node). Forward walks the receiving nodes in fixed chunks of
-//! [`NODE_CHUNK`] nodes, chunks in parallel: per node it forms `z_k` of its incoming edges in a
-//! small scratch buffer, scores, normalises and sums them, so no `[E, D]` tensor is ever
-//! materialised. Only `alpha` (in CSR order, `[E, H]`) and the CSR are saved; backward
-//! recomputes `z_k` (cheaper than saving and re-reading `E D` values). Backward walks the same
-//! chunks: `dzi` rows, `de` and the per-chunk partial sums of `dwe` and `da` come out of that
-//! pass; `dz` is kept in an `[E, D]` pool buffer only when `zj` wants a gradient, and `dzj` is
-//! then summed per sending node over a second, stable grouping by `src`. Partial sums are
-//! combined in chunk order and the chunks never depend on the thread count, so every bit of
-//! every result is the same for any number of threads.
+//! Layout and cost: the fused op never materialises an `[E, D]` tensor in forward and
+//! recomputes `z_k` in backward; its loops, their chunking across threads and why every bit is
+//! the same for any thread count are in [`crate::autodiff::kernels::edge_attention`], below the
+//! op. This file checks the operands, keeps what backward needs and calls those kernels.
 //!
 //! [`Tape::edge_attention_reference`] computes the same from plain tensor ops (gathers, a
 //! product, LeakyReLU, segment softmax, a scatter-add), one line per formula above: read it
@@ -65,66 +58,12 @@
 //! assert!(t.value(alpha).iter().zip(want).all(|(&v, w)| (v - w).abs() < 1e-12));
 //! ```
 
-use rayon::prelude::*;
-
 use crate::autodiff::error::{AutodiffError, Result};
-use crate::autodiff::kernels::wide;
+use crate::autodiff::kernels::edge_attention::{self as kernel, Csr, Dims, Inputs, Rows, Wants};
 use crate::autodiff::ops::index::check_indices;
 use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Backward, Flat, GradSlots, Indices, Tape, Tensor, Var};
-
-/// Receiving nodes per parallel chunk. A constant (never derived from the thread count) so
-/// chunk boundaries, and with them the order of every partial sum, are the same on any machine.
-/// At about three edges per node, 64 nodes are ~200 edges: enough work to amortise a task.
-pub const NODE_CHUNK: usize = 64;
-
-/// Below this many edges the chunks run one after another on the calling thread: waking a
-/// rayon worker costs more than a small graph's whole pass. The chunks and their order are the
-/// same either way, so this changes no bit.
-const MIN_PARALLEL_EDGES: usize = 4096;
-
-/// The least number of chunks per rayon task: all of them (so no split) for small graphs.
-fn min_chunks_per_task(num_edges: usize, chunks: usize) -> usize {
-    if num_edges < MIN_PARALLEL_EDGES {
-        chunks.max(1)
-    } else {
-        1
-    }
-}
-
-/// Edges grouped by a key (a node id): the edges of key `i` are
-/// `order[offsets[i]..offsets[i + 1]]`, in their original order.
-#[derive(Debug, Clone)]
-pub(crate) struct Csr {
-    offsets: Vec<usize>,
-    order: Vec<usize>,
-}
-
-impl Csr {
-    /// Stable counting sort of `0..keys.len()` by `keys` (each `< num`).
-    fn group(keys: impl Iterator<Item = usize> + Clone, num: usize) -> Csr {
-        let mut offsets = vec![0usize; num + 1];
-        for k in keys.clone() {
-            offsets[k + 1] += 1;
-        }
-        for i in 0..num {
-            offsets[i + 1] += offsets[i];
-        }
-        let mut next = offsets[..num].to_vec();
-        let mut order = vec![0usize; offsets[num]];
-        for (p, k) in keys.enumerate() {
-            order[next[k]] = p;
-            next[k] += 1;
-        }
-        Csr { offsets, order }
-    }
-
-    /// The CSR positions of the edges of keys `lo..hi`.
-    fn span(&self, lo: usize, hi: usize) -> std::ops::Range<usize> {
-        self.offsets[lo]..self.offsets[hi]
-    }
-}
 
 /// What backward needs, saved on the op by a recording tape.
 struct Saved<T> {
@@ -134,275 +73,6 @@ struct Saved<T> {
     alpha: Vec<T>,
     heads: usize,
     slope: T,
-}
-
-/// The sizes of one call, validated.
-#[derive(Debug, Clone, Copy)]
-struct Dims {
-    n: usize,
-    d: usize,
-    de: usize,
-    heads: usize,
-    dh: usize,
-}
-
-/// The inputs' values as flat row-major slices.
-struct Inputs<'a, T> {
-    zi: &'a [T],
-    zj: &'a [T],
-    e: &'a [T],
-    we: &'a [T],
-    a: &'a [T],
-    src: &'a [usize],
-    dims: Dims,
-    slope: T,
-}
-
-impl<T: Real> Inputs<'_, T> {
-    /// `z = zi[i] + zj[src_k] + e_k we` into `z` (`D` values). Forward and backward both call
-    /// this, so backward's recomputed `z` has the forward's bits.
-    #[inline(always)]
-    fn edge_z(&self, z: &mut [T], i: usize, k: usize) {
-        let Dims { d, de, .. } = self.dims;
-        let zi = &self.zi[i * d..][..d];
-        let zj = &self.zj[self.src[k] * d..][..d];
-        let (e, we) = (&self.e[k * de..][..de], self.we);
-        // One fused pass for the usual narrow edge features (3 in the model) instead of one
-        // pass per row of `we`; every branch sums in the same order.
-        match de {
-            1 => project::<T, 1>(z, zi, zj, e, we),
-            2 => project::<T, 2>(z, zi, zj, e, we),
-            3 => project::<T, 3>(z, zi, zj, e, we),
-            4 => project::<T, 4>(z, zi, zj, e, we),
-            _ => {
-                project::<T, 0>(z, zi, zj, e, we);
-                for (r, &ev) in e.iter().enumerate() {
-                    z.iter_mut().zip(&we[r * d..][..d]).for_each(|(o, &w)| *o += ev * w);
-                }
-            }
-        }
-    }
-}
-
-/// `z = (zi + zj) + e[0] we[0] + ... + e[R-1] we[R-1]` in one pass (`R` a constant, so the
-/// rows are unrolled and the column loop vectorises).
-#[inline(always)]
-fn project<T: Real, const R: usize>(z: &mut [T], zi: &[T], zj: &[T], e: &[T], we: &[T]) {
-    let d = z.len();
-    let ev: [T; R] = std::array::from_fn(|r| e[r]);
-    let rows: [&[T]; R] = std::array::from_fn(|r| &we[r * d..][..d]);
-    let (zi, zj) = (&zi[..d], &zj[..d]);
-    for c in 0..d {
-        let mut v = zi[c] + zj[c];
-        for r in 0..R {
-            v += ev[r] * rows[r][c];
-        }
-        z[c] = v;
-    }
-}
-
-/// LeakyReLU.
-#[inline(always)]
-fn lrelu<T: Real>(x: T, slope: T) -> T {
-    if x > T::zero() {
-        x
-    } else {
-        slope * x
-    }
-}
-
-/// `sum_i f(x[i], y[i])` over the common length, with four independent accumulators (one
-/// SSE register of f32; measured faster here than eight), so the adds do not form a single
-/// chain of dependent operations. The order depends on the length alone, so the result is
-/// deterministic.
-#[inline(always)]
-fn sum_pairs<T: Real>(x: &[T], y: &[T], f: impl Fn(T, T) -> T) -> T {
-    let n = x.len().min(y.len());
-    let full = n - n % 4;
-    let mut acc = [T::zero(); 4];
-    for (p, q) in x[..full].chunks_exact(4).zip(y[..full].chunks_exact(4)) {
-        for j in 0..4 {
-            acc[j] += f(p[j], q[j]);
-        }
-    }
-    let mut tail = T::zero();
-    for c in full..n {
-        tail += f(x[c], y[c]);
-    }
-    ((acc[0] + acc[2]) + (acc[1] + acc[3])) + tail
-}
-
-/// `sum x[i] y[i]`.
-#[inline(always)]
-fn dot<T: Real>(x: &[T], y: &[T]) -> T {
-    sum_pairs(x, y, |p, q| p * q)
-}
-
-/// Cuts `buf` into consecutive pieces of the given lengths (which must sum to its length).
-fn split_by<T>(mut buf: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
-    let mut out = Vec::new();
-    for len in lens {
-        let (head, rest) = std::mem::take(&mut buf).split_at_mut(len);
-        out.push(head);
-        buf = rest;
-    }
-    debug_assert!(buf.is_empty(), "the pieces cover the buffer");
-    out
-}
-
-/// The node range `lo..hi` of chunk `c` of `n` nodes.
-fn chunk_nodes(c: usize, n: usize) -> (usize, usize) {
-    (c * NODE_CHUNK, ((c + 1) * NODE_CHUNK).min(n))
-}
-
-/// Forward of the receiving nodes `lo..hi`: their output rows `agg` (zero on entry) and the
-/// attention of their edges, `alpha` (CSR order, from position `csr.offsets[lo]`).
-fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, agg: &mut [T], alpha: &mut [T]) {
-    let Dims { d, heads, dh, .. } = x.dims;
-    let base = csr.offsets[lo];
-    // z of the current node's incoming edges, one row per edge: the scores need all of them
-    // before the weights (and so the sum) are known.
-    let mut z: Vec<T> = Vec::new();
-    for i in lo..hi {
-        let edges = &csr.order[csr.offsets[i]..csr.offsets[i + 1]];
-        let p0 = csr.offsets[i] - base;
-        let w = &mut alpha[p0 * heads..(p0 + edges.len()) * heads];
-        z.resize(edges.len() * d, T::zero());
-        for (j, &k) in edges.iter().enumerate() {
-            let zk = &mut z[j * d..(j + 1) * d];
-            x.edge_z(zk, i, k);
-            for h in 0..heads {
-                let (ah, zh) = (&x.a[h * dh..][..dh], &zk[h * dh..][..dh]);
-                w[j * heads + h] = sum_pairs(ah, zh, |av, zv| av * lrelu(zv, x.slope));
-            }
-        }
-        // Softmax per head over this node's edges, max-subtracted so exp never overflows.
-        for h in 0..heads {
-            let mut m = T::neg_infinity();
-            for j in 0..edges.len() {
-                let v = w[j * heads + h];
-                m = if v > m { v } else { m };
-            }
-            let mut den = T::zero();
-            for j in 0..edges.len() {
-                // libm's exp: a strided scalar loop, where one call beats the polynomial.
-                let v = (w[j * heads + h] - m).exp();
-                w[j * heads + h] = v;
-                den += v;
-            }
-            let inv = T::one() / den;
-            for j in 0..edges.len() {
-                w[j * heads + h] *= inv;
-            }
-        }
-        let out = &mut agg[(i - lo) * d..(i - lo + 1) * d];
-        for j in 0..edges.len() {
-            let zk = &z[j * d..(j + 1) * d];
-            for ((o, zh), &al) in out.chunks_exact_mut(dh).zip(zk.chunks_exact(dh)).zip(&w[j * heads..]) {
-                o.iter_mut().zip(zh).for_each(|(o, &v)| *o += al * v);
-            }
-        }
-    }
-}
-
-/// Which inputs want a gradient.
-#[derive(Debug, Clone, Copy)]
-struct Wants {
-    zi: bool,
-    zj: bool,
-    e: bool,
-    we: bool,
-    a: bool,
-}
-
-/// One backward chunk's slices of the per-row results (each empty when not wanted).
-struct ChunkOut<'s, T> {
-    /// The `dzi` rows of the chunk's nodes (accumulated into: they are the gradient slot).
-    dzi: &'s mut [T],
-    /// `dz` of the chunk's edges in CSR order, for `dzj`.
-    dz: &'s mut [T],
-    /// `de` of the chunk's edges in CSR order.
-    de: &'s mut [T],
-}
-
-/// Backward of the receiving nodes `lo..hi` (the equations of the module docs). Returns the
-/// chunk's partial sums of `dwe` (`[De, D]`) and `da` (`[D]`), each empty unless wanted.
-#[allow(clippy::too_many_arguments)]
-fn backward_chunk<T: Real>(
-    x: &Inputs<'_, T>,
-    s: &Saved<T>,
-    want: Wants,
-    g: &[T],
-    y: &[T],
-    lo: usize,
-    hi: usize,
-    out: ChunkOut<'_, T>,
-) -> (Vec<T>, Vec<T>) {
-    let Dims { d, de, heads, dh, .. } = x.dims;
-    let (csr, slope) = (&s.by_dst, s.slope);
-    let base = csr.offsets[lo];
-    let mut dwe = vec![T::zero(); if want.we { de * d } else { 0 }];
-    let mut da = vec![T::zero(); if want.a { d } else { 0 }];
-    let (mut z, mut dz) = (vec![T::zero(); d], vec![T::zero(); d]);
-    let (mut gy, mut ds) = (vec![T::zero(); heads], vec![T::zero(); heads]);
-    for i in lo..hi {
-        let (gi, yi) = (&g[i * d..][..d], &y[i * d..][..d]);
-        for h in 0..heads {
-            gy[h] = dot(&gi[h * dh..][..dh], &yi[h * dh..][..dh]);
-        }
-        for p in csr.offsets[i]..csr.offsets[i + 1] {
-            let k = csr.order[p];
-            // Recomputed with the forward's code, so with its bits.
-            x.edge_z(&mut z, i, k);
-            let al = &s.alpha[p * heads..][..heads];
-            for h in 0..heads {
-                ds[h] = al[h] * (dot(&gi[h * dh..][..dh], &z[h * dh..][..dh]) - gy[h]);
-            }
-            for h in 0..heads {
-                let (alh, dsh) = (al[h], ds[h]);
-                let (gh, zh, ah) = (&gi[h * dh..][..dh], &z[h * dh..][..dh], &x.a[h * dh..][..dh]);
-                let dzh = &mut dz[h * dh..][..dh];
-                for c in 0..dh {
-                    let d_act = if zh[c] > T::zero() { T::one() } else { slope };
-                    dzh[c] = alh * gh[c] + dsh * ah[c] * d_act;
-                }
-                if want.a {
-                    let dah = &mut da[h * dh..][..dh];
-                    for c in 0..dh {
-                        dah[c] += dsh * lrelu(zh[c], slope);
-                    }
-                }
-            }
-            if want.zi {
-                let row = &mut out.dzi[(i - lo) * d..][..d];
-                row.iter_mut().zip(&dz).for_each(|(o, &v)| *o += v);
-            }
-            let q = p - base;
-            if want.zj {
-                out.dz[q * d..][..d].copy_from_slice(&dz);
-            }
-            if want.e {
-                for r in 0..de {
-                    out.de[q * de + r] = dot(&dz, &x.we[r * d..][..d]);
-                }
-            }
-            if want.we {
-                for (r, &ev) in x.e[k * de..][..de].iter().enumerate() {
-                    dwe[r * d..][..d].iter_mut().zip(&dz).for_each(|(o, &v)| *o += ev * v);
-                }
-            }
-        }
-    }
-    (dwe, da)
-}
-
-/// Adds the chunks' partial sums, in chunk order, to `slot` (so the bits do not depend on which
-/// thread ran which chunk).
-fn add_partials<T: Real>(slot: &mut [T], partials: impl Iterator<Item = Vec<T>>, total: &mut [T]) {
-    for part in partials {
-        total.iter_mut().zip(&part).for_each(|(t, &v)| *t += v);
-    }
-    slot.iter_mut().zip(total.iter()).for_each(|(o, &v)| *o += v);
 }
 
 /// A recorded edge attention: the five inputs `[zi, zj, e, we, a]` and what backward needs.
@@ -442,75 +112,30 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
             dims: Dims { n, d, de, heads: s.heads, dh: d / s.heads },
             slope: s.slope,
         };
-        let (gs, ys) = (g.flat(), y.flat());
-        let csr = &s.by_dst;
-        let num_edges = csr.order.len();
-        let chunks = n.div_ceil(NODE_CHUNK);
-        let nodes_of = |c: usize| {
-            let (lo, hi) = chunk_nodes(c, n);
-            hi - lo
-        };
-        let edges_of = |c: usize| {
-            let (lo, hi) = chunk_nodes(c, n);
-            csr.offsets[hi] - csr.offsets[lo]
-        };
-
-        // The pass over receiving nodes: dzi in place, dz and de into CSR-ordered buffers.
+        let num_edges = s.by_dst.order.len();
         let mut dz_buf = acc.buffer(if want.zj { num_edges * d } else { 0 });
         let mut de_buf = acc.buffer(if want.e { num_edges * de } else { 0 });
-        let partials: Vec<(Vec<T>, Vec<T>)> = {
-            let dzi_all: &mut [T] = if want.zi { acc.slot(zi).flat_mut() } else { &mut [] };
-            let width = |w: bool, k: usize| if w { k } else { 0 };
-            let dzi = split_by(dzi_all, (0..chunks).map(|c| width(want.zi, nodes_of(c) * d)));
-            let dz = split_by(&mut dz_buf, (0..chunks).map(|c| width(want.zj, edges_of(c) * d)));
-            let dee = split_by(&mut de_buf, (0..chunks).map(|c| width(want.e, edges_of(c) * de)));
-            let tasks: Vec<_> = dzi.into_iter().zip(dz).zip(dee).enumerate().collect();
-            tasks
-                .into_par_iter()
-                .with_min_len(min_chunks_per_task(num_edges, chunks))
-                .map(|(c, ((dzi, dz), de))| {
-                    let (lo, hi) = chunk_nodes(c, n);
-                    wide(|| backward_chunk(&x, s, want, gs, ys, lo, hi, ChunkOut { dzi, dz, de }))
-                })
-                .collect()
+        let (dwe_parts, da_parts) = {
+            let dzi: &mut [T] = if want.zi { acc.slot(zi).flat_mut() } else { &mut [] };
+            let rows = Rows { dzi, dz: &mut dz_buf, de: &mut de_buf };
+            kernel::backward(&x, &s.by_dst, &s.alpha, want, g.flat(), y.flat(), rows)
         };
-
-        // dzj[j] = sum of dz over the edges leaving j: CSR positions grouped by sender (stably, so
-        // each row sums its edges in one fixed order), rows in parallel chunks.
         if want.zj {
-            let by_src = Csr::group(csr.order.iter().map(|&k| s.src[k]), n);
-            let dzj = acc.slot(zj).flat_mut();
-            let min_len = min_chunks_per_task(num_edges, chunks);
-            dzj.par_chunks_mut(NODE_CHUNK * d).with_min_len(min_len).enumerate().for_each(|(c, rows)| {
-                let (lo, hi) = chunk_nodes(c, n);
-                wide(|| {
-                    for j in lo..hi {
-                        let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
-                        for &p in &by_src.order[by_src.span(j, j + 1)] {
-                            row.iter_mut().zip(&dz_buf[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
-                        }
-                    }
-                })
-            });
+            kernel::sum_by_sender(&x, &s.by_dst, &dz_buf, acc.slot(zj).flat_mut());
         }
-        // de: back from CSR order to edge order (one row per edge, no sums across edges).
         if want.e {
-            let dst_e = acc.slot(e).flat_mut();
-            for (p, &k) in csr.order.iter().enumerate() {
-                dst_e[k * de..(k + 1) * de].iter_mut().zip(&de_buf[p * de..(p + 1) * de]).for_each(|(o, &v)| *o += v);
-            }
+            kernel::to_edge_order(&s.by_dst, &de_buf, de, acc.slot(e).flat_mut());
         }
         acc.recycle_vec(dz_buf);
         acc.recycle_vec(de_buf);
-        let (dwe_parts, da_parts): (Vec<Vec<T>>, Vec<Vec<T>>) = partials.into_iter().unzip();
         if want.we {
             let mut total = acc.buffer(de * d);
-            add_partials(acc.slot(we).flat_mut(), dwe_parts.into_iter(), &mut total);
+            kernel::add_partials(acc.slot(we).flat_mut(), dwe_parts.into_iter(), &mut total);
             acc.recycle_vec(total);
         }
         if want.a {
             let mut total = acc.buffer(d);
-            add_partials(acc.slot(a).flat_mut(), da_parts.into_iter(), &mut total);
+            kernel::add_partials(acc.slot(a).flat_mut(), da_parts.into_iter(), &mut total);
             acc.recycle_vec(total);
         }
     }
@@ -590,29 +215,10 @@ impl<T: Real> Tape<T> {
         {
             let flat = |v: Var| self.value(v).flat();
             let x = Inputs { zi: flat(zi), zj: flat(zj), e: flat(e), we: flat(we), a: flat(a), src, dims, slope };
-            let chunks = n.div_ceil(NODE_CHUNK);
-            let lens = (0..chunks).map(|c| {
-                let (lo, hi) = chunk_nodes(c, n);
-                (by_dst.offsets[hi] - by_dst.offsets[lo]) * heads
-            });
-            let alpha_parts = split_by(&mut alpha_csr, lens);
-            agg.flat_mut()
-                .par_chunks_mut(NODE_CHUNK * d)
-                .with_min_len(min_chunks_per_task(num_edges, chunks))
-                .zip(alpha_parts)
-                .enumerate()
-                .for_each(|(c, (rows, alpha))| {
-                    let (lo, hi) = chunk_nodes(c, n);
-                    wide(|| forward_chunk(&x, &by_dst, lo, hi, rows, alpha));
-                });
+            kernel::forward(&x, &by_dst, agg.flat_mut(), &mut alpha_csr);
         }
         let mut alpha = self.zeros(&[num_edges, heads]);
-        {
-            let out = alpha.flat_mut();
-            for (p, &k) in by_dst.order.iter().enumerate() {
-                out[k * heads..(k + 1) * heads].copy_from_slice(&alpha_csr[p * heads..(p + 1) * heads]);
-            }
-        }
+        kernel::to_edge_order(&by_dst, &alpha_csr, heads, alpha.flat_mut());
         let inputs = [zi, zj, e, we, a];
         // Keep the CSR-ordered weights only where backward will read them (a recording tape and
         // an input that wants a gradient); `push` drops the op otherwise.
