@@ -2,7 +2,7 @@
 //! rayon threads. The engine's own row kernel ([`super::rowgemm`]) does the forward products
 //! and most weight gradients; this one is for the matmul backward's products whose operands are
 //! strided views (`G B^T` with few rows, narrow weight gradients `A^T G`). Convolutions do not use
-//! it: they run on their own kernels (`ops/conv.rs`).
+//! it: they run on their own kernels (`kernels/conv.rs`).
 //!
 //! Large products are cut into blocks of rows of `C` (or, when `C` has few rows, blocks of
 //! columns), halved recursively with `rayon::join` so that work stealing spreads them over

@@ -56,7 +56,7 @@ pub struct ConvGeom {
     pub batch: usize,
     /// Input channels.
     pub c_in: usize,
-    /// Input height and width.
+    /// Input height.
     pub h: usize,
     /// Input width.
     pub w: usize,
