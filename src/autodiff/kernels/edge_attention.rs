@@ -1,7 +1,7 @@
 //! The fast path of [`Tape::edge_attention`](crate::autodiff::Tape::edge_attention): the op
 //! ([`crate::autodiff::ops::edge_attention`], with the formulas and the plain-tensor reference)
-//! checks shapes, keeps what backward needs and calls [`forward`], [`backward`],
-//! [`sum_by_sender`] and [`to_edge_order`]; how the work is laid out and split across threads
+//! checks shapes, keeps what backward needs and calls `forward`, `backward`,
+//! `sum_by_sender` and `to_edge_order` (crate-internal); how the work is laid out and split across threads
 //! lives here.
 //!
 //! Edges are grouped by receiving node into a CSR with a stable counting sort (edge order kept
