@@ -93,6 +93,68 @@ impl RewardParts {
     }
 }
 
+/// What one UAV did in a slot, for its own reward ([`uav_reward_parts`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UavSlot {
+    /// Propulsion energy it spent in the slot, J (0 when it was grounded at the slot's start).
+    pub energy_j: f64,
+    /// Its own constraint violations in the slot (below E_min, clipped at the border, grounded).
+    pub violations: usize,
+}
+
+/// Each UAV's own reward parts for one slot: the *difference reward* of the team's slot reward,
+/// `D_k = r(all UAVs) - r(the same slot without UAV k's contribution)` (Wolpert and Tumer's
+/// difference rewards; the counterfactual COMA estimates with a critic). Not in the paper: it
+/// gives each UAV a reward that its own action moves, for the per-UAV critic
+/// (`model.critic_head = per-uav`).
+///
+/// "Without UAV k" removes k's links and k's propulsion energy from the slot and keeps the other
+/// UAVs' links as they were (the association is not re-solved, so a user k served is not
+/// re-assigned to another UAV):
+/// ```text
+/// r_F,k = s (J(Theta) - J(Theta - theta_k))     s = T_max for the increment, 1 for the running index
+/// r_E,k = eff(b, e) / eps_max - eff(b - b_k, e - e_k) / eps_max
+/// r_p,k = UAV k's own violations
+/// ```
+/// with `Theta` the users' accumulated throughput after the slot, `theta_k` the bits k delivered
+/// to each user in the slot, `b`, `e` the slot's bits and energy and `b_k`, `e_k` k's share. A UAV
+/// that served nobody and spent nothing (grounded) gets only its penalty; with one UAV and the
+/// increment, `D_0` is the team's reward exactly (both facts are tested).
+///
+/// `links` are the slot's associations as `(uav, user, bits)`; `before` and `after` are `Theta`
+/// before and after the slot; `uavs` holds one [`UavSlot`] per UAV; `fairness_scale` is `s`.
+/// `Theta - theta_k` is built as `before` plus the other UAVs' links, so that with one UAV it is
+/// `before` bit for bit.
+pub fn uav_reward_parts(
+    links: &[(usize, usize, f64)],
+    before: &[f64],
+    after: &[f64],
+    uavs: &[UavSlot],
+    eps_max: f64,
+    fairness_scale: f64,
+) -> Vec<RewardParts> {
+    let slot_bits: f64 = links.iter().map(|l| l.2).sum();
+    let slot_energy: f64 = uavs.iter().map(|u| u.energy_j).sum();
+    let jain = jain_index(after);
+    let r_e = efficiency(slot_bits, slot_energy) / eps_max;
+    let mut without = before.to_vec();
+    uavs.iter()
+        .enumerate()
+        .map(|(k, u)| {
+            without.copy_from_slice(before);
+            let mut others_bits = 0.0;
+            for &(_, user, bits) in links.iter().filter(|l| l.0 != k) {
+                without[user] += bits;
+                others_bits += bits;
+            }
+            let fairness = fairness_scale * (jain - jain_index(&without));
+            let others_energy: f64 = uavs.iter().enumerate().filter(|&(i, _)| i != k).map(|(_, v)| v.energy_j).sum();
+            let r_e_without = efficiency(others_bits, others_energy) / eps_max;
+            RewardParts { efficiency: r_e - r_e_without, fairness, penalty: u.violations as f64 }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,7 +10,7 @@ use super::association::{Associator, Link};
 use super::channel::Channel;
 use super::config::{ConfigError, FairnessReward, ScenarioConfig};
 use super::energy::{update_battery, Charger, Propulsion};
-use super::kpi::{efficiency, jain_index, max_efficiency, Kpis, RewardParts};
+use super::kpi::{efficiency, jain_index, max_efficiency, uav_reward_parts, Kpis, RewardParts, UavSlot};
 use super::observation::{ObsState, Observation, ObservationBuilder};
 use super::scenario::Scenario;
 
@@ -90,6 +90,11 @@ pub struct StepResult {
     pub reward: f64,
     /// The reward's three parts, unweighted.
     pub parts: RewardParts,
+    /// Each UAV's own reward, its difference reward `w_E r_E,k + w_F r_F,k + w_p r_p,k` (not in
+    /// the paper; see [`uav_reward_parts`]): what the per-UAV critic learns from.
+    pub uav_rewards: Vec<f64>,
+    /// Each UAV's own reward parts, unweighted.
+    pub uav_parts: Vec<RewardParts>,
     /// True when the slot was the episode's last (T_max reached).
     pub done: bool,
     /// Details of the slot.
@@ -249,6 +254,7 @@ impl Env {
             self.charging[k] = !self.grounded[k] && self.charger.in_range(d_sq);
         }
         let active: Vec<bool> = (0..k_count).map(|k| !self.grounded[k] && !self.charging[k]).collect();
+        let throughput_before = self.throughput_bits.clone();
         self.associator.associate(&self.uavs, &active, &self.scenario.users, &self.channel, &mut self.links);
         let mut slot_bits = 0.0;
         for l in &self.links {
@@ -259,11 +265,13 @@ impl Env {
 
         // Energy, eqs. (9)-(13).
         let mut slot_energy_j = 0.0;
+        let mut uav_energy_j = vec![0.0; k_count];
         for k in 0..k_count {
             if self.grounded[k] {
                 continue;
             }
             let used = self.propulsion.slot_energy_j(speeds[k], self.config.movement_duration_s, dt_s);
+            uav_energy_j[k] = used;
             let charged = if self.charging[k] { self.charger.received_power_w(station_sq[k]) * dt_s } else { 0.0 };
             self.energies_j[k] = update_battery(self.energies_j[k], used, charged, self.config.battery_capacity_j);
             slot_energy_j += used;
@@ -282,9 +290,12 @@ impl Env {
             grounded: self.grounded.iter().filter(|&&g| g).count(),
         };
         let jain = jain_index(&self.throughput_bits);
-        let fairness = match self.config.fairness_reward {
-            FairnessReward::Running => jain,
-            FairnessReward::Increment => self.config.episode_slots as f64 * (jain - self.last_jain),
+        let (fairness, fairness_scale) = match self.config.fairness_reward {
+            FairnessReward::Running => (jain, 1.0),
+            FairnessReward::Increment => {
+                let t = self.config.episode_slots as f64;
+                (t * (jain - self.last_jain), t)
+            }
         };
         self.last_jain = jain;
         let parts = RewardParts {
@@ -292,6 +303,24 @@ impl Env {
             fairness,
             penalty: violations.total() as f64,
         };
+        let uav_slots: Vec<UavSlot> = (0..k_count)
+            .map(|k| UavSlot {
+                energy_j: uav_energy_j[k],
+                violations: usize::from(self.energies_j[k] < e_min)
+                    + usize::from(clipped[k])
+                    + usize::from(self.grounded[k]),
+            })
+            .collect();
+        let link_bits: Vec<(usize, usize, f64)> =
+            self.links.iter().map(|l| (l.uav, l.user, l.rate_bps * dt_s)).collect();
+        let uav_parts = uav_reward_parts(
+            &link_bits,
+            &throughput_before,
+            &self.throughput_bits,
+            &uav_slots,
+            self.eps_max,
+            fairness_scale,
+        );
         let info = StepInfo {
             slot: self.slot,
             speeds_mps: speeds,
@@ -307,6 +336,8 @@ impl Env {
             obs: self.observation(),
             reward: parts.total(&self.config),
             parts,
+            uav_rewards: uav_parts.iter().map(|p| p.total(&self.config)).collect(),
+            uav_parts,
             done: self.slot >= self.config.episode_slots,
             info,
         })

@@ -4,6 +4,7 @@ use proptest::prelude::*;
 
 use super::config::{FairnessReward, ScenarioConfig};
 use super::energy::Propulsion;
+use super::kpi::RewardParts;
 use super::policy::{Greedy, Policy, RandomPolicy};
 use super::sim::{Env, EnvError};
 use super::trace::record_episode;
@@ -142,6 +143,63 @@ proptest! {
             if variant == FairnessReward::Increment {
                 // The sum telescopes: T_max times the final index, the fairness the tables report.
                 prop_assert!((fairness_sum - 10.0 * env.kpis().fairness).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn with_one_uav_its_own_reward_is_the_team_reward(seed in any::<u64>(), acts in actions(1, 12)) {
+        // Without its only UAV a slot delivers nothing and spends nothing, so with the increment
+        // the difference reward is the whole slot reward, part by part and bit for bit. With the
+        // running index, whose team value without the UAV is still J_{t-1}, it is the increment
+        // J_t - J_{t-1}.
+        for variant in [FairnessReward::Increment, FairnessReward::Running] {
+            let config = ScenarioConfig { num_uavs: 1, fairness_reward: variant, ..Default::default() };
+            let mut env = Env::new(config).unwrap();
+            env.reset(seed);
+            let mut last = 0.0;
+            for a in &acts {
+                let r = env.step(a).unwrap();
+                match variant {
+                    FairnessReward::Increment => {
+                        prop_assert_eq!(&r.uav_parts, &vec![r.parts]);
+                        prop_assert_eq!(&r.uav_rewards, &vec![r.reward]);
+                    }
+                    FairnessReward::Running => {
+                        let want = RewardParts { fairness: r.parts.fairness - last, ..r.parts };
+                        prop_assert_eq!(&r.uav_parts, &vec![want]);
+                    }
+                }
+                last = r.info.kpis.fairness;
+            }
+        }
+    }
+
+    #[test]
+    fn uav_rewards_credit_each_uav_with_what_it_did(seed in any::<u64>(), acts in actions(4, 40)) {
+        // Battery small enough that some UAVs ground within the episode.
+        let config = ScenarioConfig { battery_capacity_j: 60e3, ..Default::default() };
+        let mut env = Env::new(config).unwrap();
+        env.reset(seed);
+        for a in &acts {
+            let was_grounded = env.grounded().to_vec();
+            let r = env.step(a).unwrap();
+            // The own penalties add up to the team's count.
+            let own: f64 = r.uav_parts.iter().map(|p| p.penalty).sum();
+            prop_assert_eq!(own, r.parts.penalty);
+            for (k, p) in r.uav_parts.iter().enumerate() {
+                let served = r.info.links.iter().any(|l| l.uav == k);
+                if !served {
+                    // Serving nobody leaves the fairness index unchanged by k.
+                    prop_assert_eq!(p.fairness, 0.0);
+                }
+                if was_grounded[k] {
+                    // A grounded UAV neither serves nor spends: only its penalty is left.
+                    prop_assert_eq!(p.efficiency, 0.0);
+                    prop_assert!(p.penalty >= 2.0, "grounded and below E_min: {}", p.penalty);
+                }
+                let want = 0.5 * p.efficiency + 0.5 * p.fairness - 0.1 * p.penalty;
+                prop_assert!((r.uav_rewards[k] - want).abs() < 1e-12);
             }
         }
     }

@@ -55,6 +55,10 @@ pub struct SlotRecord {
     pub reward: f64,
     /// The reward's parts.
     pub reward_parts: RewardParts,
+    /// Each UAV's own (difference) reward parts, unweighted (see `env::kpi::uav_reward_parts`;
+    /// absent from traces written before they existed).
+    #[serde(default)]
+    pub uav_reward_parts: Vec<RewardParts>,
     /// The slot's constraint violations.
     pub violations: Violations,
     /// The running KPIs after the slot.
@@ -93,6 +97,7 @@ impl SlotRecord {
             slot_energy_j: info.slot_energy_j,
             reward: result.reward,
             reward_parts: result.parts,
+            uav_reward_parts: result.uav_parts.clone(),
             violations: info.violations,
             kpis: info.kpis,
         }
