@@ -3,7 +3,7 @@
 
 use mmdegat::env::ScenarioConfig;
 use mmdegat::nn::conv::CnnConfig;
-use mmdegat::nn::{ActorHeadKind, ModelConfig, ModelKind};
+use mmdegat::nn::{ActorHeadKind, CriticHeadKind, ModelConfig, ModelKind};
 use mmdegat::rl::{DistMode, PpoConfig, TrainConfig, Trainer, UpdateReport};
 
 /// A small network of `kind` for `uavs` UAVs on 16x16 images.
@@ -22,6 +22,7 @@ fn small_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         actor_head: ActorHeadKind::PerUav,
         bounded_mean: true,
         uav_identity: true,
+        critic_head: CriticHeadKind::Team,
     }
 }
 
@@ -69,17 +70,21 @@ fn the_first_minibatch_of_an_update_has_ratio_exactly_one() {
     // One epoch of one minibatch per actor that covers its whole trajectory: the weights have not
     // moved when it is evaluated, and old log-probs come from the same tape code, so every
     // ratio is exactly 1 and the approximate KL exactly 0. The second epoch moves it.
-    let mut cfg = tiny(ModelKind::MmDegat, DistMode::Sync);
-    cfg.ppo.minibatch_size = 8;
-    cfg.ppo.epochs = 1;
-    let mut t = Trainer::new(cfg.clone()).unwrap();
-    let r = t.update().unwrap();
-    assert_eq!(r.approx_kl, 0.0, "ratio != 1 on the first minibatch");
-    assert_eq!(r.clip_fraction, 0.0);
-    cfg.ppo.epochs = 3;
-    cfg.ppo.learning_rate = 1e-2;
-    let r = Trainer::new(cfg).unwrap().update().unwrap();
-    assert!(r.approx_kl > 0.0, "later epochs see the updated policy");
+    // The same holds for the per-UAV critic's ratios of each UAV's own action dimensions.
+    for critic in [CriticHeadKind::Team, CriticHeadKind::PerUav] {
+        let mut cfg = tiny(ModelKind::MmDegat, DistMode::Sync);
+        cfg.model.critic_head = critic;
+        cfg.ppo.minibatch_size = 8;
+        cfg.ppo.epochs = 1;
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        let r = t.update().unwrap();
+        assert_eq!(r.approx_kl, 0.0, "{critic:?}: ratio != 1 on the first minibatch");
+        assert_eq!(r.clip_fraction, 0.0);
+        cfg.ppo.epochs = 3;
+        cfg.ppo.learning_rate = 1e-2;
+        let r = Trainer::new(cfg).unwrap().update().unwrap();
+        assert!(r.approx_kl > 0.0, "{critic:?}: later epochs see the updated policy");
+    }
 }
 
 #[test]
@@ -246,6 +251,35 @@ fn optional_features_stay_reproducible_and_resume_exactly() {
     log.push(t.update().unwrap());
     assert_eq!(log, log1);
     assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full1);
+}
+
+#[test]
+fn the_per_uav_critic_trains_every_model_reproducibly_and_resumes_exactly() {
+    for kind in ModelKind::ALL {
+        let mut cfg = tiny(kind, DistMode::Sync);
+        cfg.model.critic_head = CriticHeadKind::PerUav;
+        cfg.ppo.normalize_reward = true;
+        let (full1, log1) = run(&cfg, 1, 3);
+        let (full2, log2) = run(&cfg, 2, 3);
+        assert_eq!(log1, log2, "{kind}: metrics differ between 1 and 2 threads");
+        assert!(full1 == full2, "{kind}: checkpoints differ between 1 and 2 threads");
+        assert!(log1.iter().all(|r| r.policy_loss.is_finite() && r.value_loss.is_finite()));
+        // One return per UAV: each actor's scaler tracks K = 2 streams.
+        let state: mmdegat::rl::TrainState = serde_json::from_str(&full1).unwrap();
+        assert!(state.reward_scalers.as_ref().is_some_and(|s| s.iter().all(|r| r.returns.len() == 2)));
+        // The team critic on the same seed learns from other rewards: another run.
+        let mut team = cfg.clone();
+        team.model.critic_head = CriticHeadKind::Team;
+        assert_ne!(run(&team, 2, 1).1[0], log1[0], "{kind}: the critic head changes nothing");
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        let mut log = vec![t.update().unwrap()];
+        let saved = serde_json::to_string(&t.state().unwrap()).unwrap();
+        let mut t = Trainer::resume(serde_json::from_str(&saved).unwrap()).unwrap();
+        log.push(t.update().unwrap());
+        log.push(t.update().unwrap());
+        assert_eq!(log, log1, "{kind}: resumed run differs");
+        assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full1, "{kind}: final state differs");
+    }
 }
 
 #[test]

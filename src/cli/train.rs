@@ -8,6 +8,7 @@ use crate::experiment::interrupt;
 use crate::experiment::presets::{model_config, parse_model, parse_scenario, ReproPreset, TINY_IMAGE};
 use crate::experiment::run::{self, Existing, TrainJob};
 use crate::experiment::{parse_json, read_text, ExpError};
+use crate::nn::ModelConfig;
 use crate::rl::{DistMode, TrainConfig};
 
 use super::CliError;
@@ -236,7 +237,7 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
                     spec.scenario(parse_scenario(name)?)
                 }
             };
-            let mut model = model_config(kind, &scenario, spec.tiny);
+            let mut model = spec.model_config(kind, &scenario);
             // The network reads the images the scenario renders, whatever size the file chose.
             model.cnn.image_size = scenario.image_cells;
             sources.set("model", &preset_source);
@@ -276,7 +277,8 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
     }
     if args.tiny {
         config.scenario.image_cells = TINY_IMAGE;
-        config.model = model_config(config.model.kind, &config.scenario, true);
+        let critic_head = config.model.critic_head;
+        config.model = ModelConfig { critic_head, ..model_config(config.model.kind, &config.scenario, true) };
         sources.set("scenario.image_cells", "--tiny");
         sources.set("model", "--tiny");
     }

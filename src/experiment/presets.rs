@@ -6,7 +6,8 @@
 //! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
 //! normalisation, 50-step rollout segments, a log-std decayed from 0 to -1), in the style of
 //! CleanRL's continuous-action PPO; `study` also gives each UAV node its last move
-//! ([`PresetSpec::velocity_features`]):
+//! ([`PresetSpec::velocity_features`]) and each UAV its own credit, a difference reward with a
+//! per-UAV critic ([`PresetSpec::critic_head`]):
 //!
 //! | preset | scenarios | seeds | actors | episodes | T_max | network | PPO |
 //! |---|---|---|---|---|---|---|---|
@@ -25,7 +26,7 @@ use std::str::FromStr;
 
 use crate::env::{Preset, ScenarioConfig};
 use crate::nn::conv::CnnConfig;
-use crate::nn::{ActorHeadKind, ModelConfig, ModelKind};
+use crate::nn::{ActorHeadKind, CriticHeadKind, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
 
 use super::paper::TABLE_II;
@@ -186,6 +187,7 @@ impl ReproPreset {
                 episode_slots: Some(50),
                 tiny: true,
                 velocity_features: false,
+                critic_head: CriticHeadKind::Team,
                 ppo: learning_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -200,6 +202,7 @@ impl ReproPreset {
                 episode_slots: None,
                 tiny: true,
                 velocity_features: true,
+                critic_head: CriticHeadKind::PerUav,
                 ppo: study_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -213,6 +216,7 @@ impl ReproPreset {
                 episode_slots: Some(2),
                 tiny: true,
                 velocity_features: true,
+                critic_head: CriticHeadKind::Team,
                 ppo: PpoConfig { learning_rate: 1e-3, ..PpoConfig::default() },
                 eval_episodes: 2,
                 single_env_comparison: true,
@@ -226,6 +230,7 @@ impl ReproPreset {
                 episode_slots: None,
                 tiny: false,
                 velocity_features: false,
+                critic_head: CriticHeadKind::Team,
                 ppo: PpoConfig::default(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -270,6 +275,14 @@ pub struct PresetSpec {
     /// 0.610 / 0.721 (README, "Interpretations"). `quick` does not set it yet: it was not
     /// measured with 50-slot episodes.
     pub velocity_features: bool,
+    /// The critic (`model.critic_head`): `per-uav` in `study`, where each UAV learns from its own
+    /// difference reward (not in the paper). Measured with the study preset on k4n100's
+    /// validation layouts (MM-DEGAT, composite with the mean / sampled action; Random 0.706):
+    /// seed 2 0.736 / 0.745 against the team critic's 0.612 / 0.750, seed 3 0.678 / 0.715
+    /// against 0.591 / 0.778; the mean action flies (14-20 m/s against 0.2-3.9) and charges, and
+    /// no UAV grounds on layouts 9 000 001-003 (README, "What the learned policies do"). The
+    /// other presets keep the paper's team critic: `quick` was not measured with it.
+    pub critic_head: CriticHeadKind,
     /// PPO settings (`actors` is set per run): Table II for `paper`, [`learning_ppo`] for the
     /// presets that must learn within a 2-core budget.
     pub ppo: PpoConfig,
@@ -293,6 +306,12 @@ impl PresetSpec {
         config
     }
 
+    /// The network of `kind` for `scenario` under this preset: [`model_config`] with the
+    /// preset's critic.
+    pub fn model_config(&self, kind: ModelKind, scenario: &ScenarioConfig) -> ModelConfig {
+        ModelConfig { critic_head: self.critic_head, ..model_config(kind, scenario, self.tiny) }
+    }
+
     /// The PPO settings of one run with `actors` actors.
     pub fn ppo_config(&self, actors: usize) -> PpoConfig {
         PpoConfig { actors, ..self.ppo.clone() }
@@ -301,7 +320,7 @@ impl PresetSpec {
     /// The training config of one run.
     pub fn train_config(&self, kind: ModelKind, scenario: Preset, seed: u64, actors: usize) -> TrainConfig {
         let scenario = self.scenario(scenario);
-        let model = model_config(kind, &scenario, self.tiny);
+        let model = self.model_config(kind, &scenario);
         let ppo = self.ppo_config(actors);
         TrainConfig { scenario, model, ppo, seed, episodes: self.episodes, fixed_scenario_seed: None }
     }
@@ -367,6 +386,7 @@ pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         actor_head: ActorHeadKind::PerUav,
         bounded_mean: true,
         uav_identity: true,
+        critic_head: CriticHeadKind::Team,
     }
 }
 

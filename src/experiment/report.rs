@@ -1139,8 +1139,8 @@ fn departures_section(trains: &[TrainRun]) -> String {
     let all: BTreeSet<MethodKey> = trains.iter().map(|t| method_key(t.method())).collect();
     let mut md = String::from(
         "\n## Settings that depart from the paper\n\nEvery setting of these training runs that has a literal \
-         reading in the paper (Table II's PPO, the joint actor head with an unbounded mean, the running Jain \
-         index as the fairness reward, the paper's UAV node features) and differs from it, besides the budget \
+         reading in the paper (Table II's PPO, the joint actor head with an unbounded mean, the team critic, \
+         the running Jain index as the fairness reward, the paper's UAV node features) and differs from it, besides the budget \
          above. Each is a field of the runs' `config.json`; the README's \"Interpretations\" section says \
          why, with the measurements.\n\n",
     );

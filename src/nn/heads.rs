@@ -7,8 +7,13 @@
 //!         -> Linear, tanh -> Linear -> 2  -> tanh  = mean [B, 2K] (UAV k's x, y at 2k, 2k + 1)
 //! joint actor (the paper's): f [B, d] -> Linear d->h, tanh -> Linear h->2K (-> tanh) = mean [B, 2K]
 //! log_std [2K] (a parameter, state-independent)
-//! critic: f [B, d] -> Linear d->h, tanh -> Linear h->1   = value [B]
+//! team critic (default): f [B, d] -> Linear d->h, tanh -> Linear h->1   = value [B]
+//! per-UAV critic:        [u_{b,k} || f_b] -> the same MLP shape -> 1    = value [B, K]
 //! ```
+//!
+//! The per-UAV critic (`model.critic_head = per-uav`, not in the paper) scores each UAV's own
+//! return, that of its difference reward (`env::kpi::uav_reward_parts`); PPO then gives each UAV
+//! its own advantage and its own probability ratio (`rl::ppo`).
 //!
 //! Why per UAV: the fused feature comes out of permutation-invariant pooling and carries no UAV
 //! identity, so a joint head cannot tie output k to UAV k; the per-UAV head reads UAV k's own
@@ -83,6 +88,40 @@ impl ActorHeadKind {
     }
 }
 
+/// What the critic scores: the team's return or each UAV's own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CriticHeadKind {
+    /// One value per state, of the team reward's return (the paper's; the default).
+    #[default]
+    Team,
+    /// One value per UAV and state, of that UAV's difference reward's return, from the same
+    /// input as the per-UAV actor's: each UAV gets its own advantage.
+    PerUav,
+}
+
+/// The per-UAV heads' input `[B K, d_uav + d (+ K)]`: row `b K + k` is `[u_{b,k} || f_b]`, with
+/// UAV k's one-hot index appended when `identity` is set. `uavs` is `[B K, d_uav]`, state-major.
+pub fn per_uav_input<T: Real>(tape: &mut Tape<T>, fused: Var, uavs: Var, k: usize, identity: bool) -> Result<Var> {
+    let b = tape.shape(fused)[0];
+    if tape.shape(uavs)[0] != b * k {
+        return Err(NnError::Batch(format!("{} UAV embeddings for {b} states of {k} UAVs", tape.shape(uavs)[0])));
+    }
+    // Row b K + k of the repeated features is f_b.
+    let repeat: Indices = (0..b * k).map(|r| r / k).collect::<Vec<_>>().into();
+    let f = tape.index_select(fused, &repeat)?;
+    let mut parts = vec![uavs, f];
+    if identity {
+        // Row b K + k is the one-hot of k: a constant, so it adds no gradient path.
+        let mut one_hot = vec![T::zero(); b * k * k];
+        for r in 0..b * k {
+            one_hot[r * k + r % k] = T::one();
+        }
+        parts.push(tape.constant_from(&[b * k, k], &one_hot)?);
+    }
+    Ok(tape.concat(&parts, 1)?)
+}
+
 /// The actor head: the Gaussian mean and a state-independent log-std.
 ///
 /// A bounded per-UAV actor and a critic on 3 states of K = 2 UAVs: the actor gives 2K means per
@@ -90,14 +129,14 @@ impl ActorHeadKind {
 ///
 /// ```
 /// use mmdegat::autodiff::{Tape, Tensor};
-/// use mmdegat::nn::heads::{ActorHead, CriticHead};
+/// use mmdegat::nn::heads::{ActorHead, CriticHead, CriticHeadKind};
 /// use mmdegat::nn::{init::Init, ActorHeadKind, ParamStore};
 ///
 /// let mut store = ParamStore::<f64>::new();
 /// let mut init = Init::new(0);
 /// // Fused width 4, UAV embedding width 3, hidden 8, K = 2, bounded, no UAV index.
 /// let actor = ActorHead::new(&mut store, &mut init, "actor", ActorHeadKind::PerUav, 4, 3, 8, 2, true, false).unwrap();
-/// let critic = CriticHead::new(&mut store, &mut init, "critic", 4, 8).unwrap();
+/// let critic = CriticHead::new(&mut store, &mut init, "critic", CriticHeadKind::Team, 4, 3, 8, 2, false).unwrap();
 /// let mut tape = Tape::inference();
 /// let p = store.bind(&mut tape);
 /// let fused = tape.constant(Tensor::from_shape_vec(vec![3, 4], (0..12).map(|i| i as f64 - 6.0).collect()).unwrap());
@@ -107,7 +146,7 @@ impl ActorHeadKind {
 /// assert_eq!(tape.shape(mean), &[3, 4]); // [B, 2K]: UAV k's (x, y) at 2k, 2k + 1
 /// assert!(tape.value(mean).iter().all(|m| m.abs() < 1.0));
 /// assert_eq!(store.get(actor.log_std).shape(), &[4]);
-/// let value = critic.forward(&mut tape, &p, fused).unwrap();
+/// let value = critic.forward(&mut tape, &p, fused, None).unwrap();
 /// assert_eq!(tape.shape(value), &[3]); // [B]
 /// ```
 #[derive(Debug, Clone)]
@@ -163,25 +202,7 @@ impl ActorHead {
             ActorHeadKind::Joint => self.mlp.forward(tape, p, fused)?,
             ActorHeadKind::PerUav => {
                 let uavs = uavs.ok_or_else(|| NnError::Batch("the per-UAV actor needs UAV embeddings".into()))?;
-                if tape.shape(uavs)[0] != b * k {
-                    return Err(NnError::Batch(format!(
-                        "{} UAV embeddings for {b} states of {k} UAVs",
-                        tape.shape(uavs)[0]
-                    )));
-                }
-                // Row b K + k of the repeated features is f_b.
-                let repeat: Indices = (0..b * k).map(|r| r / k).collect::<Vec<_>>().into();
-                let f = tape.index_select(fused, &repeat)?;
-                let mut parts = vec![uavs, f];
-                if self.identity {
-                    // Row b K + k is the one-hot of k: a constant, so it adds no gradient path.
-                    let mut one_hot = vec![T::zero(); b * k * k];
-                    for r in 0..b * k {
-                        one_hot[r * k + r % k] = T::one();
-                    }
-                    parts.push(tape.constant_from(&[b * k, k], &one_hot)?);
-                }
-                let x = tape.concat(&parts, 1)?;
+                let x = per_uav_input(tape, fused, uavs, k, self.identity)?;
                 let m = self.mlp.forward(tape, p, x)?;
                 tape.reshape(m, &[b, 2 * k])?
             }
@@ -193,27 +214,55 @@ impl ActorHead {
 /// The critic head.
 #[derive(Debug, Clone)]
 pub struct CriticHead {
-    /// The value MLP (one output).
+    /// The value MLP (one output; per-UAV: `d_uav + d_in (+ K) -> 1`, team: `d_in -> 1`).
     pub mlp: MlpHead,
+    /// Team or per-UAV.
+    pub kind: CriticHeadKind,
+    /// K.
+    pub num_uavs: usize,
+    /// Per-UAV critic only: append the one-hot index of UAV k to its input.
+    pub identity: bool,
 }
 
 impl CriticHead {
-    /// Registers `{name}.l1`, `{name}.l2` (gain 1).
+    /// Registers `{name}.l1`, `{name}.l2` (gain 1). `d_uav`, `num_uavs` and `identity` are read
+    /// by the per-UAV critic only, as in [`ActorHead::new`].
+    #[allow(clippy::too_many_arguments)]
     pub fn new<T: Real>(
         store: &mut ParamStore<T>,
         init: &mut Init,
         name: &str,
+        kind: CriticHeadKind,
         d_in: usize,
+        d_uav: usize,
         d_hidden: usize,
+        num_uavs: usize,
+        identity: bool,
     ) -> Result<Self> {
-        Ok(CriticHead { mlp: MlpHead::new(store, init, name, d_in, d_hidden, 1, GAIN_LINEAR)? })
+        let identity = identity && kind == CriticHeadKind::PerUav;
+        let d = match kind {
+            CriticHeadKind::Team => d_in,
+            CriticHeadKind::PerUav => d_uav + d_in + if identity { num_uavs } else { 0 },
+        };
+        Ok(CriticHead { mlp: MlpHead::new(store, init, name, d, d_hidden, 1, GAIN_LINEAR)?, kind, num_uavs, identity })
     }
 
-    /// Values `[B]`.
-    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, f: Var) -> Result<Var> {
-        let v = self.mlp.forward(tape, p, f)?;
-        let b = tape.shape(v)[0];
-        Ok(tape.reshape(v, &[b])?)
+    /// Values: `[B]` for the team critic; `[B, K]` for the per-UAV one, which needs the UAVs'
+    /// embeddings `uavs` `[B K, d_uav]` (as [`ActorHead::forward`]).
+    pub fn forward<T: Real>(&self, tape: &mut Tape<T>, p: &Bound, fused: Var, uavs: Option<Var>) -> Result<Var> {
+        let b = tape.shape(fused)[0];
+        match self.kind {
+            CriticHeadKind::Team => {
+                let v = self.mlp.forward(tape, p, fused)?;
+                Ok(tape.reshape(v, &[b])?)
+            }
+            CriticHeadKind::PerUav => {
+                let uavs = uavs.ok_or_else(|| NnError::Batch("the per-UAV critic needs UAV embeddings".into()))?;
+                let x = per_uav_input(tape, fused, uavs, self.num_uavs, self.identity)?;
+                let v = self.mlp.forward(tape, p, x)?;
+                Ok(tape.reshape(v, &[b, self.num_uavs])?)
+            }
+        }
     }
 }
 
@@ -221,6 +270,25 @@ impl CriticHead {
 /// `sum_k -0.5 ((a_k - mu_k) / sigma_k)^2 - log sigma_k - 0.5 ln(2 pi)`, shape `[B]`.
 /// `mean` and `action` are `[B, A]`, `log_std` is `[A]`.
 pub fn gaussian_log_prob<T: Real>(tape: &mut Tape<T>, mean: Var, log_std: Var, action: Var) -> Result<Var> {
+    let lp = gaussian_log_density(tape, mean, log_std, action)?;
+    Ok(tape.sum_axes(lp, &[1], false)?)
+}
+
+/// Each UAV's own log-probability, `[B, K]`: [`gaussian_log_prob`] summed over UAV k's two
+/// action dimensions `2k, 2k + 1` only (what the per-UAV critic's probability ratios use; the
+/// row sums are [`gaussian_log_prob`]).
+pub fn gaussian_log_prob_per_uav<T: Real>(tape: &mut Tape<T>, mean: Var, log_std: Var, action: Var) -> Result<Var> {
+    let lp = gaussian_log_density(tape, mean, log_std, action)?;
+    let (b, a) = (tape.shape(lp)[0], tape.shape(lp)[1]);
+    if a % 2 != 0 {
+        return Err(NnError::Batch(format!("{a} action dimensions are not 2 per UAV")));
+    }
+    let lp = tape.reshape(lp, &[b, a / 2, 2])?;
+    Ok(tape.sum_axes(lp, &[2], false)?)
+}
+
+/// The per-dimension terms of [`gaussian_log_prob`], `[B, A]`, after checking the shapes.
+fn gaussian_log_density<T: Real>(tape: &mut Tape<T>, mean: Var, log_std: Var, action: Var) -> Result<Var> {
     let (ms, ls) = (tape.shape(mean).to_vec(), tape.shape(log_std).to_vec());
     if ms.len() != 2 || ls != [ms[1]] || tape.shape(action) != ms.as_slice() {
         return Err(NnError::Batch(format!(
@@ -235,8 +303,7 @@ pub fn gaussian_log_prob<T: Real>(tape: &mut Tape<T>, mean: Var, log_std: Var, a
     let z2 = tape.square(z);
     let quad = tape.mul_scalar(z2, T::c(-0.5));
     let lp = tape.sub(quad, log_std)?;
-    let lp = tape.add_scalar(lp, T::c(-0.5 * std::f64::consts::TAU.ln()));
-    Ok(tape.sum_axes(lp, &[1], false)?)
+    Ok(tape.add_scalar(lp, T::c(-0.5 * std::f64::consts::TAU.ln())))
 }
 
 /// The Gaussian's entropy `sum_k log_std_k + 0.5 ln(2 pi e)` (a scalar; the same for every
@@ -264,7 +331,21 @@ mod tests {
             let mut store = ParamStore::<f64>::new();
             let actor =
                 ActorHead::new(&mut store, &mut Init::new(1), "actor", kind, 4, 3, 5, 3, bounded, identity).unwrap();
-            let critic = CriticHead::new(&mut store, &mut Init::new(2), "critic", 4, 5).unwrap();
+            let critic =
+                CriticHead::new(&mut store, &mut Init::new(2), "critic", CriticHeadKind::Team, 4, 3, 5, 3, false)
+                    .unwrap();
+            let uav_critic = CriticHead::new(
+                &mut store,
+                &mut Init::new(5),
+                "uav_critic",
+                CriticHeadKind::PerUav,
+                4,
+                3,
+                5,
+                3,
+                identity,
+            )
+            .unwrap();
             let mut g = Gen::new(3);
             let mut inputs: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -1.0, 1.0)).collect();
             let n = inputs.len();
@@ -273,9 +354,10 @@ mod tests {
             let report = gradcheck(&inputs, |t, v| {
                 let p = Bound::from_vars(v[..n].to_vec());
                 let m = actor.forward(t, &p, v[n], Some(v[n + 1]))?;
-                let c = critic.forward(t, &p, v[n])?;
+                let c = critic.forward(t, &p, v[n], None)?;
                 let c = t.reshape(c, &[2, 1])?;
-                Ok(t.concat(&[m, c], 1)?)
+                let cu = uav_critic.forward(t, &p, v[n], Some(v[n + 1]))?;
+                Ok(t.concat(&[m, c, cu], 1)?)
             });
             assert!(report.passed(), "{kind:?} bounded {bounded} identity {identity}: {report}");
         }
@@ -365,5 +447,34 @@ mod tests {
         let report = gradcheck(&[mu, ls, a], |t, v| gaussian_log_prob(t, v[0], v[1], v[2]));
         assert!(report.passed(), "{report}");
         assert!(matches!(gaussian_log_prob(&mut tape, mv, av, av), Err(NnError::Batch(_))));
+    }
+
+    #[test]
+    fn per_uav_log_probs_split_the_joint_one_by_uav_and_have_correct_gradients() {
+        // 3 states of K = 2 UAVs: UAV k's log-probability is the sum over dimensions 2k, 2k + 1.
+        let mut g = Gen::new(9);
+        let (mu, ls, a) = (g.uniform(&[3, 4], -1.0, 1.0), g.uniform(&[4], -0.5, 0.5), g.uniform(&[3, 4], -1.0, 1.0));
+        let mut tape = Tape::inference();
+        let (mv, lv, av) = (tape.constant(mu.clone()), tape.constant(ls.clone()), tape.constant(a.clone()));
+        let per = gaussian_log_prob_per_uav(&mut tape, mv, lv, av).unwrap();
+        assert_eq!(tape.shape(per), &[3, 2]);
+        for b in 0..3 {
+            for k in 0..2 {
+                // The joint log-probability of UAV k's two dimensions alone.
+                let dims = [2 * k, 2 * k + 1];
+                let one = |t: &mut Tape<f64>, x: &crate::autodiff::Tensor<f64>, cols: &[usize]| {
+                    let v: Vec<f64> = cols.iter().map(|&c| if x.ndim() == 1 { x[c] } else { x[[b, c]] }).collect();
+                    let shape = if x.ndim() == 1 { vec![2] } else { vec![1, 2] };
+                    t.constant(crate::autodiff::Tensor::from_shape_vec(shape, v).unwrap())
+                };
+                let (m1, l1, a1) = (one(&mut tape, &mu, &dims), one(&mut tape, &ls, &dims), one(&mut tape, &a, &dims));
+                let want = gaussian_log_prob(&mut tape, m1, l1, a1).unwrap();
+                assert!((tape.value(per)[[b, k]] - tape.value(want)[0]).abs() < 1e-12, "state {b} UAV {k}");
+            }
+        }
+        let report = gradcheck(&[mu, ls, a], |t, v| gaussian_log_prob_per_uav(t, v[0], v[1], v[2]));
+        assert!(report.passed(), "{report}");
+        let (odd_m, odd_l) = (tape.constant(g.uniform(&[3, 3], -1.0, 1.0)), tape.constant(g.uniform(&[3], -0.5, 0.5)));
+        assert!(matches!(gaussian_log_prob_per_uav(&mut tape, odd_m, odd_l, odd_m), Err(NnError::Batch(_))));
     }
 }

@@ -8,13 +8,15 @@
 //! cnn-ppo:   fused = f_img
 //! degat-ppo: fused = f_graph
 //! gcn-ppo:   fused = ReLU(Linear(mean_pool(GCN x2 (graph))))
-//! all:       mean = actor(fused, UAV embeddings), value = critic(fused), log_std
+//! all:       mean = actor(fused, UAV embeddings), value = critic(fused (, UAV embeddings)), log_std
 //! ```
 //!
 //! The per-UAV actor (the default, [`ActorHeadKind::PerUav`]) reads UAV k's own embedding beside
 //! the fused feature: its node embedding from the last graph layer (rows `b (K+N+M) + k`, since
 //! UAVs are nodes `0..K` of every graph), or for CNN-PPO, which has no graph encoder, UAV k's raw
-//! node features (type, position, altitude, battery, charging flag).
+//! node features (type, position, altitude, battery, charging flag). The per-UAV critic
+//! ([`CriticHeadKind::PerUav`], not the default) reads the same per-UAV input and gives one value
+//! per UAV.
 //!
 //! A model is a [`ParamStore`] plus the layers' parameter ids; [`ActorCritic::forward`] runs it
 //! on any tape, given the store bound onto that tape.
@@ -33,7 +35,7 @@ use super::degat::{DegatEncoder, Edges};
 use super::error::{in_range, NnError, Result};
 use super::fusion::GatedFusion;
 use super::gcn::GcnEncoder;
-use super::heads::{ActorHead, ActorHeadKind, CriticHead};
+use super::heads::{ActorHead, ActorHeadKind, CriticHead, CriticHeadKind};
 use super::init::{Init, GAIN_HIDDEN};
 use super::linear::Linear;
 use super::params::{Bound, ParamStore};
@@ -147,6 +149,11 @@ pub struct ModelConfig {
     /// were trained without it, so it defaults to false when absent.
     #[serde(default)]
     pub uav_identity: bool,
+    /// The critic: `team` (default, the paper's: one value of the team reward's return) or
+    /// `per-uav` (one value per UAV, of its own difference reward's return, so that PPO gives
+    /// each UAV its own advantage; not in the paper).
+    #[serde(default)]
+    pub critic_head: CriticHeadKind,
 }
 
 fn bounded_default() -> bool {
@@ -170,6 +177,7 @@ impl ModelConfig {
             actor_head: ActorHeadKind::PerUav,
             bounded_mean: true,
             uav_identity: true,
+            critic_head: CriticHeadKind::Team,
         }
     }
 
@@ -182,7 +190,20 @@ impl ModelConfig {
     /// Whether the network reads the graph's node features (the graph models, and CNN-PPO's
     /// per-UAV actor, which reads the UAV nodes' own features).
     pub fn reads_nodes(&self) -> bool {
-        self.kind.uses_graph() || self.actor_head == ActorHeadKind::PerUav
+        self.kind.uses_graph() || self.per_uav_input()
+    }
+
+    /// Whether a head reads each UAV's own embedding (the per-UAV actor or critic).
+    pub fn per_uav_input(&self) -> bool {
+        self.actor_head == ActorHeadKind::PerUav || self.critic_head == CriticHeadKind::PerUav
+    }
+
+    /// Value outputs per state: 1 for the team critic, K for the per-UAV one.
+    pub fn value_streams(&self) -> usize {
+        match self.critic_head {
+            CriticHeadKind::Team => 1,
+            CriticHeadKind::PerUav => self.num_uavs,
+        }
     }
 
     /// The action width 2K.
@@ -240,7 +261,7 @@ impl ModelConfig {
 pub struct ModelOutput {
     /// Gaussian means `[B, 2K]`.
     pub mean: Var,
-    /// State values `[B]`.
+    /// State values: `[B]` (team critic) or `[B, K]` (per-UAV critic; UAV k's value at column k).
     pub value: Var,
     /// The log-std parameter `[2K]`.
     pub log_std: Var,
@@ -444,7 +465,17 @@ impl<T: Real> ActorCritic<T> {
             c.bounded_mean,
             c.uav_identity,
         )?;
-        let critic = CriticHead::new(s, init, "critic", c.d_model, c.head_hidden)?;
+        let critic = CriticHead::new(
+            s,
+            init,
+            "critic",
+            c.critic_head,
+            c.d_model,
+            d_uav,
+            c.head_hidden,
+            c.num_uavs,
+            c.uav_identity,
+        )?;
         Ok(ActorCritic { config, params: store, body, actor, critic })
     }
 
@@ -484,23 +515,23 @@ impl<T: Real> ActorCritic<T> {
         let g = obs.graphs;
         let b = g.num_graphs;
         let BodyOutput { fused, nodes, gate } = self.body.forward(tape, p, obs, self.config.graph_hidden)?;
-        let uavs = match self.config.actor_head {
-            ActorHeadKind::Joint => None,
-            ActorHeadKind::PerUav => {
-                let k = self.config.num_uavs;
-                if g.nodes_per_graph < k {
-                    return Err(NnError::Batch(format!("{} nodes per graph cannot hold {k} UAVs", g.nodes_per_graph)));
-                }
-                let rows: Indices = (0..b * k).map(|r| (r / k) * g.nodes_per_graph + r % k).collect::<Vec<_>>().into();
-                let source = match nodes {
-                    Some(h) => h,
-                    None => obs.node_features.ok_or_else(|| missing("node features"))?,
-                };
-                Some(tape.index_select(source, &rows)?)
+        // Each UAV's own embedding, for the per-UAV heads.
+        let uavs = if self.config.per_uav_input() {
+            let k = self.config.num_uavs;
+            if g.nodes_per_graph < k {
+                return Err(NnError::Batch(format!("{} nodes per graph cannot hold {k} UAVs", g.nodes_per_graph)));
             }
+            let rows: Indices = (0..b * k).map(|r| (r / k) * g.nodes_per_graph + r % k).collect::<Vec<_>>().into();
+            let source = match nodes {
+                Some(h) => h,
+                None => obs.node_features.ok_or_else(|| missing("node features"))?,
+            };
+            Some(tape.index_select(source, &rows)?)
+        } else {
+            None
         };
         let mean = self.actor.forward(tape, p, fused, uavs)?;
-        let value = self.critic.forward(tape, p, fused)?;
+        let value = self.critic.forward(tape, p, fused, uavs)?;
         Ok(ModelOutput { mean, value, log_std: p.var(self.actor.log_std), gate })
     }
 }
@@ -530,6 +561,7 @@ mod tests {
             actor_head: ActorHeadKind::PerUav,
             bounded_mean: true,
             uav_identity: true,
+            critic_head: CriticHeadKind::Team,
         }
     }
 

@@ -102,8 +102,9 @@ impl Trainer {
                 if scalers.len() != actors {
                     return Err(bad(format!("{} reward scalers for {actors} actors", scalers.len())));
                 }
+                let streams = state.config.model.value_streams();
                 for (i, s) in scalers.iter().enumerate() {
-                    s.check(gamma, 1).map_err(|e| bad(format!("reward_scalers[{i}]: {e}")))?;
+                    s.check(gamma, streams).map_err(|e| bad(format!("reward_scalers[{i}]: {e}")))?;
                 }
             }
             (None, false) => {}

@@ -45,8 +45,10 @@ impl GradSum {
 
 /// `1 - Var(R - V) / Var(R)` over all actors' data: how much of the return the critic explains.
 pub fn explained_variance(data: &[ActorData]) -> f64 {
-    let pairs: Vec<(f64, f64)> =
-        data.iter().flat_map(|d| d.ret.iter().zip(&d.traj).map(|(&r, t)| (r, t.value as f64))).collect();
+    let pairs: Vec<(f64, f64)> = data
+        .iter()
+        .flat_map(|d| d.ret.iter().zip(d.traj.iter().flat_map(|t| &t.value)).map(|(&r, &v)| (r, v as f64)))
+        .collect();
     let n = pairs.len().max(1) as f64;
     let var = |xs: Vec<f64>| {
         let m = xs.iter().sum::<f64>() / n;

@@ -9,6 +9,12 @@
 //!
 //! Start at [`update`]: one PPO update, end to end, in the order above.
 //!
+//! Rewards, values, log-probabilities and advantages come in *value streams*: one (the team's)
+//! with the paper's critic, or one per UAV with the per-UAV critic (`model.critic_head =
+//! per-uav`), where UAV k's stream holds its own difference reward, its value and the
+//! log-probability of its own two action dimensions. Per step they are stored stream by stream
+//! (`t G + g`); GAE runs on each stream alone, and the loss treats each (state, stream) as a sample.
+//!
 //! - [`update`]: one update (rollout, normalisation, GAE, epochs of minibatch steps, statistics);
 //!   the sync mode, and Alg. 1 with one actor.
 //! - [`modes`]: the paper's barrier and asynchronous modes (local epochs, U gradients per step).

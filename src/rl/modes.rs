@@ -121,7 +121,7 @@ impl Trainer {
                 let mut ro = collect(&model, actor, steps, obs_norm.as_ref(), fixed, &mut rt)?;
                 scale_rewards(actor, &mut ro.trajectories);
                 let traj = ro.trajectories.pop().unwrap_or_default();
-                let d = advantages(traj, ro.bootstrap[0], cfg.gamma, cfg.gae_lambda);
+                let d = advantages(traj, &ro.bootstrap[0], cfg.gamma, cfg.gae_lambda);
                 let orders: Vec<Vec<usize>> =
                     (0..cfg.epochs).map(|_| shuffled(d.traj.len(), &mut actor[0].shuffle_rng)).collect();
                 let (g, acc) = local_epochs(&model, &adam, &d, &orders, &cfg)?;

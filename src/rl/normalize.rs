@@ -93,25 +93,26 @@ impl RunningMeanStd {
 pub struct RewardScaler {
     /// The discount of the tracked return.
     pub gamma: f64,
-    /// The running discounted return of each environment.
+    /// The running discounted return of each reward stream (one, or one per UAV with the
+    /// per-UAV critic).
     pub returns: Vec<f64>,
     /// Statistics of those returns.
     pub stats: RunningMeanStd,
 }
 
 impl RewardScaler {
-    /// A scaler for `envs` parallel environments.
-    pub fn new(envs: usize, gamma: f64) -> Self {
-        RewardScaler { gamma, returns: vec![0.0; envs], stats: RunningMeanStd::new(1) }
+    /// A scaler for `streams` reward streams of one environment, which share one scale.
+    pub fn new(streams: usize, gamma: f64) -> Self {
+        RewardScaler { gamma, returns: vec![0.0; streams], stats: RunningMeanStd::new(1) }
     }
 
-    /// Checks a scaler read from a checkpoint against the run's discount and environment count.
-    pub fn check(&self, gamma: f64, envs: usize) -> Result<(), String> {
+    /// Checks a scaler read from a checkpoint against the run's discount and stream count.
+    pub fn check(&self, gamma: f64, streams: usize) -> Result<(), String> {
         if self.gamma != gamma {
             return Err(format!("discount {} differs from the run's gamma {gamma}", self.gamma));
         }
-        if self.returns.len() != envs {
-            return Err(format!("{} returns for {envs} environments", self.returns.len()));
+        if self.returns.len() != streams {
+            return Err(format!("{} returns for {streams} reward streams", self.returns.len()));
         }
         if let Some(r) = self.returns.iter().find(|r| !r.is_finite()) {
             return Err(format!("return {r} must be finite"));
@@ -119,17 +120,21 @@ impl RewardScaler {
         self.stats.check(1)
     }
 
-    /// Scales a rollout of environment `env` in place: `rewards[t]` is the reward of step t and
-    /// `ends[t]` whether an episode ended with it (the return restarts after it). The discounted
-    /// returns of the rollout are merged into the statistics first, then every reward is divided
-    /// by their standard deviation and clipped to `[-REWARD_CLIP, REWARD_CLIP]`.
-    pub fn scale_rollout(&mut self, env: usize, rewards: &mut [f64], ends: &[bool]) {
+    /// Scales a rollout in place: with G streams, `rewards[t G + g]` is stream g's reward of
+    /// step t and `ends[t]` whether an episode ended with step t (the returns restart after it).
+    /// Every stream's discounted returns of the rollout are merged into the one statistic first,
+    /// then every reward is divided by its standard deviation and clipped to
+    /// `[-REWARD_CLIP, REWARD_CLIP]`. Rewards beyond `ends.len()` steps are left alone.
+    pub fn scale_rollout(&mut self, rewards: &mut [f64], ends: &[bool]) {
+        let g = self.returns.len();
         let mut returns = Vec::with_capacity(rewards.len());
-        for (&r, &end) in rewards.iter().zip(ends) {
-            self.returns[env] = self.returns[env] * self.gamma + r;
-            returns.push(self.returns[env]);
-            if end {
-                self.returns[env] = 0.0;
+        for (step, &end) in rewards.chunks_exact(g).zip(ends) {
+            for (ret, &r) in self.returns.iter_mut().zip(step) {
+                *ret = *ret * self.gamma + r;
+                returns.push(*ret);
+                if end {
+                    *ret = 0.0;
+                }
             }
         }
         self.stats.update(&returns);
@@ -168,7 +173,7 @@ mod tests {
         let ends: Vec<bool> = (0..50).map(|t| t == 49).collect();
         let mut scaler = RewardScaler::new(1, 0.99);
         let mut r = raw.clone();
-        scaler.scale_rollout(0, &mut r, &ends);
+        scaler.scale_rollout(&mut r, &ends);
         // The scaled rollout's discounted returns have unit (population) variance, from update 1.
         let mut g = 0.0;
         let rets: Vec<f64> = r
@@ -185,12 +190,41 @@ mod tests {
         // Clipping: after 500 ordinary returns, one huge reward is ~sqrt(500) of the (now huge)
         // standard deviation, and stops at +-10.
         let mut more = raw.repeat(9);
-        scaler.scale_rollout(0, &mut more, &vec![false; 450]);
+        scaler.scale_rollout(&mut more, &vec![false; 450]);
         let mut big = vec![1e6];
-        scaler.scale_rollout(0, &mut big, &[true]);
+        scaler.scale_rollout(&mut big, &[true]);
         assert_eq!(big, vec![REWARD_CLIP]);
         // The return restarts after an episode end: the scaler's running return is 0 again.
         assert_eq!(scaler.returns[0], 0.0);
+    }
+
+    #[test]
+    fn streams_keep_their_own_returns_and_share_one_scale() {
+        // Two streams, interleaved step by step: stream 1 is stream 0 doubled.
+        let a: Vec<f64> = (0..40).map(|t| 0.1 + 0.05 * ((t * 3) % 7) as f64).collect();
+        let mut both: Vec<f64> = a.iter().flat_map(|&x| [x, 2.0 * x]).collect();
+        let ends: Vec<bool> = (0..40).map(|t| t == 39).collect();
+        let mut scaler = RewardScaler::new(2, 0.9);
+        scaler.scale_rollout(&mut both, &ends);
+        // Each stream's return is its own: the doubled stream keeps its factor 2 after scaling.
+        for t in 0..40 {
+            assert!((both[2 * t + 1] - 2.0 * both[2 * t]).abs() < 1e-12, "step {t}");
+        }
+        // One scale for both: the statistics saw 80 returns, those of the two streams together.
+        assert_eq!(scaler.stats.count, 80.0);
+        let (mut g0, mut g1) = (0.0, 0.0);
+        let rets: Vec<f64> = a
+            .iter()
+            .flat_map(|&x| {
+                g0 = 0.9 * g0 + x;
+                g1 = 0.9 * g1 + 2.0 * x;
+                [g0, g1]
+            })
+            .collect();
+        let mean = rets.iter().sum::<f64>() / 80.0;
+        let sd = (rets.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / 80.0).sqrt();
+        assert!((both[0] - a[0] / sd).abs() < 1e-3 * both[0], "{} against {}", both[0], a[0] / sd);
+        assert_eq!(scaler.returns, vec![0.0, 0.0]);
     }
 
     #[test]

@@ -8,12 +8,18 @@
 //! loss    = -L_clip + c1 L_vf - c2 S                           (minimised: eq. (28) negated)
 //! ```
 //!
+//! With the per-UAV critic (`model.critic_head = per-uav`, not in the paper) each (state, UAV k)
+//! pair is a sample: its ratio is of UAV k's own two action dimensions, its advantage and value
+//! target are of UAV k's own reward, and the means run over all B K pairs.
+//!
 //! Diagnostics that CleanRL logs come back with it: approximate KL `mean((r - 1) - ln r)`
 //! (Schulman's low-variance estimator), the fraction of samples whose ratio left the clip range,
 //! and the mean fusion gate.
 
 use crate::autodiff::{Real, Tape, Tensor, Var};
-use crate::nn::{gaussian_entropy, gaussian_log_prob, ActorCritic, Bound, NnError, ObsBatch};
+use crate::nn::{
+    gaussian_entropy, gaussian_log_prob, gaussian_log_prob_per_uav, ActorCritic, Bound, NnError, ObsBatch,
+};
 
 use super::config::PpoConfig;
 
@@ -24,13 +30,14 @@ pub struct Minibatch {
     pub obs: ObsBatch<f32>,
     /// The unclipped sampled actions `[B, 2K]`.
     pub actions: Tensor<f32>,
-    /// `log pi_old(a|s)` at sampling time, `[B]`.
+    /// `log pi_old(a|s)` at sampling time, `[B G]` (G value streams: 1, or K with the per-UAV
+    /// critic, whose entries are each UAV's own log-probability; state-major).
     pub old_log_probs: Vec<f32>,
-    /// Advantages, already normalised over this minibatch, `[B]`.
+    /// Advantages, already normalised over this minibatch, `[B G]`.
     pub advantages: Vec<f32>,
-    /// Value targets (GAE returns), `[B]`.
+    /// Value targets (GAE returns), `[B G]`.
     pub returns: Vec<f32>,
-    /// `V_old(s)` at sampling time, `[B]` (for the optional value clipping).
+    /// `V_old(s)` at sampling time, `[B G]` (for the optional value clipping).
     pub old_values: Vec<f32>,
 }
 
@@ -70,6 +77,21 @@ pub fn clipped_surrogate<T: Real>(
     Ok((tape.neg(mean), ratio))
 }
 
+/// The log-probability PPO's ratio uses: of the whole action `[B]` (team critic), or each UAV's
+/// of its own two dimensions `[B, K]` (per-UAV critic), the same tape code in rollout and update.
+pub fn stream_log_prob(
+    tape: &mut Tape<f32>,
+    model: &ActorCritic<f32>,
+    mean: Var,
+    log_std: Var,
+    action: Var,
+) -> Result<Var, NnError> {
+    match model.config().value_streams() {
+        1 => gaussian_log_prob(tape, mean, log_std, action),
+        _ => gaussian_log_prob_per_uav(tape, mean, log_std, action),
+    }
+}
+
 /// Records the PPO loss of `mb` under the current parameters; returns the scalar loss and stats.
 pub fn ppo_loss(
     tape: &mut Tape<f32>,
@@ -78,7 +100,9 @@ pub fn ppo_loss(
     mb: &Minibatch,
     cfg: &PpoConfig,
 ) -> Result<(Var, LossStats), NnError> {
-    let b = mb.obs.len();
+    // With the per-UAV critic every (state, UAV) pair is a sample of its own: its own ratio
+    // (of UAV k's two action dimensions), advantage and value; n = B K. Otherwise n = B.
+    let n = mb.obs.len() * model.config().value_streams();
     let mut out = model.forward(tape, bound, &mb.obs)?;
     if cfg.final_log_std.is_some() {
         // A scheduled log-std is set by the trainer, not learned: as a constant it gets no
@@ -86,20 +110,22 @@ pub fn ppo_loss(
         let fixed = tape.value(out.log_std).clone();
         out.log_std = tape.constant(fixed);
     }
-    let vec_b = |tape: &mut Tape<f32>, v: &[f32]| tape.constant_from(&[b], v);
+    let vec_b = |tape: &mut Tape<f32>, v: &[f32]| tape.constant_from(&[n], v);
     let actions = tape.constant(mb.actions.clone());
-    let log_prob = gaussian_log_prob(tape, out.mean, out.log_std, actions)?;
+    let log_prob = stream_log_prob(tape, model, out.mean, out.log_std, actions)?;
+    let log_prob = tape.reshape(log_prob, &[n])?;
+    let value = tape.reshape(out.value, &[n])?;
     let old_log_prob = vec_b(tape, &mb.old_log_probs)?;
     let advantage = vec_b(tape, &mb.advantages)?;
     let (policy_loss, ratio) = clipped_surrogate(tape, log_prob, old_log_prob, advantage, cfg.clip_epsilon)?;
 
     let returns = vec_b(tape, &mb.returns)?;
-    let err = tape.sub(out.value, returns)?;
+    let err = tape.sub(value, returns)?;
     let mut sq = tape.square(err);
     if cfg.clip_value {
         // V_clip = V_old + clip(V - V_old, -eps, eps); the loss takes the worse of the two.
         let old = vec_b(tape, &mb.old_values)?;
-        let dv = tape.sub(out.value, old)?;
+        let dv = tape.sub(value, old)?;
         let dv = tape.clamp(dv, -cfg.clip_epsilon as f32, cfg.clip_epsilon as f32);
         let v_clip = tape.add(old, dv)?;
         let err_clip = tape.sub(v_clip, returns)?;
@@ -118,8 +144,9 @@ pub fn ppo_loss(
     let scalar = |tape: &Tape<f32>, v: Var| tape.value(v).iter().next().copied().unwrap_or(0.0) as f64;
     let ratios = tape.value(ratio);
     let eps = cfg.clip_epsilon;
-    let approx_kl = ratios.iter().map(|&r| (r as f64 - 1.0) - (r as f64).ln()).sum::<f64>() / b as f64;
-    let clip_fraction = ratios.iter().filter(|&&r| (r as f64 - 1.0).abs() > eps).count() as f64 / b as f64;
+    let approx_kl = ratios.iter().map(|&r| (r as f64 - 1.0) - (r as f64).ln()).sum::<f64>() / n as f64;
+    let clip_fraction = ratios.iter().filter(|&&r| (r as f64 - 1.0).abs() > eps).count() as f64 / n as f64;
+    let b = mb.obs.len();
     let gate = out.gate.map(|g| {
         let gv = tape.value(g);
         let mean = |c: usize| (0..b).map(|i| gv[[i, c]] as f64).sum::<f64>() / b as f64;
@@ -191,6 +218,38 @@ mod tests {
             )
             .unwrap();
         assert!(report.passed(), "{report}");
+    }
+
+    #[test]
+    fn with_per_uav_ratios_a_uav_is_pushed_only_by_its_own_advantage() {
+        // One state of K = 2 UAVs; UAV 0's advantage is 1.5, UAV 1's is 0. The surrogate of the
+        // per-UAV log-probabilities moves UAV 0's means and leaves UAV 1's alone; the team
+        // log-probability (one ratio for the whole action) would move both with one advantage.
+        let grads = |per_uav: bool| {
+            let mut tape = Tape::<f64>::new();
+            let mean = tape.param(Tensor::from_shape_vec(vec![1, 4], vec![0.1, -0.2, 0.3, 0.0]).unwrap());
+            let log_std = tape.constant(Tensor::zeros(vec![4]));
+            let action = tape.constant(Tensor::from_shape_vec(vec![1, 4], vec![0.5, 0.1, -0.4, 0.6]).unwrap());
+            let (lp, n) = if per_uav {
+                (gaussian_log_prob_per_uav(&mut tape, mean, log_std, action).unwrap(), 2)
+            } else {
+                (gaussian_log_prob(&mut tape, mean, log_std, action).unwrap(), 1)
+            };
+            let lp = tape.reshape(lp, &[n]).unwrap();
+            // Old log-probs equal to the current ones: ratios of exactly 1, inside the clip.
+            let now = tape.value(lp).clone();
+            let old = tape.constant(now);
+            let adv = tape.constant(Tensor::from_shape_vec(vec![n], [1.5, 0.0][..n].to_vec()).unwrap());
+            let (obj, _) = clipped_surrogate(&mut tape, lp, old, adv, 0.2).unwrap();
+            tape.backward(obj).unwrap();
+            tape.grad(mean).unwrap().iter().copied().collect::<Vec<f64>>()
+        };
+        let g = grads(true);
+        // d(-r A)/d mu = -A (a - mu) / sigma^2 for UAV 0's dimensions, halved by the mean over 2 pairs.
+        assert!((g[0] + 0.75 * 0.4).abs() < 1e-12 && (g[1] + 0.75 * 0.3).abs() < 1e-12, "{g:?}");
+        assert_eq!((g[2], g[3]), (0.0, 0.0), "UAV 1 has no advantage and must not move: {g:?}");
+        let team = grads(false);
+        assert!(team[2] != 0.0 && team[3] != 0.0, "one ratio moves both UAVs: {team:?}");
     }
 
     #[test]

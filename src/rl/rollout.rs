@@ -15,11 +15,12 @@ use serde::{Deserialize, Serialize};
 use crate::autodiff::Tape;
 use crate::env::kpi::Kpis;
 use crate::env::{Env, EnvError, Observation};
-use crate::nn::{gaussian_log_prob, ActorCritic, Bound, NnError};
+use crate::nn::{ActorCritic, Bound, NnError};
 
 use super::gaussian;
 use super::normalize::{RewardScaler, RunningMeanStd};
 use super::obs::batch;
+use super::ppo::stream_log_prob;
 
 /// What a random stream is for.
 #[derive(Debug, Clone, Copy)]
@@ -67,20 +68,21 @@ impl RngState {
     }
 }
 
-/// One stored step.
+/// One stored step. `log_prob`, `value` and `reward` hold one entry per value stream: one with
+/// the team critic, UAV k's at index k with the per-UAV critic.
 #[derive(Debug, Clone)]
 pub struct Transition {
     /// The state acted in.
     pub obs: Observation,
     /// The unclipped sampled action (what PPO's log-probabilities refer to).
     pub action: Vec<f32>,
-    /// `log pi_old(a|s)`.
-    pub log_prob: f32,
-    /// `V_old(s)`.
-    pub value: f32,
-    /// The reward (scaled by the update once the rollout is complete, if reward normalisation
-    /// is on).
-    pub reward: f64,
+    /// `log pi_old(a|s)` (team), or each UAV's `log pi_old(a_k|s)`.
+    pub log_prob: Vec<f32>,
+    /// `V_old(s)`, or each UAV's value.
+    pub value: Vec<f32>,
+    /// The team reward, or each UAV's difference reward (scaled by the update once the rollout
+    /// is complete, if reward normalisation is on).
+    pub reward: Vec<f64>,
     /// The episode ended after this step (always a truncation at `T_max` in this env).
     pub end: bool,
 }
@@ -126,12 +128,23 @@ pub struct Actor {
     pub current: EpisodeReport,
     /// Scales this actor's rewards (optional reward normalisation).
     pub reward_scaler: Option<RewardScaler>,
+    /// Learn from each UAV's own reward (the per-UAV critic) instead of the team's.
+    pub per_uav_rewards: bool,
 }
 
 impl Actor {
     /// An actor about to start its first episode. `fixed_seed` replays one layout every episode;
-    /// `reward_gamma` turns on reward scaling with that discount.
-    pub fn new(id: usize, env: Env, run_seed: u64, fixed_seed: Option<u64>, reward_gamma: Option<f64>) -> Self {
+    /// `reward_gamma` turns on reward scaling with that discount; `per_uav_rewards` stores each
+    /// UAV's own reward (one stream per UAV) instead of the team's.
+    pub fn new(
+        id: usize,
+        env: Env,
+        run_seed: u64,
+        fixed_seed: Option<u64>,
+        reward_gamma: Option<f64>,
+        per_uav_rewards: bool,
+    ) -> Self {
+        let streams = if per_uav_rewards { env.config().num_uavs } else { 1 };
         let mut actor = Actor {
             id,
             obs: Observation { image: crate::env::Image::zeros(1), graph: Default::default() },
@@ -150,7 +163,8 @@ impl Actor {
                 penalty: 0.0,
                 kpis: Kpis::default(),
             },
-            reward_scaler: reward_gamma.map(|g| RewardScaler::new(1, g)),
+            reward_scaler: reward_gamma.map(|g| RewardScaler::new(streams, g)),
+            per_uav_rewards,
         };
         actor.start_episode(fixed_seed);
         actor
@@ -185,8 +199,8 @@ impl Actor {
     fn step(
         &mut self,
         action: Vec<f32>,
-        log_prob: f32,
-        value: f32,
+        log_prob: Vec<f32>,
+        value: Vec<f32>,
         obs_norm: Option<&RunningMeanStd>,
     ) -> Result<StepOutcome, EnvError> {
         let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
@@ -197,7 +211,7 @@ impl Actor {
         c.reward_efficiency += step.parts.efficiency;
         c.reward_fairness += step.parts.fairness;
         c.penalty += step.parts.penalty;
-        let reward = step.reward;
+        let reward = if self.per_uav_rewards { std::mem::take(&mut step.uav_rewards) } else { vec![step.reward] };
         let obs = std::mem::replace(&mut self.obs, step.obs);
         let report = step.done.then(|| {
             self.current.kpis = self.env.kpis();
@@ -212,8 +226,9 @@ impl Actor {
 pub struct Rollout {
     /// One trajectory per actor, with raw rewards (the update scales them, if asked).
     pub trajectories: Vec<Vec<Transition>>,
-    /// `V(s_T)` of every actor's last state reached (the bootstrap at the truncation).
-    pub bootstrap: Vec<f32>,
+    /// `V(s_T)` of every actor's last state reached (the bootstrap at the truncation), one per
+    /// value stream.
+    pub bootstrap: Vec<Vec<f32>>,
     /// Episodes that finished.
     pub finished: Vec<EpisodeReport>,
     /// Raw (unnormalised) node features seen, actor by actor, for the running statistics.
@@ -294,10 +309,10 @@ pub fn collect(
 struct Acting {
     /// The unclipped sampled actions.
     actions: Vec<Vec<f32>>,
-    /// `log pi_old(a|s)` of each action.
-    log_probs: Vec<f32>,
-    /// `V_old(s)` of each state acted in.
-    values: Vec<f32>,
+    /// `log pi_old(a|s)` of each action, one per value stream.
+    log_probs: Vec<Vec<f32>>,
+    /// `V_old(s)` of each state acted in, one per value stream.
+    values: Vec<Vec<f32>>,
 }
 
 /// The policy on the batch of every actor's observation, one forward pass on the inference tape
@@ -313,8 +328,9 @@ fn act(
     let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
     let out = model.forward(tape, bound, &batch(&obs)?)?;
     let a_dim = tape.shape(out.log_std)[0];
+    let streams = model.config().value_streams();
     let log_std: Vec<f32> = tape.value(out.log_std).iter().copied().collect();
-    let values: Vec<f32> = tape.value(out.value).iter().copied().collect();
+    let values = per_stream(tape.value(out.value).iter().copied().collect(), streams);
     let means = tape.value(out.mean).as_slice().map(<[f32]>::to_vec).unwrap_or_default();
     let actions: Vec<Vec<f32>> = actors
         .iter_mut()
@@ -324,9 +340,14 @@ fn act(
     // log pi_old with the same tape code as the update's, so the first ratio is exactly 1.
     let flat: Vec<f32> = actions.iter().flatten().copied().collect();
     let av = tape.constant_from(&[actors.len(), a_dim], &flat).map_err(NnError::from)?;
-    let lp = gaussian_log_prob(tape, out.mean, out.log_std, av)?;
-    let log_probs: Vec<f32> = tape.value(lp).iter().copied().collect();
+    let lp = stream_log_prob(tape, model, out.mean, out.log_std, av)?;
+    let log_probs = per_stream(tape.value(lp).iter().copied().collect(), streams);
     Ok(Acting { actions, log_probs, values })
+}
+
+/// Splits state-major values into one row of `streams` per state.
+fn per_stream(flat: Vec<f32>, streams: usize) -> Vec<Vec<f32>> {
+    flat.chunks_exact(streams).map(<[f32]>::to_vec).collect()
 }
 
 /// Every actor's env takes its step with the policy's action, in parallel.
@@ -351,11 +372,11 @@ fn state_values(
     tape: &mut Tape<f32>,
     bound: &Bound,
     actors: &[Actor],
-) -> Result<Vec<f32>, RolloutError> {
+) -> Result<Vec<Vec<f32>>, RolloutError> {
     tape.truncate(bound.len());
     let obs: Vec<&Observation> = actors.iter().map(|a| &a.obs).collect();
     let out = model.forward(tape, bound, &batch(&obs)?)?;
-    Ok(tape.value(out.value).iter().copied().collect())
+    Ok(per_stream(tape.value(out.value).iter().copied().collect(), model.config().value_streams()))
 }
 
 /// A rollout failed.

@@ -198,7 +198,8 @@ impl Trainer {
         let actors = (0..config.ppo.actors)
             .map(|i| {
                 let env = Env::new(config.scenario.clone())?;
-                Ok(Actor::new(i, env, config.seed, config.fixed_scenario_seed, reward_gamma))
+                let per_uav = config.model.value_streams() > 1;
+                Ok(Actor::new(i, env, config.seed, config.fixed_scenario_seed, reward_gamma, per_uav))
             })
             .collect::<Result<Vec<_>, TrainError>>()?;
         let obs_norm = config

@@ -8,7 +8,7 @@
 //!                current weights (rollout::collect)
 //! 2. normalise   each actor's rewards scaled by its running return statistics; the node features
 //!                seen merged into the running statistics (frozen during the rollout)
-//! 3. GAE         per actor, bootstrapped from V(s_T) at the truncation
+//! 3. GAE         per actor and value stream, bootstrapped from V(s_T) at the truncation
 //! 4. epochs      the learning rate (annealed if asked); for each of E epochs:
 //!                  shuffle every actor's steps (its own stream) into minibatches of B
 //!                  for each minibatch index j:
@@ -75,7 +75,7 @@ impl Trainer {
             .trajectories
             .into_iter()
             .zip(&rollout.bootstrap)
-            .map(|(t, &v)| advantages(t, v, gamma, lambda))
+            .map(|(t, v)| advantages(t, v, gamma, lambda))
             .collect();
         Ok(Experience { data, episodes: rollout.finished, rollout: time })
     }
@@ -130,10 +130,13 @@ impl Trainer {
 pub fn scale_rewards(actors: &mut [Actor], trajectories: &mut [Vec<Transition>]) {
     for (a, traj) in actors.iter_mut().zip(trajectories) {
         if let Some(scaler) = &mut a.reward_scaler {
-            let mut rewards: Vec<f64> = traj.iter().map(|t| t.reward).collect();
+            let mut rewards: Vec<f64> = traj.iter().flat_map(|t| t.reward.iter().copied()).collect();
             let ends: Vec<bool> = traj.iter().map(|t| t.end).collect();
-            scaler.scale_rollout(0, &mut rewards, &ends);
-            traj.iter_mut().zip(rewards).for_each(|(t, r)| t.reward = r);
+            scaler.scale_rollout(&mut rewards, &ends);
+            let mut scaled = rewards.into_iter();
+            for r in traj.iter_mut().flat_map(|t| t.reward.iter_mut()) {
+                *r = scaled.next().unwrap_or(*r);
+            }
         }
     }
 }
@@ -143,24 +146,40 @@ pub fn scale_rewards(actors: &mut [Actor], trajectories: &mut [Vec<Transition>])
 pub struct ActorData {
     /// The transitions, oldest first.
     pub traj: Vec<Transition>,
-    /// GAE advantages.
+    /// GAE advantages, step-major: with G value streams, stream g of step t at `t G + g`.
     pub adv: Vec<f64>,
-    /// Value targets.
+    /// Value targets, in the same layout.
     pub ret: Vec<f64>,
 }
 
-/// Step 3: GAE over one trajectory that ends in a truncation bootstrapped with `v_last` = V(s_T).
-pub fn advantages(traj: Vec<Transition>, v_last: f32, gamma: f64, lambda: f64) -> ActorData {
-    let steps: Vec<Step> = (0..traj.len())
-        .map(|t| Step {
-            reward: traj[t].reward,
-            value: traj[t].value as f64,
-            next_value: traj.get(t + 1).map_or(v_last as f64, |n| n.value as f64),
-            terminal: false,
-            end: traj[t].end || t + 1 == traj.len(),
-        })
-        .collect();
-    let (adv, ret) = gae(&steps, gamma, lambda);
+impl ActorData {
+    /// Value streams per step (1 for the team critic, K for the per-UAV one).
+    pub fn streams(&self) -> usize {
+        self.traj.first().map_or(1, |t| t.value.len())
+    }
+}
+
+/// Step 3: GAE over one trajectory that ends in a truncation bootstrapped with `v_last` = V(s_T),
+/// for each value stream on its own (its rewards, its values).
+pub fn advantages(traj: Vec<Transition>, v_last: &[f32], gamma: f64, lambda: f64) -> ActorData {
+    let streams = v_last.len();
+    let (mut adv, mut ret) = (vec![0.0; traj.len() * streams], vec![0.0; traj.len() * streams]);
+    for g in 0..streams {
+        let steps: Vec<Step> = (0..traj.len())
+            .map(|t| Step {
+                reward: traj[t].reward[g],
+                value: traj[t].value[g] as f64,
+                next_value: traj.get(t + 1).map_or(v_last[g], |n| n.value[g]) as f64,
+                terminal: false,
+                end: traj[t].end || t + 1 == traj.len(),
+            })
+            .collect();
+        let (a, r) = gae(&steps, gamma, lambda);
+        for t in 0..traj.len() {
+            adv[t * streams + g] = a[t];
+            ret[t * streams + g] = r[t];
+        }
+    }
     ActorData { traj, adv, ret }
 }
 
@@ -234,13 +253,16 @@ pub fn minibatch_gradient(
     let obs: Vec<&Observation> = idx.iter().map(|&i| &d.traj[i].obs).collect();
     let a_dim = d.traj[0].action.len();
     let actions: Vec<f32> = idx.iter().flat_map(|&i| d.traj[i].action.iter().copied()).collect();
+    // Every per-step quantity has one entry per value stream, step-major.
+    let g = d.streams();
+    let rows = |i: usize| i * g..(i + 1) * g;
     let mb = Minibatch {
         obs: batch(&obs)?,
         actions: Tensor::from_shape_vec(vec![idx.len(), a_dim], actions).map_err(|e| NnError::Batch(e.to_string()))?,
-        old_log_probs: idx.iter().map(|&i| d.traj[i].log_prob).collect(),
-        advantages: normalize_advantages(&idx.iter().map(|&i| d.adv[i]).collect::<Vec<_>>()),
-        returns: idx.iter().map(|&i| d.ret[i] as f32).collect(),
-        old_values: idx.iter().map(|&i| d.traj[i].value).collect(),
+        old_log_probs: idx.iter().flat_map(|&i| d.traj[i].log_prob.iter().copied()).collect(),
+        advantages: normalize_advantages(&idx.iter().flat_map(|&i| d.adv[rows(i)].iter().copied()).collect::<Vec<_>>()),
+        returns: idx.iter().flat_map(|&i| d.ret[rows(i)].iter().map(|&r| r as f32)).collect(),
+        old_values: idx.iter().flat_map(|&i| d.traj[i].value.iter().copied()).collect(),
     };
     let mut tape = Tape::<f32>::new();
     let bound = model.bind(&mut tape);
