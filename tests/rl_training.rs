@@ -43,6 +43,19 @@ fn run(cfg: &TrainConfig, threads: usize, updates: usize) -> (String, Vec<Update
     })
 }
 
+/// Three updates of `cfg` with a checkpoint taken after the first and resumed from its JSON:
+/// the final state and the three reports.
+fn resumed_after_one_update(cfg: &TrainConfig) -> (String, Vec<UpdateReport>) {
+    let mut t = Trainer::new(cfg.clone()).unwrap();
+    let mut log = vec![t.update().unwrap()];
+    let saved = serde_json::to_string(&t.state().unwrap()).unwrap();
+    drop(t);
+    let mut t = Trainer::resume(serde_json::from_str(&saved).unwrap()).unwrap();
+    log.push(t.update().unwrap());
+    log.push(t.update().unwrap());
+    (serde_json::to_string(&t.state().unwrap()).unwrap(), log)
+}
+
 #[test]
 fn every_model_trains_in_both_modes_and_is_bit_reproducible_across_thread_counts() {
     for kind in ModelKind::ALL {
@@ -92,15 +105,9 @@ fn resume_continues_bit_identically() {
     for mode in [DistMode::Sync, DistMode::Paper] {
         let cfg = tiny(ModelKind::MmDegat, mode);
         let (full, full_log) = run(&cfg, 2, 3);
-        let mut t = Trainer::new(cfg.clone()).unwrap();
-        let mut log = vec![t.update().unwrap()];
-        let saved = serde_json::to_string(&t.state().unwrap()).unwrap();
-        drop(t);
-        let mut t = Trainer::resume(serde_json::from_str(&saved).unwrap()).unwrap();
-        log.push(t.update().unwrap());
-        log.push(t.update().unwrap());
+        let (state, log) = resumed_after_one_update(&cfg);
         assert_eq!(log, full_log, "{mode:?}");
-        assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full, "{mode:?}: final state differs");
+        assert!(state == full, "{mode:?}: final state differs");
     }
 }
 
@@ -243,14 +250,9 @@ fn optional_features_stay_reproducible_and_resume_exactly() {
     let state: mmdegat::rl::TrainState = serde_json::from_str(&full1).unwrap();
     assert!(state.obs_norm.as_ref().is_some_and(|s| s.count > 0.0), "node-feature statistics are kept");
     assert!(state.reward_scalers.as_ref().is_some_and(|s| s.len() == 3));
-    let mut t = Trainer::new(cfg.clone()).unwrap();
-    let mut log = vec![t.update().unwrap()];
-    let saved = serde_json::to_string(&t.state().unwrap()).unwrap();
-    let mut t = Trainer::resume(serde_json::from_str(&saved).unwrap()).unwrap();
-    log.push(t.update().unwrap());
-    log.push(t.update().unwrap());
+    let (state, log) = resumed_after_one_update(&cfg);
     assert_eq!(log, log1);
-    assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full1);
+    assert!(state == full1);
 }
 
 #[test]
@@ -271,14 +273,9 @@ fn the_per_uav_critic_trains_every_model_reproducibly_and_resumes_exactly() {
         let mut team = cfg.clone();
         team.model.critic_head = CriticHeadKind::Team;
         assert_ne!(run(&team, 2, 1).1[0], log1[0], "{kind}: the critic head changes nothing");
-        let mut t = Trainer::new(cfg.clone()).unwrap();
-        let mut log = vec![t.update().unwrap()];
-        let saved = serde_json::to_string(&t.state().unwrap()).unwrap();
-        let mut t = Trainer::resume(serde_json::from_str(&saved).unwrap()).unwrap();
-        log.push(t.update().unwrap());
-        log.push(t.update().unwrap());
+        let (state, log) = resumed_after_one_update(&cfg);
         assert_eq!(log, log1, "{kind}: resumed run differs");
-        assert!(serde_json::to_string(&t.state().unwrap()).unwrap() == full1, "{kind}: final state differs");
+        assert!(state == full1, "{kind}: final state differs");
     }
 }
 
