@@ -133,9 +133,8 @@ pub fn scale_rewards(actors: &mut [Actor], trajectories: &mut [Vec<Transition>])
             let mut rewards: Vec<f64> = traj.iter().flat_map(|t| t.reward.iter().copied()).collect();
             let ends: Vec<bool> = traj.iter().map(|t| t.end).collect();
             scaler.scale_rollout(&mut rewards, &ends);
-            let mut scaled = rewards.into_iter();
-            for r in traj.iter_mut().flat_map(|t| t.reward.iter_mut()) {
-                *r = scaled.next().unwrap_or(*r);
+            for (r, scaled) in traj.iter_mut().flat_map(|t| t.reward.iter_mut()).zip(rewards) {
+                *r = scaled;
             }
         }
     }
