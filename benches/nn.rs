@@ -12,7 +12,7 @@ use mmdegat::autodiff::{Tape, Var};
 use mmdegat::nn::attention::CrossAttention;
 use mmdegat::nn::conv::{CnnConfig, CnnEncoder};
 use mmdegat::nn::degat::{DegatLayer, Edges};
-use mmdegat::nn::fusion::GatedFusion;
+use mmdegat::nn::fusion::{GateInit, GatedFusion};
 use mmdegat::nn::gcn::GcnEncoder;
 use mmdegat::nn::heads::MlpHead;
 use mmdegat::nn::init::Init;
@@ -95,7 +95,7 @@ fn layers(c: &mut Criterion) {
     }
 
     let mut s = ParamStore::new();
-    let fu = GatedFusion::new(&mut s, init, "fuse", 256).expect("fusion");
+    let fu = GatedFusion::new(&mut s, init, "fuse", 256, GateInit::Random).expect("fusion");
     let head = MlpHead::new(&mut s, init, "actor", 256, 256, 8, 0.01).expect("head");
     fwd_bwd(c, "gated fusion + actor head", &s, |t, p| {
         let v: Vec<Var> = (0..4).map(|_| t.param(f.clone())).collect();

@@ -316,3 +316,43 @@ fn a_preset_sizes_a_scenario_file_that_leaves_them_out() {
         "model.num_uavs is 2 but scenario.num_uavs is 3",
     );
 }
+
+#[test]
+fn the_study_gate_init_belongs_to_mm_degat_alone() {
+    let dir = scratch(SUITE, "gate");
+    let file = dir.join("scenario.json");
+    std::fs::write(&file, r#"{"num_uavs": 2, "num_users": 10, "episode_slots": 4}"#).unwrap();
+    let run = dir.join("run");
+    let one = ["--episodes", "1", "--actors", "1", "--max-updates", "1", "--quiet", "--out"];
+    run_ok(
+        &[&["train", "--preset", "study", "--config", file.to_str().unwrap()][..], &one, &[run.to_str().unwrap()]]
+            .concat(),
+    );
+    let config: serde_json::Value = serde_json::from_slice(&read(&run.join("config.json"))).unwrap();
+    assert_eq!(config["model"]["gate_init"], "graph");
+    // The same full config under another --model: the gate init goes back to random, and says why.
+    let full_file = dir.join("full.json");
+    std::fs::write(&full_file, config.to_string()).unwrap();
+    let other = dir.join("other");
+    let out = run_ok(&[
+        "train",
+        "--config",
+        full_file.to_str().unwrap(),
+        "--model",
+        "gcn-ppo",
+        "--max-updates",
+        "1",
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("model.gate_init from --model"), "{err}");
+    let config: serde_json::Value = serde_json::from_slice(&read(&other.join("config.json"))).unwrap();
+    assert_eq!((&config["model"]["kind"], &config["model"]["gate_init"]), (&"gcn-ppo".into(), &"random".into()));
+    // A file that asks a baseline for the graph init is refused, naming the field.
+    let mut bad = config.clone();
+    bad["model"]["gate_init"] = "graph".into();
+    std::fs::write(&full_file, bad.to_string()).unwrap();
+    let out = dir.join("bad").display().to_string();
+    fails_naming(&["train", "--config", full_file.to_str().unwrap(), "--out", &out], "model.gate_init");
+}

@@ -8,7 +8,7 @@ use crate::experiment::interrupt;
 use crate::experiment::presets::{model_config, parse_model, parse_scenario, ReproPreset, TINY_IMAGE};
 use crate::experiment::run::{self, Existing, TrainJob};
 use crate::experiment::{parse_json, read_text, ExpError};
-use crate::nn::ModelConfig;
+use crate::nn::{GateInit, ModelConfig, ModelKind};
 use crate::rl::{DistMode, TrainConfig};
 
 use super::CliError;
@@ -254,6 +254,12 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
     if let Some(k) = kind {
         config.model.kind = k;
         sources.set("model.kind", flag);
+        // Only MM-DEGAT has a fusion gate: a config written for it keeps its other settings
+        // under another --model, and its gate init goes back to the only one that kind has.
+        if k != ModelKind::MmDegat && config.model.gate_init != GateInit::Random {
+            config.model.gate_init = GateInit::Random;
+            sources.set("model.gate_init", "--model (only mm-degat has a fusion gate)");
+        }
     }
     if let Some(s) = args.seed {
         config.seed = s;
@@ -277,8 +283,9 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
     }
     if args.tiny {
         config.scenario.image_cells = TINY_IMAGE;
-        let critic_head = config.model.critic_head;
-        config.model = ModelConfig { critic_head, ..model_config(config.model.kind, &config.scenario, true) };
+        let (critic_head, gate_init) = (config.model.critic_head, config.model.gate_init);
+        config.model =
+            ModelConfig { critic_head, gate_init, ..model_config(config.model.kind, &config.scenario, true) };
         sources.set("scenario.image_cells", "--tiny");
         sources.set("model", "--tiny");
     }

@@ -6,8 +6,9 @@
 //! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
 //! normalisation, 50-step rollout segments, a log-std decayed from 0 to -1), in the style of
 //! CleanRL's continuous-action PPO; `study` also gives each UAV node its last move
-//! ([`PresetSpec::velocity_features`]) and each UAV its own credit, a difference reward with a
-//! per-UAV critic ([`PresetSpec::critic_head`]):
+//! ([`PresetSpec::velocity_features`]), each UAV its own credit, a difference reward with a
+//! per-UAV critic ([`PresetSpec::critic_head`]), and starts MM-DEGAT's fusion gate on the graph
+//! ([`PresetSpec::gate_init`]):
 //!
 //! | preset | scenarios | seeds | actors | episodes | T_max | network | PPO |
 //! |---|---|---|---|---|---|---|---|
@@ -26,7 +27,7 @@ use std::str::FromStr;
 
 use crate::env::{Preset, ScenarioConfig};
 use crate::nn::conv::CnnConfig;
-use crate::nn::{ActorHeadKind, CriticHeadKind, ModelConfig, ModelKind};
+use crate::nn::{ActorHeadKind, CriticHeadKind, GateInit, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
 
 use super::paper::TABLE_II;
@@ -188,6 +189,7 @@ impl ReproPreset {
                 tiny: true,
                 velocity_features: false,
                 critic_head: CriticHeadKind::Team,
+                gate_init: GateInit::Random,
                 ppo: learning_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -203,6 +205,7 @@ impl ReproPreset {
                 tiny: true,
                 velocity_features: true,
                 critic_head: CriticHeadKind::PerUav,
+                gate_init: GateInit::Graph,
                 ppo: study_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -217,6 +220,7 @@ impl ReproPreset {
                 tiny: true,
                 velocity_features: true,
                 critic_head: CriticHeadKind::Team,
+                gate_init: GateInit::Random,
                 ppo: PpoConfig { learning_rate: 1e-3, ..PpoConfig::default() },
                 eval_episodes: 2,
                 single_env_comparison: true,
@@ -231,6 +235,7 @@ impl ReproPreset {
                 tiny: false,
                 velocity_features: false,
                 critic_head: CriticHeadKind::Team,
+                gate_init: GateInit::Random,
                 ppo: PpoConfig::default(),
                 eval_episodes: 10,
                 single_env_comparison: true,
@@ -283,6 +288,15 @@ pub struct PresetSpec {
     /// no UAV grounds on layouts 9 000 001-003 (README, "What the learned policies do"). The
     /// other presets keep the paper's team critic: `quick` was not measured with it.
     pub critic_head: CriticHeadKind,
+    /// Where MM-DEGAT's fusion gate starts (`model.gate_init`; the baselines have no gate):
+    /// `graph` in `study`, graph weight 0.953 in every state (not in the paper, which does not
+    /// say). With the orthogonal draw (`random`) the starting gate depended on the seed, and on the
+    /// two seeds where it started near one half Adam shut the graph out and the UAVs flew at full
+    /// speed. Measured with the study preset on k4n100's validation layouts (composite with the
+    /// mean / sampled action; Random 0.706): seed 1 0.762 / 0.781 against `random`'s 0.677 /
+    /// 0.721, seed 3 0.709 / 0.730 against 0.678 / 0.715 (README, "Interpretations"). The other
+    /// presets keep `random`: they were not measured with it.
+    pub gate_init: GateInit,
     /// PPO settings (`actors` is set per run): Table II for `paper`, [`learning_ppo`] for the
     /// presets that must learn within a 2-core budget.
     pub ppo: PpoConfig,
@@ -307,9 +321,10 @@ impl PresetSpec {
     }
 
     /// The network of `kind` for `scenario` under this preset: [`model_config`] with the
-    /// preset's critic.
+    /// preset's critic and, for MM-DEGAT, its gate init.
     pub fn model_config(&self, kind: ModelKind, scenario: &ScenarioConfig) -> ModelConfig {
-        ModelConfig { critic_head: self.critic_head, ..model_config(kind, scenario, self.tiny) }
+        let gate_init = if kind == ModelKind::MmDegat { self.gate_init } else { GateInit::Random };
+        ModelConfig { critic_head: self.critic_head, gate_init, ..model_config(kind, scenario, self.tiny) }
     }
 
     /// The PPO settings of one run with `actors` actors.
@@ -387,6 +402,7 @@ pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         bounded_mean: true,
         uav_identity: true,
         critic_head: CriticHeadKind::Team,
+        gate_init: GateInit::Random,
     }
 }
 

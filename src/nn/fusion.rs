@@ -8,14 +8,50 @@
 //!
 //! The gate is returned with the fused vector: it says how much the policy relies on each
 //! modality, which the trainer logs.
+//!
+//! Where the gate starts is [`GateInit`]: the paper does not say, and it matters (README,
+//! "Interpretations"). With orthogonal `W_g` the starting graph weight is whatever the seed draws
+//! (0.56, 0.94 and 0.43 on the study's three seeds), and Adam then pushes the gate further the way
+//! it leaned: where it started near one half it shut the graph out (weight 0.02-0.06 after 40
+//! updates) and the UAVs flew at full speed. [`GateInit::Graph`] starts every seed at graph weight
+//! 0.95.
+
+use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Real, Tape, Var};
 
 use super::error::Result;
-use super::init::{Init, GAIN_LINEAR};
+use super::init::{tensor, Init, GAIN_LINEAR};
 use super::linear::Linear;
 use super::norm::LayerNorm;
 use super::params::{Bound, ParamStore};
+
+/// Where the fusion gate starts (`model.gate_init`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GateInit {
+    /// `W_g` orthogonal (gain 1), `b_g = 0`, like every other linear layer: the starting gate
+    /// depends on the state and the seed (the default; the paper does not specify one).
+    #[default]
+    Random,
+    /// `W_g = 0`, `b_g = [1.5, -1.5]`: every state starts at graph weight
+    /// `1 / (1 + e^-3) = 0.953`, and the gradient still reaches `W_g` (it is `[f_g || f_i]`
+    /// times the logits' gradient), so the gate learns to depend on the state from there.
+    Graph,
+}
+
+impl GateInit {
+    /// `b_g`'s graph entry under [`GateInit::Graph`] (the image entry is its negative).
+    pub const GRAPH_LOGIT: f64 = 1.5;
+
+    /// The config name (`random`, `graph`).
+    pub fn name(self) -> &'static str {
+        match self {
+            GateInit::Random => "random",
+            GateInit::Graph => "graph",
+        }
+    }
+}
 
 /// Fusion's outputs.
 #[derive(Debug, Clone, Copy)]
@@ -34,10 +70,10 @@ pub struct FusionOutput {
 ///
 /// ```
 /// use mmdegat::autodiff::{Tape, Tensor};
-/// use mmdegat::nn::{fusion::GatedFusion, init::Init, ParamStore};
+/// use mmdegat::nn::{fusion::{GateInit, GatedFusion}, init::Init, ParamStore};
 ///
 /// let mut store = ParamStore::<f64>::new();
-/// let fusion = GatedFusion::new(&mut store, &mut Init::new(0), "fuse", 3).unwrap();
+/// let fusion = GatedFusion::new(&mut store, &mut Init::new(0), "fuse", 3, GateInit::Random).unwrap();
 /// let mut tape = Tape::inference();
 /// let p = store.bind(&mut tape);
 /// let mut input = |k: usize| {
@@ -65,12 +101,26 @@ pub struct GatedFusion {
 }
 
 impl GatedFusion {
-    /// Registers `{name}.ln_g`, `{name}.ln_i`, `{name}.gate` (orthogonal gain 1, zero bias:
-    /// the gate starts near one half each).
-    pub fn new<T: Real>(store: &mut ParamStore<T>, init: &mut Init, name: &str, d: usize) -> Result<Self> {
+    /// Registers `{name}.ln_g`, `{name}.ln_i`, `{name}.gate`, the gate initialised as
+    /// `gate_init` says.
+    pub fn new<T: Real>(
+        store: &mut ParamStore<T>,
+        init: &mut Init,
+        name: &str,
+        d: usize,
+        gate_init: GateInit,
+    ) -> Result<Self> {
         let ln_graph = LayerNorm::new(store, &format!("{name}.ln_g"), d)?;
         let ln_img = LayerNorm::new(store, &format!("{name}.ln_i"), d)?;
+        // The orthogonal draw happens either way, so that every later layer gets the same
+        // initial weights under both settings and a comparison differs in the gate alone.
         let gate = Linear::new(store, init, &format!("{name}.gate"), 2 * d, 2, GAIN_LINEAR, true)?;
+        if gate_init == GateInit::Graph {
+            store.values_mut()[gate.w.index()] = tensor(&[2 * d, 2], &vec![0.0; 4 * d]);
+            if let Some(b) = gate.b {
+                store.values_mut()[b.index()] = tensor(&[2], &[GateInit::GRAPH_LOGIT, -GateInit::GRAPH_LOGIT]);
+            }
+        }
         Ok(GatedFusion { ln_graph, ln_img, gate })
     }
 
@@ -110,7 +160,7 @@ mod tests {
     #[test]
     fn fusion_gradient_and_gate_rows_sum_to_one() {
         let mut store = ParamStore::<f64>::new();
-        let fu = GatedFusion::new(&mut store, &mut Init::new(1), "fuse", 4).unwrap();
+        let fu = GatedFusion::new(&mut store, &mut Init::new(1), "fuse", 4, GateInit::Random).unwrap();
         let mut g = Gen::new(3);
         let mut inputs: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -1.0, 1.0)).collect();
         let n = inputs.len();
@@ -132,5 +182,28 @@ mod tests {
         for row in gate.rows() {
             assert!((row.sum() - 1.0).abs() < 1e-12 && row.iter().all(|&x| x > 0.0));
         }
+    }
+
+    #[test]
+    fn the_graph_init_starts_every_state_at_the_same_graph_weight_and_still_learns_the_gate() {
+        let mut store = ParamStore::<f64>::new();
+        let fu = GatedFusion::new(&mut store, &mut Init::new(1), "fuse", 4, GateInit::Graph).unwrap();
+        let mut g = Gen::new(5);
+        let mut tape = Tape::new();
+        let p = store.bind(&mut tape);
+        let x: Vec<Var> = (0..4).map(|_| tape.constant(g.uniform(&[3, 4], -2.0, 2.0))).collect();
+        let out = fu.forward(&mut tape, &p, x[0], x[1], x[2], x[3]).unwrap();
+        let want = 1.0 / (1.0 + (-2.0 * GateInit::GRAPH_LOGIT).exp());
+        for row in tape.value(out.gate).rows() {
+            assert!((row[0] - want).abs() < 1e-12 && (row[0] - 0.953).abs() < 1e-3, "{row}");
+        }
+        // A loss that prefers the image branch in some states moves W_g, not only b_g.
+        let img = tape.slice(out.gate, 1, 1, 2).unwrap();
+        let w = tape.constant(g.uniform(&[3, 1], -1.0, 1.0));
+        let loss = tape.mul(img, w).unwrap();
+        let loss = tape.sum_all(loss);
+        tape.backward(loss).unwrap();
+        let dw = tape.grad(p.var(fu.gate.w)).unwrap();
+        assert!(dw.iter().any(|v| v.abs() > 1e-6), "{dw}");
     }
 }

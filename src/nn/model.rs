@@ -33,7 +33,7 @@ use super::batch::{GraphBatch, ObsBatch};
 use super::conv::{CnnConfig, CnnEncoder};
 use super::degat::{DegatEncoder, Edges};
 use super::error::{in_range, NnError, Result};
-use super::fusion::GatedFusion;
+use super::fusion::{GateInit, GatedFusion};
 use super::gcn::GcnEncoder;
 use super::heads::{ActorHead, ActorHeadKind, CriticHead, CriticHeadKind};
 use super::init::{Init, GAIN_HIDDEN};
@@ -154,6 +154,11 @@ pub struct ModelConfig {
     /// each UAV its own advantage; not in the paper).
     #[serde(default)]
     pub critic_head: CriticHeadKind,
+    /// Where MM-DEGAT's fusion gate starts: `random` (default, an orthogonal draw like every
+    /// layer's) or `graph` (graph weight 0.953 in every state; not in the paper; see
+    /// [`GateInit`]). Only MM-DEGAT has a gate, so `graph` is an error for the other kinds.
+    #[serde(default)]
+    pub gate_init: GateInit,
 }
 
 fn bounded_default() -> bool {
@@ -178,6 +183,7 @@ impl ModelConfig {
             bounded_mean: true,
             uav_identity: true,
             critic_head: CriticHeadKind::Team,
+            gate_init: GateInit::Random,
         }
     }
 
@@ -243,6 +249,12 @@ impl ModelConfig {
             return Err(NnError::config(
                 "model.d_model",
                 format!("must be a multiple of attn_heads = {} (got {})", self.attn_heads, self.d_model),
+            ));
+        }
+        if self.gate_init != GateInit::Random && self.kind != ModelKind::MmDegat {
+            return Err(NnError::config(
+                "model.gate_init",
+                format!("{} has no fusion gate (only mm-degat has one), so it must be random", self.kind),
             ));
         }
         self.cnn.validate()?;
@@ -385,7 +397,7 @@ impl Body {
                 let fusion = Fusion {
                     graph_from_img: CrossAttention::new(s, init, "xattn_g", d, tok, tok, d, h)?,
                     img_from_graph: CrossAttention::new(s, init, "xattn_i", d, gh, gh, d, h)?,
-                    gate: GatedFusion::new(s, init, "fusion", d)?,
+                    gate: GatedFusion::new(s, init, "fusion", d, c.gate_init)?,
                 };
                 Body::MmDegat { cnn, graph, fusion }
             }
@@ -562,6 +574,7 @@ mod tests {
             bounded_mean: true,
             uav_identity: true,
             critic_head: CriticHeadKind::Team,
+            gate_init: GateInit::Random,
         }
     }
 
@@ -572,7 +585,8 @@ mod tests {
             small(kind).validate().unwrap();
         }
         type Breaker = fn(&mut ModelConfig);
-        let cases: [(ModelKind, &str, Breaker); 9] = [
+        let cases: [(ModelKind, &str, Breaker); 10] = [
+            (ModelKind::DegatPpo, "model.gate_init", |c| c.gate_init = GateInit::Graph),
             (ModelKind::MmDegat, "model.graph_heads", |c| c.graph_heads = 0),
             (ModelKind::GcnPpo, "model.graph_hidden", |c| c.graph_hidden = 0),
             (ModelKind::MmDegat, "model.d_model", |c| c.d_model = 0),
@@ -736,6 +750,26 @@ mod tests {
         let c = ActorCritic::<f32>::new(ModelConfig::spec(ModelKind::GcnPpo), 5).unwrap();
         assert_eq!(a.params(), b.params());
         assert_ne!(a.params(), c.params());
+    }
+
+    #[test]
+    fn the_graph_gate_init_changes_the_gate_and_nothing_else() {
+        let random = ActorCritic::<f64>::new(small(ModelKind::MmDegat), 3).unwrap();
+        let graph = ActorCritic::<f64>::new(ModelConfig { gate_init: GateInit::Graph, ..small(ModelKind::MmDegat) }, 3)
+            .unwrap();
+        let mut changed = Vec::new();
+        for ((name, a), (_, b)) in random.params().iter().zip(graph.params().iter()) {
+            if a != b {
+                changed.push(name.to_string());
+            }
+        }
+        assert_eq!(changed, ["fusion.gate.w", "fusion.gate.b"]);
+        let obs = small_obs(2, 3);
+        let mut tape = Tape::inference();
+        let p = graph.bind(&mut tape);
+        let out = graph.forward(&mut tape, &p, &obs).unwrap();
+        let gate = tape.value(out.gate.unwrap());
+        assert!(gate.rows().into_iter().all(|r| (r[0] - 0.9525741268224334).abs() < 1e-12), "{gate}");
     }
 
     /// `steps` Adam steps of a regression loss on a fixed batch (parameters bound once, reloaded
