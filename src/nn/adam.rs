@@ -17,7 +17,7 @@
 
 use rayon::prelude::*;
 
-use crate::autodiff::kernels::wide;
+use crate::autodiff::kernels::{wide, wide_fn};
 use crate::autodiff::{Real, Tensor};
 
 use super::error::{NnError, Result};
@@ -71,17 +71,8 @@ impl<T: Real> Adam<T> {
         let (b1, b2) = (T::c(self.beta1), T::c(self.beta2));
         let step = T::c(self.lr / (1.0 - self.beta1.powi(t)));
         let bc2 = T::c((1.0 - self.beta2.powi(t)).sqrt());
-        let eps = T::c(self.eps);
-        let one = T::one();
-        let update = |p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]| {
-            wide(|| {
-                for i in 0..p.len() {
-                    m[i] = b1 * m[i] + (one - b1) * g[i];
-                    v[i] = b2 * v[i] + (one - b2) * g[i] * g[i];
-                    p[i] -= step * m[i] / (v[i].sqrt() / bc2 + eps);
-                }
-            })
-        };
+        let c = Coeffs { b1, b2, step, bc2, eps: T::c(self.eps) };
+        let update = |p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]| adam_update(p, g, m, v, c);
         for (((p, g), m), v) in store.values_mut().iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
             let (p, g, m, v) = (flat_mut(p), flat(g), flat_mut(m), flat_mut(v));
             if p.len() <= BLOCK {
@@ -94,6 +85,29 @@ impl<T: Real> Adam<T> {
             }
         }
         Ok(())
+    }
+}
+
+/// One step's constants: the moment decays, the bias-corrected step size `lr / (1 - beta1^t)`,
+/// `sqrt(1 - beta2^t)` and epsilon.
+#[derive(Clone, Copy)]
+struct Coeffs<T> {
+    b1: T,
+    b2: T,
+    step: T,
+    bc2: T,
+    eps: T,
+}
+
+wide_fn! {
+    /// Adam on one block: the moments, then `p -= step m / (sqrt(v) / bc2 + eps)`, element by element.
+    fn adam_update<T: Real>(p: &mut [T], g: &[T], m: &mut [T], v: &mut [T], c: Coeffs<T>) {
+        let one = T::one();
+        for i in 0..p.len() {
+            m[i] = c.b1 * m[i] + (one - c.b1) * g[i];
+            v[i] = c.b2 * v[i] + (one - c.b2) * g[i] * g[i];
+            p[i] -= c.step * m[i] / (v[i].sqrt() / c.bc2 + c.eps);
+        }
     }
 }
 

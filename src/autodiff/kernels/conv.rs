@@ -15,7 +15,6 @@
 
 use rayon::prelude::*;
 
-use super::wide;
 use crate::autodiff::ops::conv::ConvGeom;
 use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
@@ -94,7 +93,7 @@ pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[
     let (np, kk, o) = (g.pixels(), g.patch(), g.c_out);
     let img = g.c_in * g.h * g.w;
     let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
-        wide(|| g.im2col(xb, cb));
+        g.im2col(xb, cb);
         gemm_rows(ws, cb, yb, o, kk, np);
         if let Some(bv) = bias {
             for (row, &bo) in yb.chunks_exact_mut(np).zip(bv) {
@@ -155,7 +154,7 @@ pub(crate) fn input_grad<T: Real>(g: &ConvGeom, ws: &[T], gs: &[T], dx: &mut [T]
         || vec![T::zero(); kk * np],
         |dcols, (dxb, gb)| {
             gemm_rows(&wt, gb, dcols, kk, o, np);
-            wide(|| g.col2im(dcols, dxb));
+            g.col2im(dcols, dxb);
         },
     );
 }

@@ -17,7 +17,6 @@
 
 use rayon::prelude::*;
 
-use super::wide;
 use crate::autodiff::scalar::Real;
 
 /// Receiving nodes per parallel chunk. A constant (never derived from the thread count) so
@@ -206,51 +205,53 @@ fn chunk_nodes(c: usize, n: usize) -> (usize, usize) {
     (c * NODE_CHUNK, ((c + 1) * NODE_CHUNK).min(n))
 }
 
-/// Forward of the receiving nodes `lo..hi`: their output rows `agg` (zero on entry) and the
-/// attention of their edges, `alpha` (CSR order, from position `csr.offsets[lo]`).
-fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, agg: &mut [T], alpha: &mut [T]) {
-    let Dims { d, heads, dh, .. } = x.dims;
-    let base = csr.offsets[lo];
-    // z of the current node's incoming edges, one row per edge: the scores need all of them
-    // before the weights (and so the sum) are known.
-    let mut z: Vec<T> = Vec::new();
-    for i in lo..hi {
-        let edges = &csr.order[csr.offsets[i]..csr.offsets[i + 1]];
-        let p0 = csr.offsets[i] - base;
-        let w = &mut alpha[p0 * heads..(p0 + edges.len()) * heads];
-        z.resize(edges.len() * d, T::zero());
-        for (j, &k) in edges.iter().enumerate() {
-            let zk = &mut z[j * d..(j + 1) * d];
-            x.edge_z(zk, i, k);
+wide_fn! {
+    /// Forward of the receiving nodes `lo..hi`: their output rows `agg` (zero on entry) and the
+    /// attention of their edges, `alpha` (CSR order, from position `csr.offsets[lo]`).
+    fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, agg: &mut [T], alpha: &mut [T]) {
+        let Dims { d, heads, dh, .. } = x.dims;
+        let base = csr.offsets[lo];
+        // z of the current node's incoming edges, one row per edge: the scores need all of them
+        // before the weights (and so the sum) are known.
+        let mut z: Vec<T> = Vec::new();
+        for i in lo..hi {
+            let edges = &csr.order[csr.offsets[i]..csr.offsets[i + 1]];
+            let p0 = csr.offsets[i] - base;
+            let w = &mut alpha[p0 * heads..(p0 + edges.len()) * heads];
+            z.resize(edges.len() * d, T::zero());
+            for (j, &k) in edges.iter().enumerate() {
+                let zk = &mut z[j * d..(j + 1) * d];
+                x.edge_z(zk, i, k);
+                for h in 0..heads {
+                    let (ah, zh) = (&x.a[h * dh..][..dh], &zk[h * dh..][..dh]);
+                    w[j * heads + h] = sum_pairs(ah, zh, |av, zv| av * lrelu(zv, x.slope));
+                }
+            }
+            // Softmax per head over this node's edges, max-subtracted so exp never overflows.
             for h in 0..heads {
-                let (ah, zh) = (&x.a[h * dh..][..dh], &zk[h * dh..][..dh]);
-                w[j * heads + h] = sum_pairs(ah, zh, |av, zv| av * lrelu(zv, x.slope));
+                let mut m = T::neg_infinity();
+                for j in 0..edges.len() {
+                    let v = w[j * heads + h];
+                    m = if v > m { v } else { m };
+                }
+                let mut den = T::zero();
+                for j in 0..edges.len() {
+                    // libm's exp: a strided scalar loop, where one call beats the polynomial.
+                    let v = (w[j * heads + h] - m).exp();
+                    w[j * heads + h] = v;
+                    den += v;
+                }
+                let inv = T::one() / den;
+                for j in 0..edges.len() {
+                    w[j * heads + h] *= inv;
+                }
             }
-        }
-        // Softmax per head over this node's edges, max-subtracted so exp never overflows.
-        for h in 0..heads {
-            let mut m = T::neg_infinity();
+            let out = &mut agg[(i - lo) * d..(i - lo + 1) * d];
             for j in 0..edges.len() {
-                let v = w[j * heads + h];
-                m = if v > m { v } else { m };
-            }
-            let mut den = T::zero();
-            for j in 0..edges.len() {
-                // libm's exp: a strided scalar loop, where one call beats the polynomial.
-                let v = (w[j * heads + h] - m).exp();
-                w[j * heads + h] = v;
-                den += v;
-            }
-            let inv = T::one() / den;
-            for j in 0..edges.len() {
-                w[j * heads + h] *= inv;
-            }
-        }
-        let out = &mut agg[(i - lo) * d..(i - lo + 1) * d];
-        for j in 0..edges.len() {
-            let zk = &z[j * d..(j + 1) * d];
-            for ((o, zh), &al) in out.chunks_exact_mut(dh).zip(zk.chunks_exact(dh)).zip(&w[j * heads..]) {
-                o.iter_mut().zip(zh).for_each(|(o, &v)| *o += al * v);
+                let zk = &z[j * d..(j + 1) * d];
+                for ((o, zh), &al) in out.chunks_exact_mut(dh).zip(zk.chunks_exact(dh)).zip(&w[j * heads..]) {
+                    o.iter_mut().zip(zh).for_each(|(o, &v)| *o += al * v);
+                }
             }
         }
     }
@@ -281,76 +282,79 @@ struct ChunkOut<'s, T> {
     de: &'s mut [T],
 }
 
-/// Backward of the receiving nodes `lo..hi` (the equations of [`crate::autodiff::ops::edge_attention`]). Returns the
-/// chunk's partial sums of `dwe` (`[De, D]`) and `da` (`[D]`), each empty unless wanted.
-#[allow(clippy::too_many_arguments)]
-fn backward_chunk<T: Real>(
-    x: &Inputs<'_, T>,
-    csr: &Csr,
-    alpha: &[T],
-    want: Wants,
-    g: &[T],
-    y: &[T],
-    lo: usize,
-    hi: usize,
-    out: ChunkOut<'_, T>,
-) -> (Vec<T>, Vec<T>) {
-    let Dims { d, de, heads, dh, .. } = x.dims;
-    let slope = x.slope;
-    let base = csr.offsets[lo];
-    let mut dwe = vec![T::zero(); if want.we { de * d } else { 0 }];
-    let mut da = vec![T::zero(); if want.a { d } else { 0 }];
-    let (mut z, mut dz) = (vec![T::zero(); d], vec![T::zero(); d]);
-    let (mut gy, mut ds) = (vec![T::zero(); heads], vec![T::zero(); heads]);
-    for i in lo..hi {
-        let (gi, yi) = (&g[i * d..][..d], &y[i * d..][..d]);
-        for h in 0..heads {
-            gy[h] = dot(&gi[h * dh..][..dh], &yi[h * dh..][..dh]);
-        }
-        for p in csr.offsets[i]..csr.offsets[i + 1] {
-            let k = csr.order[p];
-            // Recomputed with the forward's code, so with its bits.
-            x.edge_z(&mut z, i, k);
-            let al = &alpha[p * heads..][..heads];
+wide_fn! {
+    /// Backward of the receiving nodes `lo..hi` (the equations of
+    /// [`crate::autodiff::ops::edge_attention`]). Returns the chunk's partial sums of `dwe`
+    /// (`[De, D]`) and `da` (`[D]`), each empty unless wanted.
+    #[allow(clippy::too_many_arguments)]
+    fn backward_chunk<T: Real>(
+        x: &Inputs<'_, T>,
+        csr: &Csr,
+        alpha: &[T],
+        want: Wants,
+        g: &[T],
+        y: &[T],
+        lo: usize,
+        hi: usize,
+        out: ChunkOut<'_, T>,
+    ) -> (Vec<T>, Vec<T>) {
+        let Dims { d, de, heads, dh, .. } = x.dims;
+        let slope = x.slope;
+        let base = csr.offsets[lo];
+        let mut dwe = vec![T::zero(); if want.we { de * d } else { 0 }];
+        let mut da = vec![T::zero(); if want.a { d } else { 0 }];
+        let (mut z, mut dz) = (vec![T::zero(); d], vec![T::zero(); d]);
+        let (mut gy, mut ds) = (vec![T::zero(); heads], vec![T::zero(); heads]);
+        for i in lo..hi {
+            let (gi, yi) = (&g[i * d..][..d], &y[i * d..][..d]);
             for h in 0..heads {
-                ds[h] = al[h] * (dot(&gi[h * dh..][..dh], &z[h * dh..][..dh]) - gy[h]);
+                gy[h] = dot(&gi[h * dh..][..dh], &yi[h * dh..][..dh]);
             }
-            for h in 0..heads {
-                let (alh, dsh) = (al[h], ds[h]);
-                let (gh, zh, ah) = (&gi[h * dh..][..dh], &z[h * dh..][..dh], &x.a[h * dh..][..dh]);
-                let dzh = &mut dz[h * dh..][..dh];
-                for c in 0..dh {
-                    let d_act = if zh[c] > T::zero() { T::one() } else { slope };
-                    dzh[c] = alh * gh[c] + dsh * ah[c] * d_act;
+            for p in csr.offsets[i]..csr.offsets[i + 1] {
+                let k = csr.order[p];
+                // Recomputed with the forward's code, so with its bits.
+                x.edge_z(&mut z, i, k);
+                let al = &alpha[p * heads..][..heads];
+                for h in 0..heads {
+                    ds[h] = al[h] * (dot(&gi[h * dh..][..dh], &z[h * dh..][..dh]) - gy[h]);
                 }
-                if want.a {
-                    let dah = &mut da[h * dh..][..dh];
+                for h in 0..heads {
+                    let (alh, dsh) = (al[h], ds[h]);
+                    let (gh, zh, ah) = (&gi[h * dh..][..dh], &z[h * dh..][..dh], &x.a[h * dh..][..dh]);
+                    let dzh = &mut dz[h * dh..][..dh];
                     for c in 0..dh {
-                        dah[c] += dsh * lrelu(zh[c], slope);
+                        let d_act = if zh[c] > T::zero() { T::one() } else { slope };
+                        dzh[c] = alh * gh[c] + dsh * ah[c] * d_act;
+                    }
+                    if want.a {
+                        let dah = &mut da[h * dh..][..dh];
+                        for c in 0..dh {
+                            dah[c] += dsh * lrelu(zh[c], slope);
+                        }
+                    }
+                }
+                if want.zi {
+                    let row = &mut out.dzi[(i - lo) * d..][..d];
+                    row.iter_mut().zip(&dz).for_each(|(o, &v)| *o += v);
+                }
+                let q = p - base;
+                if want.zj {
+                    out.dz[q * d..][..d].copy_from_slice(&dz);
+                }
+                if want.e {
+                    for r in 0..de {
+                        out.de[q * de + r] = dot(&dz, &x.we[r * d..][..d]);
+                    }
+                }
+                if want.we {
+                    for (r, &ev) in x.e[k * de..][..de].iter().enumerate() {
+                        dwe[r * d..][..d].iter_mut().zip(&dz).for_each(|(o, &v)| *o += ev * v);
                     }
                 }
             }
-            if want.zi {
-                let row = &mut out.dzi[(i - lo) * d..][..d];
-                row.iter_mut().zip(&dz).for_each(|(o, &v)| *o += v);
-            }
-            let q = p - base;
-            if want.zj {
-                out.dz[q * d..][..d].copy_from_slice(&dz);
-            }
-            if want.e {
-                for r in 0..de {
-                    out.de[q * de + r] = dot(&dz, &x.we[r * d..][..d]);
-                }
-            }
-            if want.we {
-                for (r, &ev) in x.e[k * de..][..de].iter().enumerate() {
-                    dwe[r * d..][..d].iter_mut().zip(&dz).for_each(|(o, &v)| *o += ev * v);
-                }
-            }
         }
+        (dwe, da)
     }
-    (dwe, da)
 }
 
 /// Adds the chunks' partial sums, in chunk order, to `slot` (so the bits do not depend on which
@@ -378,7 +382,7 @@ pub(crate) fn forward<T: Real>(x: &Inputs<'_, T>, by_dst: &Csr, agg: &mut [T], a
         .enumerate()
         .for_each(|(c, (rows, alpha))| {
             let (lo, hi) = chunk_nodes(c, n);
-            wide(|| forward_chunk(x, by_dst, lo, hi, rows, alpha));
+            forward_chunk(x, by_dst, lo, hi, rows, alpha);
         });
 }
 
@@ -425,7 +429,7 @@ pub(crate) fn backward<T: Real>(
         .with_min_len(min_chunks_per_task(by_dst.order.len(), chunks))
         .map(|(c, ((dzi, dz), de))| {
             let (lo, hi) = chunk_nodes(c, n);
-            wide(|| backward_chunk(x, by_dst, alpha, want, g, y, lo, hi, ChunkOut { dzi, dz, de }))
+            backward_chunk(x, by_dst, alpha, want, g, y, lo, hi, ChunkOut { dzi, dz, de })
         })
         .unzip()
 }
@@ -438,15 +442,21 @@ pub(crate) fn sum_by_sender<T: Real>(x: &Inputs<'_, T>, by_dst: &Csr, dz: &[T], 
     let min_len = min_chunks_per_task(by_dst.order.len(), n.div_ceil(NODE_CHUNK));
     dzj.par_chunks_mut(NODE_CHUNK * d).with_min_len(min_len).enumerate().for_each(|(c, rows)| {
         let (lo, hi) = chunk_nodes(c, n);
-        wide(|| {
-            for j in lo..hi {
-                let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
-                for &p in &by_src.order[by_src.span(j, j + 1)] {
-                    row.iter_mut().zip(&dz[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
-                }
-            }
-        })
+        sender_rows(&by_src, dz, d, lo, hi, rows)
     });
+}
+
+wide_fn! {
+    /// Rows `lo..hi` of `dzj` (`rows`, from row `lo`): each adds `dz` of the edges its node sends,
+    /// in `by_src`'s order.
+    fn sender_rows<T: Real>(by_src: &Csr, dz: &[T], d: usize, lo: usize, hi: usize, rows: &mut [T]) {
+        for j in lo..hi {
+            let row = &mut rows[(j - lo) * d..(j - lo + 1) * d];
+            for &p in &by_src.order[by_src.span(j, j + 1)] {
+                row.iter_mut().zip(&dz[p * d..(p + 1) * d]).for_each(|(o, &v)| *o += v);
+            }
+        }
+    }
 }
 
 /// Adds rows of `width` values kept in CSR order (`csr_rows`) to `out` in edge order: one row per

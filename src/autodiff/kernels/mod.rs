@@ -12,13 +12,66 @@
 //! picks the copy that [`super::isa::Isa::current`] names (the best the CPU has, unless
 //! `MMDEGAT_NO_AVX512` or `MMDEGAT_PORTABLE` says otherwise): the crate is built for baseline
 //! x86-64 (4-lane SSE2), and the same loop over 8 or 16 lanes is what makes a branch-free `exp`
-//! or `tanh` cheap. Vector width does not change results: Rust never contracts `a * b + c` into
+//! or `tanh` cheap. `wide` works by the compiler inlining its closure into the AVX copies, which
+//! it does for a short loop but not for a long kernel; such kernels (the edge attention's
+//! per-node passes, Adam's update) are written with [`wide_fn!`] instead, whose copies must
+//! inline the body. (im2col and col2im are strided gathers that no copy vectorises, so they run
+//! as plain code.) Vector width does not change results: Rust never contracts `a * b + c` into
 //! an FMA or reorders float arithmetic, so every copy computes every element with the same
 //! operations.
 
 use rayon::prelude::*;
 
 use super::scalar::Real;
+
+/// Defines `fn name<T: Real>(args) -> ret { body }` with its body compiled three times, for
+/// AVX-512, for AVX2 and for baseline x86-64, and runs the copy that
+/// [`super::isa::Isa::current`] names: [`wide`] for kernels too long to inline.
+///
+/// Why it exists: `wide` hands its closure to two `#[target_feature]` copies and relies on the
+/// compiler inlining the closure there. A closure of a hundred lines has three callers (the two
+/// copies and the baseline path) and the inliner leaves it out of line, so it is compiled once,
+/// for baseline SSE2, and the AVX copies only call it (the edge attention's passes and Adam's
+/// update ran so, found by disassembling the release binary). Here the body is an
+/// `#[inline(always)]` function that each copy calls, so every copy contains it. The copies
+/// compute the same operations in the same order (see the module docs), so the bits do not depend
+/// on the copy; `tests/kernel_switches.rs` checks that on a training run.
+macro_rules! wide_fn {
+    (
+        $(#[$attr:meta])*
+        $vis:vis fn $name:ident<$t:ident: $bound:ident>($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block
+    ) => {
+        $(#[$attr])*
+        $vis fn $name<$t: $bound>($($arg: $ty),*) $(-> $ret)? {
+            #[inline(always)]
+            $(#[$attr])*
+            fn body<$t: $bound>($($arg: $ty),*) $(-> $ret)? $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                $(#[$attr])*
+                unsafe fn avx512<$t: $bound>($($arg: $ty),*) $(-> $ret)? {
+                    body($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                $(#[$attr])*
+                unsafe fn avx2<$t: $bound>($($arg: $ty),*) $(-> $ret)? {
+                    body($($arg),*)
+                }
+                use $crate::autodiff::isa::Isa;
+                match Isa::current() {
+                    // SAFETY (both): `Isa::current` is never above `Isa::detect`, so the CPU has
+                    // the features the copy was compiled for.
+                    Isa::Avx512 => return unsafe { avx512($($arg),*) },
+                    Isa::Avx2 => return unsafe { avx2($($arg),*) },
+                    Isa::Portable => {}
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+pub(crate) use wide_fn;
 
 pub mod conv;
 pub mod edge_attention;
