@@ -12,6 +12,12 @@
 //!
 //! Every split is by image or by a fixed group of images, never by thread count, and partial
 //! sums are combined in index order, so the results have the same bits on any number of threads.
+//!
+//! With a stride above 1, a patch row reads every `stride`-th input column, which element by
+//! element was a quarter of CNN-PPO's train step. So im2col first rewrites the image's rows in
+//! their stride phases (columns `0, s, 2s, ..`, then `1, 1 + s, ..`) and copies contiguous runs;
+//! col2im accumulates onto the gradient in the same layout and writes it back. Both only move
+//! numbers (col2im adds the same terms in the same order), so no bit changes.
 
 use rayon::prelude::*;
 
@@ -35,55 +41,143 @@ impl ConvGeom {
         (lo.min(hi), hi)
     }
 
+    /// Where input column `i` of a row lands in its phase layout ([`to_phases`]): phase
+    /// `i mod stride`, which starts after the shorter-indexed phases, position `i / stride` in it.
+    fn phase_index(&self, i: usize) -> usize {
+        let (s, p) = (self.stride, i % self.stride);
+        (0..p).map(|q| self.w.saturating_sub(q).div_ceil(s)).sum::<usize>() + i / s
+    }
+}
+
+/// Rewrites every row of one image (`[C, H, W]`) in its stride phases: columns `0, s, 2s, ..`,
+/// then `1, 1 + s, ..`, and so on. A patch row reads every `s`-th column from some offset, which
+/// is one contiguous run of one phase, so im2col copies runs instead of gathering element by
+/// element. For stride 1 the layout is the image itself and nothing calls this.
+#[inline(always)]
+fn to_phases<T: Copy>(g: &ConvGeom, x: &[T], ph: &mut [T]) {
+    for (row, out) in x.chunks_exact(g.w).zip(ph.chunks_exact_mut(g.w)) {
+        if g.stride == 2 {
+            // the common case, as pairs (which the compiler can vectorise)
+            let (even, odd) = out.split_at_mut(g.w.div_ceil(2));
+            for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+                (*e, *o) = (pair[0], pair[1]);
+            }
+            if g.w % 2 == 1 {
+                even[g.w / 2] = row[g.w - 1];
+            }
+            continue;
+        }
+        let mut k = 0;
+        for p in 0..g.stride {
+            for &v in row.iter().skip(p).step_by(g.stride) {
+                out[k] = v;
+                k += 1;
+            }
+        }
+    }
+}
+
+/// The inverse of [`to_phases`].
+#[inline(always)]
+fn from_phases<T: Copy>(g: &ConvGeom, ph: &[T], x: &mut [T]) {
+    for (row, src) in x.chunks_exact_mut(g.w).zip(ph.chunks_exact(g.w)) {
+        if g.stride == 2 {
+            let (even, odd) = src.split_at(g.w.div_ceil(2));
+            for ((&e, &o), pair) in even.iter().zip(odd).zip(row.chunks_exact_mut(2)) {
+                (pair[0], pair[1]) = (e, o);
+            }
+            if g.w % 2 == 1 {
+                row[g.w - 1] = even[g.w / 2];
+            }
+            continue;
+        }
+        let mut k = 0;
+        for p in 0..g.stride {
+            for v in row.iter_mut().skip(p).step_by(g.stride) {
+                *v = src[k];
+                k += 1;
+            }
+        }
+    }
+}
+
+wide_fn! {
     /// Unrolls one image `x_b` (`[C, H, W]`) into `cols` (`[C KH KW, OH OW]`), writing every
     /// element (zeros where a patch hangs over the padding), so `cols` may hold anything before.
-    fn im2col<T: Real>(&self, x: &[T], cols: &mut [T]) {
-        let (np, s) = (self.pixels(), self.stride);
-        for c in 0..self.c_in {
-            for ki in 0..self.kh {
-                let (oh0, oh1) = self.valid(ki, self.h, self.oh);
-                for kj in 0..self.kw {
-                    let (ow0, ow1) = self.valid(kj, self.w, self.ow);
-                    let row = &mut cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
-                    for (oh, dst) in row.chunks_exact_mut(self.ow).enumerate() {
-                        if !(oh0..oh1).contains(&oh) {
+    /// `ph` (`C H W`) is scratch for the stride phases when the stride is above 1.
+    fn im2col<T: Real>(g: &ConvGeom, x: &[T], ph: &mut [T], cols: &mut [T]) {
+        let np = g.pixels();
+        let x = if g.stride > 1 {
+            to_phases(g, x, ph);
+            &*ph
+        } else {
+            x
+        };
+        for c in 0..g.c_in {
+            for ki in 0..g.kh {
+                let (oh0, oh1) = g.valid(ki, g.h, g.oh);
+                for kj in 0..g.kw {
+                    let (ow0, ow1) = g.valid(kj, g.w, g.ow);
+                    let row = &mut cols[((c * g.kh + ki) * g.kw + kj) * np..][..np];
+                    for (oh, dst) in row.chunks_exact_mut(g.ow).enumerate() {
+                        if !(oh0..oh1).contains(&oh) || ow0 == ow1 {
                             dst.fill(T::zero());
                             continue;
                         }
-                        let ih = oh * s + ki - self.pad;
-                        let src = &x[(c * self.h + ih) * self.w..][..self.w];
+                        let ih = oh * g.stride + ki - g.pad;
+                        // dst[ow] = x[c, ih, ow stride + kj - pad] for ow in ow0..ow1: one run
+                        let start = g.phase_index(ow0 * g.stride + kj - g.pad);
+                        let src = &x[(c * g.h + ih) * g.w + start..][..ow1 - ow0];
                         dst[..ow0].fill(T::zero());
-                        for ow in ow0..ow1 {
-                            dst[ow] = src[ow * s + kj - self.pad];
-                        }
+                        dst[ow0..ow1].copy_from_slice(src);
                         dst[ow1..].fill(T::zero());
                     }
                 }
             }
         }
     }
+}
 
-    /// The adjoint of [`ConvGeom::im2col`]: accumulates `cols` back onto one image's gradient.
-    fn col2im<T: Real>(&self, cols: &[T], dx: &mut [T]) {
-        let (np, s) = (self.pixels(), self.stride);
-        for c in 0..self.c_in {
-            for ki in 0..self.kh {
-                let (oh0, oh1) = self.valid(ki, self.h, self.oh);
-                for kj in 0..self.kw {
-                    let (ow0, ow1) = self.valid(kj, self.w, self.ow);
-                    let row = &cols[((c * self.kh + ki) * self.kw + kj) * np..][..np];
+wide_fn! {
+    /// The adjoint of [`im2col`]: accumulates `cols` back onto one image's gradient `dx`. With
+    /// a stride above 1 it accumulates onto `dx` rewritten in its phases (`ph`, scratch of `C H
+    /// W`) and writes the result back, so every element still sums its terms onto its old value
+    /// in the same order.
+    fn col2im<T: Real>(g: &ConvGeom, cols: &[T], ph: &mut [T], dx: &mut [T]) {
+        let np = g.pixels();
+        let strided = g.stride > 1;
+        if strided {
+            to_phases(g, dx, ph);
+        }
+        let acc: &mut [T] = if strided { ph } else { dx };
+        for c in 0..g.c_in {
+            for ki in 0..g.kh {
+                let (oh0, oh1) = g.valid(ki, g.h, g.oh);
+                for kj in 0..g.kw {
+                    let (ow0, ow1) = g.valid(kj, g.w, g.ow);
+                    if ow0 == ow1 {
+                        continue;
+                    }
+                    let start = g.phase_index(ow0 * g.stride + kj - g.pad);
+                    let row = &cols[((c * g.kh + ki) * g.kw + kj) * np..][..np];
                     for oh in oh0..oh1 {
-                        let ih = oh * s + ki - self.pad;
-                        let dst = &mut dx[(c * self.h + ih) * self.w..][..self.w];
-                        let src = &row[oh * self.ow..][..self.ow];
-                        for ow in ow0..ow1 {
-                            dst[ow * s + kj - self.pad] += src[ow];
-                        }
+                        let ih = oh * g.stride + ki - g.pad;
+                        let dst = &mut acc[(c * g.h + ih) * g.w + start..][..ow1 - ow0];
+                        let src = &row[oh * g.ow..][ow0..ow1];
+                        dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
                     }
                 }
             }
         }
+        if strided {
+            from_phases(g, ph, dx);
+        }
     }
+}
+
+/// Scratch for one image's stride phases (empty at stride 1, which needs none).
+fn phase_scratch<T: Real>(g: &ConvGeom) -> Vec<T> {
+    vec![T::zero(); if g.stride > 1 { g.c_in * g.h * g.w } else { 0 }]
 }
 
 /// `y = conv(x, W) + bias` for the whole batch: `xs [B, C, H, W]`, `ws [O, C KH KW]`,
@@ -92,8 +186,8 @@ impl ConvGeom {
 pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[T]>, ys: &mut [T], cols: &mut [T]) {
     let (np, kk, o) = (g.pixels(), g.patch(), g.c_out);
     let img = g.c_in * g.h * g.w;
-    let one_image = |xb: &[T], yb: &mut [T], cb: &mut [T]| {
-        g.im2col(xb, cb);
+    let one_image = |ph: &mut Vec<T>, xb: &[T], yb: &mut [T], cb: &mut [T]| {
+        im2col(g, xb, ph, cb);
         gemm_rows(ws, cb, yb, o, kk, np);
         if let Some(bv) = bias {
             for (row, &bo) in yb.chunks_exact_mut(np).zip(bv) {
@@ -104,7 +198,7 @@ pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[
     xs.par_chunks(img)
         .zip(ys.par_chunks_mut(o * np))
         .zip(cols.par_chunks_mut(kk * np))
-        .for_each(|((xb, yb), cb)| one_image(xb, yb, cb));
+        .for_each_init(|| phase_scratch(g), |ph, ((xb, yb), cb)| one_image(ph, xb, yb, cb));
 }
 
 /// `dbias[o] = sum over images and pixels of g` (overwrites `db [O]`'s zeros by accumulating).
@@ -151,10 +245,38 @@ pub(crate) fn input_grad<T: Real>(g: &ConvGeom, ws: &[T], gs: &[T], dx: &mut [T]
     let mut wt = vec![T::zero(); kk * o];
     transpose(ws, o, kk, &mut wt);
     dx.par_chunks_mut(img).zip(gs.par_chunks(o * np)).for_each_init(
-        || vec![T::zero(); kk * np],
-        |dcols, (dxb, gb)| {
+        || (vec![T::zero(); kk * np], phase_scratch(g)),
+        |(dcols, ph), (dxb, gb)| {
             gemm_rows(&wt, gb, dcols, kk, o, np);
-            g.col2im(dcols, dxb);
+            col2im(g, dcols, ph, dxb);
         },
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// For every stride and width (odd widths give phases of unequal length, widths below the
+    /// stride empty ones), `phase_index(i)` finds column `i` in the phase layout, and
+    /// `from_phases` undoes `to_phases`.
+    #[test]
+    fn the_phase_layout_finds_every_column_and_inverts() {
+        for stride in 2..=4 {
+            for w in 1..=11 {
+                let g = ConvGeom::new(&[1, 2, 3, w], &[1, 2, 1, 1], stride, 0).unwrap();
+                let x: Vec<f64> = (0..2 * 3 * w).map(|i| i as f64).collect();
+                let mut ph = vec![f64::NAN; x.len()];
+                to_phases(&g, &x, &mut ph);
+                for (row, prow) in x.chunks_exact(w).zip(ph.chunks_exact(w)) {
+                    for (i, &v) in row.iter().enumerate() {
+                        assert_eq!(prow[g.phase_index(i)], v, "stride {stride}, width {w}, column {i}");
+                    }
+                }
+                let mut back = vec![f64::NAN; x.len()];
+                from_phases(&g, &ph, &mut back);
+                assert_eq!(back, x, "stride {stride}, width {w}");
+            }
+        }
+    }
 }

@@ -307,7 +307,10 @@ mod tests {
     #[test]
     fn forward_and_backward_match_the_definition() {
         let mut gen = Gen::new(7);
-        for (b, c, h, w, o, k, s, p) in [(2, 2, 7, 6, 3, 3, 1, 1), (1, 3, 9, 9, 2, 5, 2, 2), (3, 1, 5, 5, 2, 2, 3, 0)] {
+        // the last: an input narrower than the stride
+        let geometries =
+            [(2, 2, 7, 6, 3, 3, 1, 1), (1, 3, 9, 9, 2, 5, 2, 2), (3, 1, 5, 5, 2, 2, 3, 0), (1, 2, 4, 1, 2, 3, 3, 1)];
+        for (b, c, h, w, o, k, s, p) in geometries {
             let geometry = (b, c, h, w, o, k, s, p);
             let (xv, wv, bv) = (
                 gen.uniform(&[b, c, h, w], -1.0, 1.0),
