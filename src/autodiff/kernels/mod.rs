@@ -14,8 +14,10 @@
 //! x86-64 (4-lane SSE2), and the same loop over 8 or 16 lanes is what makes a branch-free `exp`
 //! or `tanh` cheap. `wide` works by the compiler inlining its closure into the AVX copies, which
 //! it does for a short loop but not for a long kernel; such kernels (the edge attention's
-//! per-node passes, im2col and col2im, Adam's update) are written with [`wide_fn!`] instead,
-//! whose copies must inline the body. Vector width does not change results: Rust never contracts `a * b + c` into
+//! per-node passes, im2col and col2im, Adam's update) are written with `wide_fn!` instead,
+//! whose copies must inline the body.
+//!
+//! Vector width does not change results: Rust never contracts `a * b + c` into
 //! an FMA or reorders float arithmetic, so every copy computes every element with the same
 //! operations.
 
