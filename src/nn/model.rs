@@ -613,10 +613,12 @@ mod tests {
         ObsBatch::new(images, graphs).unwrap()
     }
 
-    /// mean, value and gate side by side, `[B, 2K + 1 (+ 2)]`.
+    /// mean, values and gate side by side, `[B, 2K + 1 or K (+ 2)]`.
     fn outputs<T: Real>(tape: &mut Tape<T>, out: &ModelOutput) -> Result<Var> {
         let b = tape.shape(out.value)[0];
-        let v = tape.reshape(out.value, &[b, 1])?;
+        // One value per state, or K (the per-UAV critic).
+        let streams = tape.value(out.value).len() / b;
+        let v = tape.reshape(out.value, &[b, streams])?;
         let mut parts = vec![out.mean, v];
         parts.extend(out.gate);
         Ok(tape.concat(&parts, 1)?)
@@ -625,8 +627,11 @@ mod tests {
     #[test]
     fn every_model_passes_the_gradient_check_wrt_inputs_and_parameters() {
         let obs = small_obs(1, 2);
-        for kind in ModelKind::ALL {
-            let model = ActorCritic::<f64>::new(small(kind), 3).unwrap();
+        // Every kind, then MM-DEGAT with the per-UAV critic (K values per state).
+        let per_uav_critic = ModelConfig { critic_head: CriticHeadKind::PerUav, ..small(ModelKind::MmDegat) };
+        for config in ModelKind::ALL.map(small).into_iter().chain([per_uav_critic]) {
+            let kind = config.kind;
+            let model = ActorCritic::<f64>::new(config, 3).unwrap();
             let mut g = Gen::new(4);
             // Zero-initialised tensors (biases, LN shift, log-std) get random values, so the
             // check is not at a special point.
