@@ -307,3 +307,23 @@ fn a_scheduled_log_std_decays_linearly_in_both_modes_and_is_not_learned() {
         assert!(log_std(&learned).iter().any(|&v| v != 0.0), "{mode:?}: the log-std was not learned");
     }
 }
+
+#[test]
+fn a_log_std_decay_fraction_reaches_the_final_value_early_and_holds_it() {
+    // 6 updates (u = 0..5); decaying over 0.4 of the run reaches -1 at update 0.4 * 5 = 2:
+    // 0, -0.5, -1, then -1 held while the (annealed) learning rate is still above 0.
+    let mut cfg = tiny(ModelKind::DegatPpo, DistMode::Sync);
+    cfg.ppo.rollout_steps = Some(4);
+    cfg.ppo.final_log_std = Some(-1.0);
+    cfg.ppo.log_std_decay_fraction = 0.4;
+    cfg.ppo.anneal_lr = true;
+    let mut t = Trainer::new(cfg).unwrap();
+    assert_eq!(t.total_updates(), 6);
+    let id = t.model().params().id("actor.log_std").unwrap();
+    for (u, want) in [0.0, -0.5, -1.0, -1.0, -1.0, -1.0].into_iter().enumerate() {
+        let report = t.update().unwrap();
+        let got = t.model().params().get(id).iter().map(|&v| v as f64).collect::<Vec<_>>();
+        assert!(got.iter().all(|&v| (v - want).abs() < 1e-6), "update {u}: {got:?}, want {want}");
+        assert!(report.learning_rate > 0.0, "update {u}: the learning rate is annealed to 0 only after the run");
+    }
+}

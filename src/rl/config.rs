@@ -66,6 +66,18 @@ pub struct PpoConfig {
     /// Optional: instead of learning the log-std, decay it linearly from `init_log_std` at the
     /// first update to this value at the last (off: the log-std is a learned parameter).
     pub final_log_std: Option<f64>,
+    /// With `final_log_std`: the fraction of the run over which the log-std decays (1, the whole
+    /// run, by default; omitted from `config.json` at that value). Below 1 the log-std reaches
+    /// `final_log_std` at that fraction of the updates and stays there, so the policy still learns
+    /// (the annealed learning rate is not yet 0) at the noise it ends with.
+    #[serde(skip_serializing_if = "is_whole_run")]
+    pub log_std_decay_fraction: f64,
+}
+
+/// Whether a log-std decay fraction is the default, the whole run (then it is not serialised, so
+/// configs written before the field existed keep their bytes).
+fn is_whole_run(fraction: &f64) -> bool {
+    *fraction == 1.0
 }
 
 impl Default for PpoConfig {
@@ -91,6 +103,7 @@ impl Default for PpoConfig {
             normalize_reward: false,
             init_log_std: 0.0,
             final_log_std: None,
+            log_std_decay_fraction: 1.0,
         }
     }
 }
@@ -138,6 +151,9 @@ impl PpoConfig {
         if self.final_log_std.is_some_and(|v| !v.is_finite()) {
             return err("final_log_std", "must be finite");
         }
+        if !(self.log_std_decay_fraction > 0.0 && self.log_std_decay_fraction <= 1.0) {
+            return err("log_std_decay_fraction", "must lie in (0, 1]");
+        }
         for (field, v) in [("minibatch_size", self.minibatch_size), ("epochs", self.epochs), ("actors", self.actors)] {
             if v == 0 {
                 return err(field, "must be at least 1");
@@ -179,13 +195,15 @@ mod tests {
     #[test]
     fn invalid_settings_name_their_field() {
         type Breaker = fn(&mut PpoConfig);
-        let cases: [(&str, Breaker); 6] = [
+        let cases: [(&str, Breaker); 8] = [
             ("learning_rate", |c| c.learning_rate = -1.0),
             ("gamma", |c| c.gamma = 1.5),
             ("epochs", |c| c.epochs = 0),
             ("update_threshold", |c| c.update_threshold = Some(99)),
             ("clip_epsilon", |c| c.clip_epsilon = f64::NAN),
             ("target_kl", |c| c.target_kl = Some(0.0)),
+            ("log_std_decay_fraction", |c| c.log_std_decay_fraction = 0.0),
+            ("log_std_decay_fraction", |c| c.log_std_decay_fraction = 1.5),
         ];
         for (field, break_it) in cases {
             let mut c = PpoConfig::default();
@@ -193,6 +211,8 @@ mod tests {
             assert_eq!(c.validate().unwrap_err().field, field);
         }
         let unknown = serde_json::from_str::<PpoConfig>(r#"{"learning_rat": 0.1}"#);
+        // The default decay fraction is not written, so older configs keep their bytes.
+        assert!(!serde_json::to_string(&PpoConfig::default()).unwrap().contains("log_std_decay_fraction"));
         assert!(unknown.unwrap_err().to_string().contains("learning_rat"));
     }
 }

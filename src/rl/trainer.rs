@@ -307,12 +307,14 @@ impl Trainer {
     }
 
     /// With a log-std schedule (`final_log_std`), sets the log-std this update acts and learns
-    /// with: `init + (final - init) u / (U - 1)` at update u of U, so the first update uses
-    /// `init_log_std` and the last `final_log_std`.
+    /// with: `init + (final - init) min(1, u / (a (U - 1)))` at update u (from 0) of U, `a` the
+    /// `log_std_decay_fraction`, so the first update uses `init_log_std` and, with `a = 1`, the
+    /// last `final_log_std`; with `a < 1` the value is reached at update `a (U - 1)` and held.
     pub(super) fn set_log_std(&mut self) -> Result<(), TrainError> {
         let Some(last) = self.config.ppo.final_log_std else { return Ok(()) };
         let first = self.config.ppo.init_log_std;
-        let frac = self.update as f64 / (self.total_updates().max(2) - 1) as f64;
+        let span = (self.total_updates().max(2) - 1) as f64 * self.config.ppo.log_std_decay_fraction;
+        let frac = self.update as f64 / span;
         let value = first + (last - first) * frac.min(1.0);
         let id =
             self.model.params().id("actor.log_std").ok_or_else(|| TrainError::Invalid("no actor.log_std".into()))?;
