@@ -63,7 +63,8 @@ pub struct TrainArgs {
     /// Write the checkpoint every this many updates, at the next episode boundary (and at the end).
     #[arg(long, default_value_t = 10)]
     pub checkpoint_every: u64,
-    /// Stop after this many updates, or at the next episode boundary after them (checkpoint
+    /// Stop after this many updates of this invocation (counted from where --resume picks up,
+    /// not from the run's start), or at the next episode boundary after them (checkpoint
     /// written); continue later with --resume.
     #[arg(long)]
     pub max_updates: Option<u64>,

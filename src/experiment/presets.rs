@@ -379,21 +379,14 @@ pub fn learning_ppo() -> PpoConfig {
 /// against 0.610 / 0.721 without, seed 3 0.591 / 0.778 against 0.506 / 0.650, the last updates'
 /// KL 0.003-0.004; seed 1, measured after the study, 0.671 / 0.747 against 0.723 / 0.793.
 ///
-/// The log-std reaches its final value at 0.6 of the run and stays there
-/// (`log_std_decay_fraction`): with the decay over the whole run, sigma is smallest only when the
-/// learning rate is near 0, so the policy never learns to act at the low noise its mean action
-/// (the report's main column) has even less of. Measured on the validation layouts (MM-DEGAT,
-/// this preset otherwise, mean / sampled action; Random 0.706): seed 2 0.732 / 0.755 against
-/// 0.711 / 0.745 with the decay over the whole run, seed 3 0.732 / 0.746 against 0.709 / 0.730.
+/// The log-std decays over the whole run. Ending the decay at 0.6 of the run and holding it
+/// there (`log_std_decay_fraction = 0.6`) lifted MM-DEGAT on the validation layouts (mean /
+/// sampled action, seed 2 0.732 / 0.755 against 0.711 / 0.745, seed 3 0.732 / 0.746 against
+/// 0.709 / 0.730) but not on the study's evaluation (0.722 ± 0.089 against 0.725 ± 0.061), and
+/// CNN-PPO's seed-1 training reward then fell over its run, so the preset keeps the whole-run
+/// decay (README, "Interpretations").
 pub fn study_ppo() -> PpoConfig {
-    PpoConfig {
-        rollout_steps: None,
-        minibatch_size: 64,
-        final_log_std: Some(-1.5),
-        log_std_decay_fraction: 0.6,
-        anneal_lr: true,
-        ..learning_ppo()
-    }
+    PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), anneal_lr: true, ..learning_ppo() }
 }
 
 /// Image side of the small network, cells.
