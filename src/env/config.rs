@@ -175,6 +175,27 @@ pub enum FairnessReward {
     Running,
 }
 
+/// Which slot "without UAV k" each UAV's difference reward subtracts (`env::kpi::uav_reward_parts`;
+/// not in the paper, used by the per-UAV critic).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DifferenceReward {
+    /// The other UAVs keep the links they had: the users k served go unserved. Two UAVs over the
+    /// same users each earn credit for the half they serve, although either alone would serve
+    /// them all. The default.
+    #[default]
+    KeepLinks,
+    /// The association is solved again without k: the users k served go to the other UAVs in
+    /// range that have a free subchannel, as the slot would have gone without k. A UAV that only
+    /// duplicates another's service earns no throughput credit and pays for its energy.
+    Reassociate,
+}
+
+/// Serde's test for leaving the default difference reward out of the JSON.
+fn is_keep_links(d: &DifferenceReward) -> bool {
+    *d == DifferenceReward::KeepLinks
+}
+
 /// Serde's test for leaving a false flag out of the JSON.
 fn is_false(flag: &bool) -> bool {
     !*flag
@@ -229,6 +250,11 @@ pub struct ScenarioConfig {
     /// config without it, written before the field existed, keeps its bytes and its hash.
     #[serde(skip_serializing_if = "is_false")]
     pub uav_velocity_features: bool,
+    /// Which counterfactual each UAV's own (difference) reward subtracts: `keep-links` (the
+    /// default) or `reassociate`. See [`DifferenceReward`]. Not in the paper; left out of the
+    /// JSON at the default, so configs written before the field existed keep their bytes.
+    #[serde(skip_serializing_if = "is_keep_links")]
+    pub difference_reward: DifferenceReward,
     /// Blade profile power P0 of eq. (8), W. Zeng et al. 2019: 79.86 W.
     pub blade_profile_power_w: f64,
     /// Induced power in hover P_I of eq. (8), W. Zeng et al. 2019: 88.63 W.
@@ -312,6 +338,7 @@ impl Default for ScenarioConfig {
             penalty_weight: -0.1,
             fairness_reward: FairnessReward::Increment,
             uav_velocity_features: false,
+            difference_reward: DifferenceReward::KeepLinks,
             blade_profile_power_w: 79.86,
             induced_power_w: 88.63,
             rotor_tip_speed_mps: 120.0,
@@ -720,6 +747,12 @@ mod tests {
         let text = serde_json::to_string(&on).unwrap();
         assert!(text.contains("\"uav_velocity_features\":true"), "{text}");
         assert_eq!(ScenarioConfig::from_json_str(&text).unwrap(), on);
+        // The same for the difference reward's counterfactual.
+        assert!(!off.contains("difference_reward"), "{off}");
+        let re = ScenarioConfig { difference_reward: DifferenceReward::Reassociate, ..ScenarioConfig::default() };
+        let text = serde_json::to_string(&re).unwrap();
+        assert!(text.contains("\"difference_reward\":\"reassociate\""), "{text}");
+        assert_eq!(ScenarioConfig::from_json_str(&text).unwrap(), re);
     }
 
     #[test]

@@ -108,25 +108,29 @@ pub struct UavSlot {
 /// gives each UAV a reward that its own action moves, for the per-UAV critic
 /// (`model.critic_head = per-uav`).
 ///
-/// "Without UAV k" removes k's links and k's propulsion energy from the slot and keeps the other
-/// UAVs' links as they were (the association is not re-solved, so a user k served is not
-/// re-assigned to another UAV):
+/// "Without UAV k" removes k's propulsion energy from the slot and delivers what the slot would
+/// have delivered without k. With `reassociated = None` (`DifferenceReward::KeepLinks`) that is the
+/// other UAVs' links as they were: the association is not re-solved, so a user k served is not
+/// re-assigned to another UAV. With `Some(w)` (`DifferenceReward::Reassociate`), `w[k]` lists the
+/// `(user, bits)` of the association solved again without k, where k's users may go to the others:
 /// ```text
-/// r_F,k = s (J(Theta) - J(Theta - theta_k))     s = T_max for the increment, 1 for the running index
-/// r_E,k = eff(b, e) / eps_max - eff(b - b_k, e - e_k) / eps_max
+/// r_F,k = s (J(Theta) - J(Theta_-k))     s = T_max for the increment, 1 for the running index
+/// r_E,k = eff(b, e) / eps_max - eff(b_-k, e - e_k) / eps_max
 /// r_p,k = UAV k's own violations
 /// ```
-/// with `Theta` the users' accumulated throughput after the slot, `theta_k` the bits k delivered
-/// to each user in the slot, `b`, `e` the slot's bits and energy and `b_k`, `e_k` k's share. A UAV
-/// that served nobody and spent nothing (grounded) gets only its penalty; with one UAV and the
-/// increment, `D_0` is the team's reward exactly (both facts are tested).
+/// with `Theta` the users' accumulated throughput after the slot, `Theta_-k` and `b_-k` the
+/// throughput and the slot's bits without k, `b`, `e` the slot's bits and energy and `e_k` k's
+/// energy. A UAV that served nobody and spent nothing (grounded) gets only its penalty; with one
+/// UAV and the increment, `D_0` is the team's reward exactly (both facts are tested, as is a UAV
+/// that only duplicates another's service earning no throughput credit when re-associated).
 ///
 /// `links` are the slot's associations as `(uav, user, bits)`; `before` and `after` are `Theta`
 /// before and after the slot; `uavs` holds one [`UavSlot`] per UAV; `fairness_scale` is `s`.
-/// `Theta - theta_k` is built as `before` plus the other UAVs' links, so that with one UAV it is
+/// `Theta_-k` is built as `before` plus the deliveries without k, so that with one UAV it is
 /// `before` bit for bit.
 pub fn uav_reward_parts(
     links: &[(usize, usize, f64)],
+    reassociated: Option<&[Vec<(usize, f64)>]>,
     before: &[f64],
     after: &[f64],
     uavs: &[UavSlot],
@@ -143,9 +147,13 @@ pub fn uav_reward_parts(
         .map(|(k, u)| {
             without.copy_from_slice(before);
             let mut others_bits = 0.0;
-            for &(_, user, bits) in links.iter().filter(|l| l.0 != k) {
+            let mut deliver = |user: usize, bits: f64| {
                 without[user] += bits;
                 others_bits += bits;
+            };
+            match reassociated {
+                None => links.iter().filter(|l| l.0 != k).for_each(|&(_, user, bits)| deliver(user, bits)),
+                Some(w) => w[k].iter().for_each(|&(user, bits)| deliver(user, bits)),
             }
             let fairness = fairness_scale * (jain - jain_index(&without));
             let others_energy: f64 = uavs.iter().enumerate().filter(|&(i, _)| i != k).map(|(_, v)| v.energy_j).sum();

@@ -37,7 +37,7 @@ pub mod trace;
 #[cfg(test)]
 mod tests;
 
-pub use config::{ConfigError, FairnessReward, Preset, ScenarioConfig};
+pub use config::{ConfigError, DifferenceReward, FairnessReward, Preset, ScenarioConfig};
 pub use observation::{Graph, Image, Observation};
 pub use policy::{Greedy, Patrol, Policy, RandomPolicy};
 pub use sim::{Env, EnvError, StepInfo, StepResult};

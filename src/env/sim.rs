@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::association::{Associator, Link};
 use super::channel::Channel;
-use super::config::{ConfigError, FairnessReward, ScenarioConfig};
+use super::config::{ConfigError, DifferenceReward, FairnessReward, ScenarioConfig};
 use super::energy::{update_battery, Charger, Propulsion};
 use super::kpi::{efficiency, jain_index, max_efficiency, uav_reward_parts, Kpis, RewardParts, UavSlot};
 use super::observation::{ObsState, Observation, ObservationBuilder};
@@ -221,6 +221,21 @@ impl Env {
         (speed, next != target)
     }
 
+    /// For `DifferenceReward::Reassociate`: for each UAV k, the `(user, bits)` the slot's service
+    /// phase delivers when the association is solved again with k taken out of `active` (the
+    /// same association as the slot's own when k was not active anyway).
+    fn deliveries_without_each(&mut self, active: &[bool], dt_s: f64) -> Vec<Vec<(usize, f64)>> {
+        let mut links = Vec::new();
+        (0..active.len())
+            .map(|k| {
+                let mut others = active.to_vec();
+                others[k] = false;
+                self.associator.associate(&self.uavs, &others, &self.scenario.users, &self.channel, &mut links);
+                links.iter().map(|l| (l.user, l.rate_bps * dt_s)).collect()
+            })
+            .collect()
+    }
+
     /// Squared horizontal distance from `q` to the nearest station.
     fn nearest_station_sq(&self, q: [f64; 2]) -> f64 {
         self.config.stations.iter().map(|s| (s[0] - q[0]).powi(2) + (s[1] - q[1]).powi(2)).fold(f64::INFINITY, f64::min)
@@ -313,8 +328,13 @@ impl Env {
             .collect();
         let link_bits: Vec<(usize, usize, f64)> =
             self.links.iter().map(|l| (l.uav, l.user, l.rate_bps * dt_s)).collect();
+        let reassociated = match self.config.difference_reward {
+            DifferenceReward::KeepLinks => None,
+            DifferenceReward::Reassociate => Some(self.deliveries_without_each(&active, dt_s)),
+        };
         let uav_parts = uav_reward_parts(
             &link_bits,
+            reassociated.as_deref(),
             &throughput_before,
             &self.throughput_bits,
             &uav_slots,

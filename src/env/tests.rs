@@ -2,7 +2,7 @@
 
 use proptest::prelude::*;
 
-use super::config::{FairnessReward, ScenarioConfig};
+use super::config::{DifferenceReward, FairnessReward, ScenarioConfig};
 use super::energy::Propulsion;
 use super::kpi::RewardParts;
 use super::policy::{Greedy, Policy, RandomPolicy};
@@ -153,8 +153,12 @@ proptest! {
         // the difference reward is the whole slot reward, part by part and bit for bit. With the
         // running index, whose team value without the UAV is still J_{t-1}, it is the increment
         // J_t - J_{t-1}.
-        for variant in [FairnessReward::Increment, FairnessReward::Running] {
-            let config = ScenarioConfig { num_uavs: 1, fairness_reward: variant, ..Default::default() };
+        // Both counterfactuals agree here: there is no other UAV to re-associate to.
+        let variants = [FairnessReward::Increment, FairnessReward::Running]
+            .into_iter()
+            .flat_map(|v| [DifferenceReward::KeepLinks, DifferenceReward::Reassociate].map(|d| (v, d)));
+        for (variant, difference_reward) in variants {
+            let config = ScenarioConfig { num_uavs: 1, fairness_reward: variant, difference_reward, ..Default::default() };
             let mut env = Env::new(config).unwrap();
             env.reset(seed);
             let mut last = 0.0;
@@ -203,6 +207,44 @@ proptest! {
             }
         }
     }
+}
+
+#[test]
+fn a_uav_that_only_duplicates_another_earns_no_throughput_credit_when_reassociated() {
+    // Two UAVs pushed into the corner (0, 0) sit at exactly the same point (the border clamps
+    // both to 0). With a subchannel for every user, UAV 0 wins every tie and serves every user in
+    // range; without either UAV the other would serve the same users at the same rates. Re-solved,
+    // neither UAV adds throughput (fairness credit exactly 0) and each is charged for its energy;
+    // with the links kept, UAV 0 is credited with the whole slot.
+    let base = ScenarioConfig { num_uavs: 2, num_subchannels: 100, ..ScenarioConfig::default() };
+    let mut served_slots = 0;
+    for seed in 0..20 {
+        let mut keep = Env::new(base.clone()).unwrap();
+        let config = ScenarioConfig { difference_reward: DifferenceReward::Reassociate, ..base.clone() };
+        let mut re = Env::new(config).unwrap();
+        keep.reset(seed);
+        re.reset(seed);
+        for slot in 0..12 {
+            let (a, b) = (keep.step(&[-1.0; 4]).unwrap(), re.step(&[-1.0; 4]).unwrap());
+            // The team's slot does not depend on the counterfactual.
+            assert_eq!((a.parts, &a.info.links), (b.parts, &b.info.links));
+            if slot < 8 || a.info.links.is_empty() {
+                continue;
+            }
+            assert_eq!(re.uav_positions()[0], re.uav_positions()[1]);
+            assert!(a.info.links.iter().all(|l| l.uav == 0), "UAV 0 wins every tie");
+            served_slots += 1;
+            for k in 0..2 {
+                assert_eq!(b.uav_parts[k].fairness, 0.0, "seed {seed} slot {slot} UAV {k}");
+                assert!(b.uav_parts[k].efficiency < 0.0, "{:?}", b.uav_parts[k]);
+            }
+            // Kept links: without UAV 0 nobody is served, so UAV 0 is credited with the team's
+            // whole fairness and efficiency parts.
+            assert!((a.uav_parts[0].fairness - a.parts.fairness).abs() < 1e-12, "{:?} {:?}", a.uav_parts[0], a.parts);
+            assert!((a.uav_parts[0].efficiency - a.parts.efficiency).abs() < 1e-12);
+        }
+    }
+    assert!(served_slots > 10, "too few slots with users in range of the corner: {served_slots}");
 }
 
 #[test]
