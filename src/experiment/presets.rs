@@ -6,7 +6,8 @@
 //! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
 //! normalisation, 50-step rollout segments, a log-std decayed from 0 to -1), in the style of
 //! CleanRL's continuous-action PPO; `study` also gives each UAV node its last move
-//! ([`PresetSpec::velocity_features`]), each UAV its own credit, a difference reward with a
+//! ([`PresetSpec::velocity_features`]), each UAV its own credit, a difference reward (with the
+//! association re-solved without the UAV, [`PresetSpec::difference_reward`]) with a
 //! per-UAV critic ([`PresetSpec::critic_head`]), and starts MM-DEGAT's fusion gate on the graph
 //! ([`PresetSpec::gate_init`]):
 //!
@@ -25,7 +26,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::env::{Preset, ScenarioConfig};
+use crate::env::{DifferenceReward, Preset, ScenarioConfig};
 use crate::nn::conv::CnnConfig;
 use crate::nn::{ActorHeadKind, CriticHeadKind, GateInit, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
@@ -189,6 +190,7 @@ impl ReproPreset {
                 tiny: true,
                 velocity_features: false,
                 critic_head: CriticHeadKind::Team,
+                difference_reward: DifferenceReward::KeepLinks,
                 gate_init: GateInit::Random,
                 ppo: learning_ppo(),
                 eval_episodes: 10,
@@ -205,6 +207,7 @@ impl ReproPreset {
                 tiny: true,
                 velocity_features: true,
                 critic_head: CriticHeadKind::PerUav,
+                difference_reward: DifferenceReward::Reassociate,
                 gate_init: GateInit::Graph,
                 ppo: study_ppo(),
                 eval_episodes: 10,
@@ -220,6 +223,7 @@ impl ReproPreset {
                 tiny: true,
                 velocity_features: true,
                 critic_head: CriticHeadKind::Team,
+                difference_reward: DifferenceReward::KeepLinks,
                 gate_init: GateInit::Random,
                 ppo: PpoConfig { learning_rate: 1e-3, ..PpoConfig::default() },
                 eval_episodes: 2,
@@ -235,6 +239,7 @@ impl ReproPreset {
                 tiny: false,
                 velocity_features: false,
                 critic_head: CriticHeadKind::Team,
+                difference_reward: DifferenceReward::KeepLinks,
                 gate_init: GateInit::Random,
                 ppo: PpoConfig::default(),
                 eval_episodes: 10,
@@ -288,6 +293,16 @@ pub struct PresetSpec {
     /// no UAV grounds on layouts 9 000 001-003 (README, "What the learned policies do"). The
     /// other presets keep the paper's team critic: `quick` was not measured with it.
     pub critic_head: CriticHeadKind,
+    /// What "without UAV k" means in each UAV's difference reward (`scenario.difference_reward`,
+    /// read by the per-UAV critic): `reassociate` in `study`, where the users k served go to
+    /// the other UAVs in range when k is taken out, so a UAV that only duplicates another's
+    /// service earns nothing. With the links kept, UAVs over the same users each earned credit for
+    /// their share, and MM-DEGAT's UAVs stayed together (45-52 m from the nearest other UAV).
+    /// Measured with the study preset on k4n100's validation layouts (MM-DEGAT, composite with
+    /// the mean / sampled action; Random 0.706): seed 2 0.758 / 0.778 against 0.711 / 0.745 with
+    /// the links kept, seed 3 0.745 / 0.780 against 0.709 / 0.730 (README, "Interpretations").
+    /// The other presets use the team critic, which does not read it.
+    pub difference_reward: DifferenceReward,
     /// Where MM-DEGAT's fusion gate starts (`model.gate_init`; the baselines have no gate):
     /// `graph` in `study`, graph weight 0.953 in every state (not in the paper, which does not
     /// say). With the orthogonal draw (`random`) the starting gate depended on the seed, and on the
@@ -317,6 +332,7 @@ impl PresetSpec {
             config.image_cells = TINY_IMAGE;
         }
         config.uav_velocity_features = self.velocity_features;
+        config.difference_reward = self.difference_reward;
         config
     }
 
