@@ -404,3 +404,24 @@ fn local_reproduce_and_the_planned_jobs_write_the_same_files() {
     assert_eq!(String::from_utf8_lossy(&again.stderr).matches("already done, skipped").count(), jobs.lines().count());
     assert!(tree(&local) == a, "a second reproduce changed files");
 }
+
+#[test]
+fn a_scenario_file_takes_the_presets_difference_reward_unless_it_sets_one() {
+    // `--max-updates 0` writes the run's config without training.
+    let dir = scratch(SUITE, "preset-fields");
+    let config_of = |file: &str, name: &str| {
+        let path = dir.join(format!("{name}.json"));
+        std::fs::write(&path, file).unwrap();
+        let out = dir.join(name);
+        let (path, out_s) = (path.display().to_string(), out.display().to_string());
+        run_ok(&["train", "--preset", "study", "--config", &path, "--max-updates", "0", "--quiet", "--out", &out_s]);
+        let text = std::fs::read_to_string(out.join("config.json")).unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()["scenario"].clone()
+    };
+    let left_out = config_of(r#"{"num_uavs": 2, "num_users": 10}"#, "left-out");
+    assert_eq!(left_out["difference_reward"], "reassociate", "{left_out}");
+    assert_eq!(left_out["uav_velocity_features"], true, "{left_out}");
+    let set = config_of(r#"{"num_uavs": 2, "num_users": 10, "difference_reward": "keep-links"}"#, "set");
+    // The default is left out of the JSON.
+    assert!(set.get("difference_reward").is_none(), "{set}");
+}

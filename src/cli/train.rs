@@ -163,7 +163,8 @@ impl Sources {
 ///
 /// A scenario config file takes the preset's training sizes (default: the paper preset) for the
 /// fields it leaves out: fields the file sets win, those it leaves out take the preset's value
-/// (`episode_slots`, `uav_velocity_features`, and `image_cells` for the small network), the rest
+/// (`episode_slots`, `uav_velocity_features`, `difference_reward`, and `image_cells` for the
+/// small network), the rest
 /// the defaults. The network is the preset's, reading the scenario's image size and node
 /// features. Flags override all of these.
 pub fn resolve(args: &TrainArgs) -> Result<TrainConfig, CliError> {
@@ -222,6 +223,10 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
                         scenario.uav_velocity_features = spec.velocity_features;
                         sources.set("scenario.uav_velocity_features", &preset_source);
                     }
+                    if unset("difference_reward") {
+                        scenario.difference_reward = spec.difference_reward;
+                        sources.set("scenario.difference_reward", &preset_source);
+                    }
                     scenario
                 }
                 _ => {
@@ -235,6 +240,7 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
                         sources.set("scenario.image_cells", &preset_source);
                     }
                     sources.set("scenario.uav_velocity_features", &preset_source);
+                    sources.set("scenario.difference_reward", &preset_source);
                     spec.scenario(parse_scenario(name)?)
                 }
             };

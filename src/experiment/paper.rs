@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::env::FairnessReward;
+use crate::env::{DifferenceReward, FairnessReward};
 use crate::nn::{ActorHeadKind, CriticHeadKind, GateInit};
 use crate::rl::{PpoConfig, TrainConfig};
 
@@ -39,6 +39,7 @@ pub fn literal(config: &TrainConfig) -> TrainConfig {
     paper.model.gate_init = GateInit::Random;
     paper.scenario.fairness_reward = FairnessReward::Running;
     paper.scenario.uav_velocity_features = false;
+    paper.scenario.difference_reward = DifferenceReward::KeepLinks;
     paper.model.node_dim = crate::env::observation::node_features(&paper.scenario);
     paper
 }
@@ -151,6 +152,8 @@ mod tests {
             |field: &str, paper: &str, ours: &str| found.iter().any(|(f, p, o)| f == field && p == paper && o == ours);
         assert!(has("scenario.fairness_reward", "running", "increment"), "{found:?}");
         assert!(has("scenario.uav_velocity_features", "false", "true"), "{found:?}");
+        // The paper has no difference reward: its field is left out of the literal reading.
+        assert!(has("scenario.difference_reward", "-", "reassociate"), "{found:?}");
         assert!(has("model.actor_head", "joint", "per-uav"), "{found:?}");
         assert!(has("model.critic_head", "team", "per-uav"), "{found:?}");
         assert!(has("model.gate_init", "random", "graph"), "{found:?}");
