@@ -34,16 +34,24 @@ pub const SBATCH: &str = "job.sbatch";
 pub const RUNS: &str = "runs";
 
 /// Measured training seconds per environment step (every actor's step counted, rollout and
-/// update together, measured with `mmdegat reproduce` on the 2-core development machine, an AMD
-/// EPYC without AVX-512, K = 4, N = 100, 4 actors): the small network on 16x16 images at the
-/// learning presets' PPO settings (`quick`, `study`: 10 epochs of minibatches of 16), and the spec
-/// network on 64x64 images at Table II's (`paper`).
+/// update together; K = 4, N = 100, 4 actors): the small network on 16x16 images at the learning
+/// presets' PPO settings, and the spec network on 64x64 images at Table II's (`paper`).
+///
+/// The small network's figures are from `mmdegat reproduce` on a 2-core AMD EPYC (Zen 5, with
+/// AVX-512), 2026-12-20, as 2-core seconds: a run with 2 threads takes this per step, and two
+/// 1-thread runs side by side (`--jobs 2 --threads 1`) take twice as long each, so either way
+/// the wall time is about the sum over the jobs. `quick` (50-slot segments, minibatches of 16)
+/// and `study` (whole episodes, minibatches of 64) both do 10 sample-gradients per step and ran
+/// at the same rate (MM-DEGAT 0.62 ms a step with 2 threads in `quick`, 1.25 ms with 1 thread
+/// beside another job in `study`). The spec network's were measured earlier, on an AVX-512
+/// EPYC; the project's earlier Zen 1 EPYC (no AVX-512) ran the small network about 2.8 times
+/// slower than the Zen 5 (MM-DEGAT 1.72 ms a step).
 fn train_seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
     match (kind, tiny) {
-        (ModelKind::MmDegat, true) => 0.001_72,
-        (ModelKind::CnnPpo, true) => 0.000_28,
-        (ModelKind::DegatPpo, true) => 0.001_52,
-        (ModelKind::GcnPpo, true) => 0.000_87,
+        (ModelKind::MmDegat, true) => 0.000_62,
+        (ModelKind::CnnPpo, true) => 0.000_10,
+        (ModelKind::DegatPpo, true) => 0.000_50,
+        (ModelKind::GcnPpo, true) => 0.000_13,
         (ModelKind::MmDegat, false) => 0.001_3,
         (ModelKind::CnnPpo, false) => 0.000_7,
         (ModelKind::DegatPpo, false) => 0.000_7,
@@ -51,9 +59,11 @@ fn train_seconds_per_step(kind: ModelKind, tiny: bool) -> f64 {
     }
 }
 
-/// A single actor runs its policy on batches of one: a step costs this much more (measured on
-/// MM-DEGAT at the quick preset's settings: 2.64 against 1.72 ms).
-const SINGLE_ACTOR_FACTOR: f64 = 1.5;
+/// A single actor runs its policy on batches of one: a step costs this much more. Measured on
+/// MM-DEGAT on the Zen 5 EPYC: 1.45 in `quick` (11.2 s for 12 500 steps against 31.0 s for
+/// 50 000, 2 threads) and 1.0 in `study` (147 s for 120 000 steps against 601 s for 480 000,
+/// 1 thread beside another job); this is between the two.
+const SINGLE_ACTOR_FACTOR: f64 = 1.2;
 
 /// How much slower a step is than with K = 4, N = 100: `((K + N) / 104)^0.6`, fitted to
 /// MM-DEGAT and DEGAT-PPO timings at N = 150 (1.24x and 1.30x measured).
@@ -82,7 +92,8 @@ pub struct Plan {
     pub train: Vec<String>,
     /// `mmdegat eval ...` lines.
     pub eval: Vec<String>,
-    /// Estimated wall-clock seconds on 2 cores, run one job after another.
+    /// Estimated wall-clock seconds on 2 cores: one 2-thread job at a time or two 1-thread jobs
+    /// side by side (the per-step figures are measured that way; see this module's source).
     pub estimate_s: f64,
 }
 

@@ -200,8 +200,12 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100, Preset::K3N100, Preset::K5N100, Preset::K4N150],
                 seeds: vec![1, 2, 3],
-                // 240 000 steps a run: at 120 000 the mean action had not learned to charge.
-                episodes: 120,
+                // 480 000 steps a run. At 120 000 the mean action had not learned to charge; at
+                // 240 000 (the previous size) MM-DEGAT scored 0.758 / 0.745 on the validation
+                // layouts (mean action, seeds 2 / 3), at 480 000 0.812 / 0.814, with the worst
+                // layout up from 0.718 / 0.614 to 0.772 / 0.744. That fits the 90 minutes
+                // for one scenario on 2 cores.
+                episodes: 240,
                 actors: 4,
                 episode_slots: None,
                 tiny: true,
@@ -290,7 +294,7 @@ pub struct PresetSpec {
     /// validation layouts (MM-DEGAT, composite with the mean / sampled action; Random 0.706):
     /// seed 2 0.736 / 0.745 against the team critic's 0.612 / 0.750, seed 3 0.678 / 0.715
     /// against 0.591 / 0.778; the mean action flies (14-20 m/s against 0.2-3.9) and charges, and
-    /// no UAV grounds on layouts 9 000 001-003 (README, "What the learned policies do"). The
+    /// no UAV grounds on layouts 9 000 001-003 (`docs/EXPERIMENTS.md`). The
     /// other presets keep the paper's team critic: `quick` was not measured with it.
     pub critic_head: CriticHeadKind,
     /// What "without UAV k" means in each UAV's difference reward (`scenario.difference_reward`,
@@ -357,7 +361,7 @@ impl PresetSpec {
     }
 }
 
-/// PPO settings that optimise within the `quick` and `study` budgets (50k-240k environment
+/// PPO settings that optimise within the `quick` and `study` budgets (50k-480k environment
 /// steps), in the style of CleanRL's `ppo_continuous_action.py`. Each departs from Table II for a
 /// measured reason (README, "Interpretations"): with Table II's 64-sample minibatches, 3 epochs and
 /// whole 500-slot episodes an update takes 3 Adam steps, too few to learn in this budget; the
