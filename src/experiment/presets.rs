@@ -203,8 +203,8 @@ impl ReproPreset {
                 // 480 000 steps a run. At 120 000 the mean action had not learned to charge; at
                 // 240 000 (the previous size) MM-DEGAT scored 0.758 / 0.745 on the validation
                 // layouts (mean action, seeds 2 / 3), at 480 000 0.812 / 0.814, with the worst
-                // layout up from 0.718 / 0.614 to 0.772 / 0.744. That fits the 90 minutes
-                // for one scenario on 2 cores.
+                // layout up from 0.718 / 0.614 to 0.772 / 0.744. One scenario (15 runs) takes
+                // about 40 minutes on 2 cores (README, "Presets and what they cost").
                 episodes: 240,
                 actors: 4,
                 episode_slots: None,
