@@ -14,10 +14,13 @@
 //! sums are combined in index order, so the results have the same bits on any number of threads.
 //!
 //! With a stride above 1, a patch row reads every `stride`-th input column, which element by
-//! element was a quarter of CNN-PPO's train step. So im2col first rewrites the image's rows in
-//! their stride phases (columns `0, s, 2s, ..`, then `1, 1 + s, ..`) and copies contiguous runs;
-//! col2im accumulates onto the gradient in the same layout and writes it back. Both only move
-//! numbers (col2im adds the same terms in the same order), so no bit changes.
+//! element was a quarter of CNN-PPO's train step; and near the border it reads padding, which
+//! cut each row into a zero fill, a copy and another fill (calls to `memset` and `memcpy` of a
+//! few values each, a fifth of CNN-PPO's forward). So im2col first writes the image once
+//! zero-padded, each padded row in its stride phases (columns `0, s, 2s, ..`, then
+//! `1, 1 + s, ..`): every row of every patch row is then one run of `OW` values, copied whole.
+//! col2im accumulates onto the gradient in the same layout and copies the interior back. Both
+//! only move numbers (col2im adds the same terms in the same order), so no bit changes.
 
 use rayon::prelude::*;
 
@@ -30,72 +33,133 @@ use crate::autodiff::scalar::Real;
 const DW_GROUP: usize = 8;
 
 impl ConvGeom {
-    /// For kernel offset `k` along an axis, the output positions `o` whose input coordinate
-    /// `o stride + k - pad` lies inside `0..len`, as a half-open range.
-    fn valid(&self, k: usize, len: usize, out: usize) -> (usize, usize) {
-        let (s, p) = (self.stride, self.pad);
-        // o s + k >= p  <=>  o >= ceil((p - k) / s)
-        let lo = if k >= p { 0 } else { (p - k).div_ceil(s) };
-        // o s + k - p <= len - 1  <=>  o <= (len - 1 + p - k) / s
-        let hi = if len + p > k { ((len - 1 + p - k) / s + 1).min(out) } else { 0 };
-        (lo.min(hi), hi)
+    /// The padded image's height `H + 2 pad` and width `W + 2 pad`.
+    fn padded(&self) -> (usize, usize) {
+        (self.h + 2 * self.pad, self.w + 2 * self.pad)
     }
 
-    /// Where input column `i` of a row lands in its phase layout ([`to_phases`]): phase
-    /// `i mod stride`, which starts after the shorter-indexed phases, position `i / stride` in it.
-    fn phase_index(&self, i: usize) -> usize {
-        let (s, p) = (self.stride, i % self.stride);
-        (0..p).map(|q| self.w.saturating_sub(q).div_ceil(s)).sum::<usize>() + i / s
+    /// Where column `q` of a padded row lies in its phase layout ([`to_padded_phases`]): phase
+    /// `q mod stride`, which starts after the lower phases, at position `q / stride` in it.
+    fn phase_pos(&self, q: usize) -> usize {
+        let (s, wp) = (self.stride, self.w + 2 * self.pad);
+        (0..q % s).map(|r| wp.saturating_sub(r).div_ceil(s)).sum::<usize>() + q / s
+    }
+
+    /// Whether im2col can read the image as it is: no padding and stride 1.
+    fn reads_in_place(&self) -> bool {
+        self.pad == 0 && self.stride == 1
     }
 }
 
-/// Rewrites every row of one image (`[C, H, W]`) in its stride phases: columns `0, s, 2s, ..`,
-/// then `1, 1 + s, ..`, and so on. A patch row reads every `s`-th column from some offset, which
-/// is one contiguous run of one phase, so im2col copies runs instead of gathering element by
-/// element. For stride 1 the layout is the image itself and nothing calls this.
+/// Writes one image (`[C, H, W]`) zero-padded (`[C, H + 2 pad, W + 2 pad]`) with every padded row
+/// in its stride phases: columns `0, s, 2s, ..`, then `1, 1 + s, ..`, and so on. Row `oh` of a
+/// patch row `(c, ki, kj)` of im2col reads padded row `oh s + ki` at columns `ow s + kj`, `ow` in
+/// `0..OW`: in this layout that is one contiguous run of `OW` values, the same length for every
+/// patch row, with the padding's zeros in place, so im2col is nothing but equal-length copies.
 #[inline(always)]
-fn to_phases<T: Copy>(g: &ConvGeom, x: &[T], ph: &mut [T]) {
-    for (row, out) in x.chunks_exact(g.w).zip(ph.chunks_exact_mut(g.w)) {
-        if g.stride == 2 {
-            // the common case, as pairs (which the compiler can vectorise)
-            let (even, odd) = out.split_at_mut(g.w.div_ceil(2));
-            for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
-                (*e, *o) = (pair[0], pair[1]);
-            }
-            if g.w % 2 == 1 {
-                even[g.w / 2] = row[g.w - 1];
-            }
-            continue;
-        }
-        let mut k = 0;
-        for p in 0..g.stride {
-            for &v in row.iter().skip(p).step_by(g.stride) {
-                out[k] = v;
-                k += 1;
-            }
+fn to_padded_phases<T: Real>(g: &ConvGeom, x: &[T], ph: &mut [T]) {
+    let (hp, wp) = g.padded();
+    // The border is the zeros; the interior is overwritten below.
+    ph.fill(T::zero());
+    for (xc, pc) in x.chunks_exact(g.h * g.w).zip(ph.chunks_exact_mut(hp * wp)) {
+        for (row, out) in xc.chunks_exact(g.w).zip(pc[g.pad * wp..].chunks_exact_mut(wp)) {
+            row_to_phases(g, row, out);
         }
     }
 }
 
-/// The inverse of [`to_phases`].
+/// The inverse of [`to_padded_phases`] on the interior: copies the image back out of `ph`.
 #[inline(always)]
-fn from_phases<T: Copy>(g: &ConvGeom, ph: &[T], x: &mut [T]) {
-    for (row, src) in x.chunks_exact_mut(g.w).zip(ph.chunks_exact(g.w)) {
-        if g.stride == 2 {
-            let (even, odd) = src.split_at(g.w.div_ceil(2));
-            for ((&e, &o), pair) in even.iter().zip(odd).zip(row.chunks_exact_mut(2)) {
-                (pair[0], pair[1]) = (e, o);
-            }
-            if g.w % 2 == 1 {
-                row[g.w - 1] = even[g.w / 2];
-            }
-            continue;
+fn from_padded_phases<T: Real>(g: &ConvGeom, ph: &[T], x: &mut [T]) {
+    let (hp, wp) = g.padded();
+    for (xc, pc) in x.chunks_exact_mut(g.h * g.w).zip(ph.chunks_exact(hp * wp)) {
+        for (row, src) in xc.chunks_exact_mut(g.w).zip(pc[g.pad * wp..].chunks_exact(wp)) {
+            row_from_phases(g, src, row);
         }
-        let mut k = 0;
-        for p in 0..g.stride {
-            for v in row.iter_mut().skip(p).step_by(g.stride) {
-                *v = src[k];
-                k += 1;
+    }
+}
+
+/// The disjoint runs `buf[b0..b0 + n0]` and `buf[b1..b1 + n1]`, both mutable.
+fn two_runs<T>(buf: &mut [T], (b0, n0): (usize, usize), (b1, n1): (usize, usize)) -> (&mut [T], &mut [T]) {
+    if b0 < b1 {
+        let (lo, hi) = buf.split_at_mut(b1);
+        (&mut lo[b0..b0 + n0], &mut hi[..n1])
+    } else {
+        let (lo, hi) = buf.split_at_mut(b0);
+        (&mut hi[..n0], &mut lo[b1..b1 + n1])
+    }
+}
+
+/// One image row (`W` values) into its padded row's phase layout (`out`, `W + 2 pad` values):
+/// the columns `r, r + s, r + 2s, ..` of the row are consecutive in one phase, from
+/// `phase_pos(r + pad)` on.
+#[inline(always)]
+fn row_to_phases<T: Copy>(g: &ConvGeom, row: &[T], out: &mut [T]) {
+    if g.stride == 2 && g.w >= 2 {
+        // The common case, as pairs (which the compiler can vectorise): even columns land in
+        // one run, odd ones in the other.
+        let (n0, n1) = (g.w.div_ceil(2), g.w / 2);
+        let (at0, at1) = two_runs(out, (g.phase_pos(g.pad), n0), (g.phase_pos(g.pad + 1), n1));
+        for ((p, q), pair) in at0.iter_mut().zip(at1.iter_mut()).zip(row.chunks_exact(2)) {
+            (*p, *q) = (pair[0], pair[1]);
+        }
+        if g.w % 2 == 1 {
+            at0[n0 - 1] = row[g.w - 1];
+        }
+        return;
+    }
+    for r in 0..g.stride.min(g.w) {
+        let base = g.phase_pos(r + g.pad);
+        for (o, &v) in out[base..].iter_mut().zip(row.iter().skip(r).step_by(g.stride)) {
+            *o = v;
+        }
+    }
+}
+
+/// The inverse of [`row_to_phases`].
+#[inline(always)]
+fn row_from_phases<T: Copy>(g: &ConvGeom, src: &[T], row: &mut [T]) {
+    if g.stride == 2 && g.w >= 2 {
+        let (n0, n1) = (g.w.div_ceil(2), g.w / 2);
+        let (b0, b1) = (g.phase_pos(g.pad), g.phase_pos(g.pad + 1));
+        let (at0, at1) = (&src[b0..b0 + n0], &src[b1..b1 + n1]);
+        for ((&p, &q), pair) in at0.iter().zip(at1).zip(row.chunks_exact_mut(2)) {
+            (pair[0], pair[1]) = (p, q);
+        }
+        if g.w % 2 == 1 {
+            row[g.w - 1] = at0[n0 - 1];
+        }
+        return;
+    }
+    for r in 0..g.stride.min(g.w) {
+        let base = g.phase_pos(r + g.pad);
+        for (v, &s) in row.iter_mut().skip(r).step_by(g.stride).zip(&src[base..]) {
+            *v = s;
+        }
+    }
+}
+
+/// `dst` (whole runs of `run` values) from runs of `src` that start `step` apart. The usual
+/// output widths get a copy of a length known to the compiler, which it writes as a few vector
+/// moves instead of a call to `memcpy` (which for 8 to 32 values costs more than the copy).
+#[inline(always)]
+fn copy_runs<T: Copy>(dst: &mut [T], src: &[T], run: usize, step: usize) {
+    #[inline(always)]
+    fn fixed<T: Copy, const N: usize>(dst: &mut [T], src: &[T], step: usize) {
+        for (r, d) in dst.chunks_exact_mut(N).enumerate() {
+            let s: &[T; N] = src[r * step..][..N].try_into().expect("N values");
+            let d: &mut [T; N] = d.try_into().expect("N values");
+            *d = *s;
+        }
+    }
+    match run {
+        8 => fixed::<T, 8>(dst, src, step),
+        16 => fixed::<T, 16>(dst, src, step),
+        32 => fixed::<T, 32>(dst, src, step),
+        64 => fixed::<T, 64>(dst, src, step),
+        _ => {
+            for (r, d) in dst.chunks_exact_mut(run).enumerate() {
+                d.copy_from_slice(&src[r * step..][..run]);
             }
         }
     }
@@ -104,34 +168,24 @@ fn from_phases<T: Copy>(g: &ConvGeom, ph: &[T], x: &mut [T]) {
 wide_fn! {
     /// Unrolls one image `x_b` (`[C, H, W]`) into `cols` (`[C KH KW, OH OW]`), writing every
     /// element (zeros where a patch hangs over the padding), so `cols` may hold anything before.
-    /// `ph` (`C H W`) is scratch for the stride phases when the stride is above 1.
+    /// `ph` (`C (H + 2 pad) (W + 2 pad)`) is scratch for the padded phase layout, unused when
+    /// the convolution reads the image in place.
     fn im2col<T: Real>(g: &ConvGeom, x: &[T], ph: &mut [T], cols: &mut [T]) {
         let np = g.pixels();
-        let x = if g.stride > 1 {
-            to_phases(g, x, ph);
-            &*ph
-        } else {
+        let (hp, wp) = g.padded();
+        let x = if g.reads_in_place() {
             x
+        } else {
+            to_padded_phases(g, x, ph);
+            &*ph
         };
         for c in 0..g.c_in {
             for ki in 0..g.kh {
-                let (oh0, oh1) = g.valid(ki, g.h, g.oh);
                 for kj in 0..g.kw {
-                    let (ow0, ow1) = g.valid(kj, g.w, g.ow);
                     let row = &mut cols[((c * g.kh + ki) * g.kw + kj) * np..][..np];
-                    for (oh, dst) in row.chunks_exact_mut(g.ow).enumerate() {
-                        if !(oh0..oh1).contains(&oh) || ow0 == ow1 {
-                            dst.fill(T::zero());
-                            continue;
-                        }
-                        let ih = oh * g.stride + ki - g.pad;
-                        // dst[ow] = x[c, ih, ow stride + kj - pad] for ow in ow0..ow1: one run
-                        let start = g.phase_index(ow0 * g.stride + kj - g.pad);
-                        let src = &x[(c * g.h + ih) * g.w + start..][..ow1 - ow0];
-                        dst[..ow0].fill(T::zero());
-                        dst[ow0..ow1].copy_from_slice(src);
-                        dst[ow1..].fill(T::zero());
-                    }
+                    // output row oh reads padded row oh s + ki from the place of column kj
+                    let first = (c * hp + ki) * wp + g.phase_pos(kj);
+                    copy_runs(row, &x[first..], g.ow, g.stride * wp);
                 }
             }
         }
@@ -139,45 +193,43 @@ wide_fn! {
 }
 
 wide_fn! {
-    /// The adjoint of [`im2col`]: accumulates `cols` back onto one image's gradient `dx`. With
-    /// a stride above 1 it accumulates onto `dx` rewritten in its phases (`ph`, scratch of `C H
-    /// W`) and writes the result back, so every element still sums its terms onto its old value
-    /// in the same order.
+    /// The adjoint of [`im2col`]: accumulates `cols` back onto one image's gradient `dx`. Unless
+    /// the convolution reads the image in place, it accumulates onto `dx` rewritten in the
+    /// padded phase layout (`ph`, scratch) and copies the interior back, so every element still
+    /// sums its terms onto its old value in the same order (the terms landing on the padding are
+    /// dropped).
     fn col2im<T: Real>(g: &ConvGeom, cols: &[T], ph: &mut [T], dx: &mut [T]) {
         let np = g.pixels();
-        let strided = g.stride > 1;
-        if strided {
-            to_phases(g, dx, ph);
+        let (hp, wp) = g.padded();
+        let in_place = g.reads_in_place();
+        if !in_place {
+            to_padded_phases(g, dx, ph);
         }
-        let acc: &mut [T] = if strided { ph } else { dx };
-        for c in 0..g.c_in {
-            for ki in 0..g.kh {
-                let (oh0, oh1) = g.valid(ki, g.h, g.oh);
-                for kj in 0..g.kw {
-                    let (ow0, ow1) = g.valid(kj, g.w, g.ow);
-                    if ow0 == ow1 {
-                        continue;
-                    }
-                    let start = g.phase_index(ow0 * g.stride + kj - g.pad);
-                    let row = &cols[((c * g.kh + ki) * g.kw + kj) * np..][..np];
-                    for oh in oh0..oh1 {
-                        let ih = oh * g.stride + ki - g.pad;
-                        let dst = &mut acc[(c * g.h + ih) * g.w + start..][..ow1 - ow0];
-                        let src = &row[oh * g.ow..][ow0..ow1];
-                        dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
+        {
+            let acc: &mut [T] = if in_place { dx } else { ph };
+            for c in 0..g.c_in {
+                for ki in 0..g.kh {
+                    for kj in 0..g.kw {
+                        let row = &cols[((c * g.kh + ki) * g.kw + kj) * np..][..np];
+                        let first = (c * hp + ki) * wp + g.phase_pos(kj);
+                        for (oh, src) in row.chunks_exact(g.ow).enumerate() {
+                            let dst = &mut acc[first + oh * g.stride * wp..][..g.ow];
+                            dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
+                        }
                     }
                 }
             }
         }
-        if strided {
-            from_phases(g, ph, dx);
+        if !in_place {
+            from_padded_phases(g, ph, dx);
         }
     }
 }
 
-/// Scratch for one image's stride phases (empty at stride 1, which needs none).
+/// Scratch for one image's padded phase layout (empty when the image is read in place).
 fn phase_scratch<T: Real>(g: &ConvGeom) -> Vec<T> {
-    vec![T::zero(); if g.stride > 1 { g.c_in * g.h * g.w } else { 0 }]
+    let (hp, wp) = g.padded();
+    vec![T::zero(); if g.reads_in_place() { 0 } else { g.c_in * hp * wp }]
 }
 
 /// `y = conv(x, W) + bias` for the whole batch: `xs [B, C, H, W]`, `ws [O, C KH KW]`,
@@ -257,25 +309,33 @@ pub(crate) fn input_grad<T: Real>(g: &ConvGeom, ws: &[T], gs: &[T], dx: &mut [T]
 mod tests {
     use super::*;
 
-    /// For every stride and width (odd widths give phases of unequal length, widths below the
-    /// stride empty ones), `phase_index(i)` finds column `i` in the phase layout, and
-    /// `from_phases` undoes `to_phases`.
+    /// For every stride, padding and width (odd widths give phases of unequal length, widths
+    /// below the stride empty ones), each column `i` of row `r` lands at `phase_pos(i + pad)` of
+    /// padded row `r + pad`, every other place of the padded layout is zero, and
+    /// `from_padded_phases` undoes `to_padded_phases`.
     #[test]
-    fn the_phase_layout_finds_every_column_and_inverts() {
-        for stride in 2..=4 {
-            for w in 1..=11 {
-                let g = ConvGeom::new(&[1, 2, 3, w], &[1, 2, 1, 1], stride, 0).unwrap();
-                let x: Vec<f64> = (0..2 * 3 * w).map(|i| i as f64).collect();
-                let mut ph = vec![f64::NAN; x.len()];
-                to_phases(&g, &x, &mut ph);
-                for (row, prow) in x.chunks_exact(w).zip(ph.chunks_exact(w)) {
-                    for (i, &v) in row.iter().enumerate() {
-                        assert_eq!(prow[g.phase_index(i)], v, "stride {stride}, width {w}, column {i}");
+    fn the_padded_phase_layout_places_every_column_and_inverts() {
+        for stride in 1..=4 {
+            for pad in 0..=3 {
+                for w in 1..=11 {
+                    let g = ConvGeom::new(&[1, 2, 3, w], &[1, 2, 1, 1], stride, pad).unwrap();
+                    let (hp, wp) = g.padded();
+                    let x: Vec<f64> = (0..2 * 3 * w).map(|i| i as f64 + 1.0).collect();
+                    let mut ph = vec![f64::NAN; 2 * hp * wp];
+                    to_padded_phases(&g, &x, &mut ph);
+                    let mut expect = vec![0.0; ph.len()];
+                    for c in 0..2 {
+                        for r in 0..3 {
+                            for i in 0..w {
+                                expect[(c * hp + r + pad) * wp + g.phase_pos(i + pad)] = x[(c * 3 + r) * w + i];
+                            }
+                        }
                     }
+                    assert_eq!(ph, expect, "stride {stride}, pad {pad}, width {w}");
+                    let mut back = vec![f64::NAN; x.len()];
+                    from_padded_phases(&g, &ph, &mut back);
+                    assert_eq!(back, x, "stride {stride}, pad {pad}, width {w}");
                 }
-                let mut back = vec![f64::NAN; x.len()];
-                from_phases(&g, &ph, &mut back);
-                assert_eq!(back, x, "stride {stride}, width {w}");
             }
         }
     }
