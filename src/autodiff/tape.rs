@@ -412,6 +412,13 @@ impl<'a, T: Real> GradSlots<'a, T> {
         self.pool.zeros(len)
     }
 
+    /// A scratch buffer of `len` elements with unspecified contents, for one the caller
+    /// overwrites completely (no zero-filling pass; give it back with
+    /// [`GradSlots::recycle_vec`]).
+    pub(crate) fn overwritten_buffer(&mut self, len: usize) -> Vec<T> {
+        self.pool.overwritten(len)
+    }
+
     /// Returns a scratch buffer to the pool.
     pub(crate) fn recycle_vec(&mut self, v: Vec<T>) {
         self.pool.recycle_vec(v);

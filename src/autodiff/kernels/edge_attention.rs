@@ -113,7 +113,9 @@ impl<T: Real> Inputs<'_, T> {
     /// this, so backward's recomputed `z` has the forward's bits.
     #[inline(always)]
     fn edge_z(&self, z: &mut [T], i: usize, k: usize) {
-        let Dims { d, de, .. } = self.dims;
+        // `z.len()` is `D`; taken from the slice so a caller whose width is a constant passes
+        // it on to the loops below.
+        let (d, de) = (z.len(), self.dims.de);
         let zi = &self.zi[i * d..][..d];
         let zj = &self.zj[self.src[k] * d..][..d];
         let (e, we) = (&self.e[k * de..][..de], self.we);
@@ -205,53 +207,117 @@ fn chunk_nodes(c: usize, n: usize) -> (usize, usize) {
     (c * NODE_CHUNK, ((c + 1) * NODE_CHUNK).min(n))
 }
 
+/// The head layout as a loop sees it: `H` heads of `DH` columns. [`Fixed`] makes both
+/// compile-time constants (the layers' 4 heads of 16), so the per-head loops unroll and
+/// vectorise with no remainder; [`Given`] carries any other layout. Both run the same loops
+/// in the same order, so the bits do not depend on which one ran. Forward uses it (its pass
+/// ran about 15 % faster); backward does not, as its constant-layout copy measured slower.
+trait Heads: Copy {
+    /// Heads `H`.
+    fn heads(self) -> usize;
+    /// Columns per head.
+    fn dh(self) -> usize;
+}
+
+/// `H` heads of `DH` columns, known to the compiler.
+#[derive(Clone, Copy)]
+struct Fixed<const H: usize, const DH: usize>;
+
+impl<const H: usize, const DH: usize> Heads for Fixed<H, DH> {
+    #[inline(always)]
+    fn heads(self) -> usize {
+        H
+    }
+    #[inline(always)]
+    fn dh(self) -> usize {
+        DH
+    }
+}
+
+/// A head layout known only at run time.
+#[derive(Clone, Copy)]
+struct Given {
+    heads: usize,
+    dh: usize,
+}
+
+impl Heads for Given {
+    #[inline(always)]
+    fn heads(self) -> usize {
+        self.heads
+    }
+    #[inline(always)]
+    fn dh(self) -> usize {
+        self.dh
+    }
+}
+
 wide_fn! {
     /// Forward of the receiving nodes `lo..hi`: their output rows `agg` (zero on entry) and the
     /// attention of their edges, `alpha` (CSR order, from position `csr.offsets[lo]`).
     fn forward_chunk<T: Real>(x: &Inputs<'_, T>, csr: &Csr, lo: usize, hi: usize, agg: &mut [T], alpha: &mut [T]) {
-        let Dims { d, heads, dh, .. } = x.dims;
-        let base = csr.offsets[lo];
-        // z of the current node's incoming edges, one row per edge: the scores need all of them
-        // before the weights (and so the sum) are known.
-        let mut z: Vec<T> = Vec::new();
-        for i in lo..hi {
-            let edges = &csr.order[csr.offsets[i]..csr.offsets[i + 1]];
-            let p0 = csr.offsets[i] - base;
-            let w = &mut alpha[p0 * heads..(p0 + edges.len()) * heads];
-            z.resize(edges.len() * d, T::zero());
-            for (j, &k) in edges.iter().enumerate() {
-                let zk = &mut z[j * d..(j + 1) * d];
-                x.edge_z(zk, i, k);
-                for h in 0..heads {
-                    let (ah, zh) = (&x.a[h * dh..][..dh], &zk[h * dh..][..dh]);
-                    w[j * heads + h] = sum_pairs(ah, zh, |av, zv| av * lrelu(zv, x.slope));
-                }
-            }
-            // Softmax per head over this node's edges, max-subtracted so exp never overflows.
+        let Dims { heads, dh, .. } = x.dims;
+        match (heads, dh) {
+            (4, 16) => forward_nodes(Fixed::<4, 16>, x, csr, lo, hi, agg, alpha),
+            _ => forward_nodes(Given { heads, dh }, x, csr, lo, hi, agg, alpha),
+        }
+    }
+}
+
+/// [`forward_chunk`]'s loops for the head layout `hs`.
+#[inline(always)]
+fn forward_nodes<T: Real>(
+    hs: impl Heads,
+    x: &Inputs<'_, T>,
+    csr: &Csr,
+    lo: usize,
+    hi: usize,
+    agg: &mut [T],
+    alpha: &mut [T],
+) {
+    let (heads, dh) = (hs.heads(), hs.dh());
+    let d = heads * dh;
+    let base = csr.offsets[lo];
+    // z of the current node's incoming edges, one row per edge: the scores need all of them
+    // before the weights (and so the sum) are known.
+    let mut z: Vec<T> = Vec::new();
+    for i in lo..hi {
+        let edges = &csr.order[csr.offsets[i]..csr.offsets[i + 1]];
+        let p0 = csr.offsets[i] - base;
+        let w = &mut alpha[p0 * heads..(p0 + edges.len()) * heads];
+        z.resize(edges.len() * d, T::zero());
+        for (j, &k) in edges.iter().enumerate() {
+            let zk = &mut z[j * d..(j + 1) * d];
+            x.edge_z(zk, i, k);
             for h in 0..heads {
-                let mut m = T::neg_infinity();
-                for j in 0..edges.len() {
-                    let v = w[j * heads + h];
-                    m = if v > m { v } else { m };
-                }
-                let mut den = T::zero();
-                for j in 0..edges.len() {
-                    // libm's exp: a strided scalar loop, where one call beats the polynomial.
-                    let v = (w[j * heads + h] - m).exp();
-                    w[j * heads + h] = v;
-                    den += v;
-                }
-                let inv = T::one() / den;
-                for j in 0..edges.len() {
-                    w[j * heads + h] *= inv;
-                }
+                let (ah, zh) = (&x.a[h * dh..][..dh], &zk[h * dh..][..dh]);
+                w[j * heads + h] = sum_pairs(ah, zh, |av, zv| av * lrelu(zv, x.slope));
             }
-            let out = &mut agg[(i - lo) * d..(i - lo + 1) * d];
+        }
+        // Softmax per head over this node's edges, max-subtracted so exp never overflows.
+        for h in 0..heads {
+            let mut m = T::neg_infinity();
             for j in 0..edges.len() {
-                let zk = &z[j * d..(j + 1) * d];
-                for ((o, zh), &al) in out.chunks_exact_mut(dh).zip(zk.chunks_exact(dh)).zip(&w[j * heads..]) {
-                    o.iter_mut().zip(zh).for_each(|(o, &v)| *o += al * v);
-                }
+                let v = w[j * heads + h];
+                m = if v > m { v } else { m };
+            }
+            let mut den = T::zero();
+            for j in 0..edges.len() {
+                // libm's exp: a strided scalar loop, where one call beats the polynomial.
+                let v = (w[j * heads + h] - m).exp();
+                w[j * heads + h] = v;
+                den += v;
+            }
+            let inv = T::one() / den;
+            for j in 0..edges.len() {
+                w[j * heads + h] *= inv;
+            }
+        }
+        let out = &mut agg[(i - lo) * d..(i - lo + 1) * d];
+        for j in 0..edges.len() {
+            let zk = &z[j * d..(j + 1) * d];
+            for ((o, zh), &al) in out.chunks_exact_mut(dh).zip(zk.chunks_exact(dh)).zip(&w[j * heads..]) {
+                o.iter_mut().zip(zh).for_each(|(o, &v)| *o += al * v);
             }
         }
     }

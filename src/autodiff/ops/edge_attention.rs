@@ -113,8 +113,9 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
             slope: s.slope,
         };
         let num_edges = s.by_dst.order.len();
-        let mut dz_buf = acc.buffer(if want.zj { num_edges * d } else { 0 });
-        let mut de_buf = acc.buffer(if want.e { num_edges * de } else { 0 });
+        // Backward writes every row of both (one per edge), so neither is zero-filled first.
+        let mut dz_buf = acc.overwritten_buffer(if want.zj { num_edges * d } else { 0 });
+        let mut de_buf = acc.overwritten_buffer(if want.e { num_edges * de } else { 0 });
         let (dwe_parts, da_parts) = {
             let dzi: &mut [T] = if want.zi { acc.slot(zi).flat_mut() } else { &mut [] };
             let rows = Rows { dzi, dz: &mut dz_buf, de: &mut de_buf };
