@@ -533,7 +533,8 @@ mod avx2 {
 
 /// Walks the tiles of columns `j0..j1`: column panels outside, row tiles inside, so one panel
 /// of `b` is reused by every row tile while it is in cache. Columns left over after the full
-/// panels (fewer than `NR`) go to [`narrow`].
+/// panels (fewer than `NR`) go to [`narrow`], unless they are exactly half a panel, whose
+/// tiles read `b` in place.
 #[inline(always)]
 fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
     let (k, lhs) = (job.k, Lhs { a, rs: job.rs, cs: job.cs });
@@ -553,25 +554,14 @@ fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize,
                 j += WIDE;
                 continue;
             }
-            let mut i = 0;
-            while i < m {
-                let r = MR.min(m - i);
-                let (ai, ci) = (lhs.from(i, kb), c.rows_from(i));
-                match r {
-                    8 => K::tile::<8, NR>(ai, bk, ci, kc, j, load),
-                    7 => K::tile::<7, NR>(ai, bk, ci, kc, j, load),
-                    6 => K::tile::<6, NR>(ai, bk, ci, kc, j, load),
-                    5 => K::tile::<5, NR>(ai, bk, ci, kc, j, load),
-                    4 => K::tile::<4, NR>(ai, bk, ci, kc, j, load),
-                    3 => K::tile::<3, NR>(ai, bk, ci, kc, j, load),
-                    2 => K::tile::<2, NR>(ai, bk, ci, kc, j, load),
-                    _ => K::tile::<1, NR>(ai, bk, ci, kc, j, load),
-                }
-                i += r;
-            }
+            column_panel::<T, K, NR>(lhs, bk, c, m, kb, kc, j, load);
             j += NR;
         }
-        if j < j1 {
+        if j1 - j == NR / 2 {
+            // Exactly a half panel left (a weight gradient with 16 output channels): its tiles
+            // read `b` in place, without the padded copy below.
+            column_panel::<T, K, { NR / 2 }>(lhs, bk, c, m, kb, kc, j, load);
+        } else if j < j1 {
             let (a0, w) = (lhs.from(0, kb), j1 - j);
             if w <= NR / 2 {
                 narrow::<T, K, { NR / 2 }>(a0, bk, c, m, kc, j, w, load);
@@ -580,6 +570,37 @@ fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize,
             }
         }
         kb += kc;
+    }
+}
+
+/// Every row tile of the `W` columns from column `j`, over the inner steps `kb..kb + kc`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn column_panel<T: Real, K: Tiles<T>, const W: usize>(
+    lhs: Lhs<'_, T>,
+    bk: &[T],
+    c: Out<T>,
+    m: usize,
+    kb: usize,
+    kc: usize,
+    j: usize,
+    load: bool,
+) {
+    let mut i = 0;
+    while i < m {
+        let r = MR.min(m - i);
+        let (ai, ci) = (lhs.from(i, kb), c.rows_from(i));
+        match r {
+            8 => K::tile::<8, W>(ai, bk, ci, kc, j, load),
+            7 => K::tile::<7, W>(ai, bk, ci, kc, j, load),
+            6 => K::tile::<6, W>(ai, bk, ci, kc, j, load),
+            5 => K::tile::<5, W>(ai, bk, ci, kc, j, load),
+            4 => K::tile::<4, W>(ai, bk, ci, kc, j, load),
+            3 => K::tile::<3, W>(ai, bk, ci, kc, j, load),
+            2 => K::tile::<2, W>(ai, bk, ci, kc, j, load),
+            _ => K::tile::<1, W>(ai, bk, ci, kc, j, load),
+        }
+        i += r;
     }
 }
 
@@ -684,9 +705,20 @@ mod tests {
         if Isa::detect() == Isa::Avx512 {
             isas.push(Isa::Avx2);
         }
-        // Full tiles, ragged row and column tails, a single row, a single column, and sizes big
-        // enough that the parallel split cuts rows and columns.
-        for (m, k, n) in [(16, 64, 64), (13, 7, 45), (1, 300, 70), (9, 33, 1), (130, 64, 200), (3, 500, 256)] {
+        // Full tiles, ragged row and column tails, a single row, a single column, exactly half a
+        // panel left (alone, and after a full panel), and sizes big enough that the parallel
+        // split cuts rows and columns.
+        let shapes = [
+            (16, 64, 64),
+            (13, 7, 45),
+            (1, 300, 70),
+            (9, 33, 1),
+            (11, 300, 16),
+            (5, 40, 48),
+            (130, 64, 200),
+            (3, 500, 256),
+        ];
+        for (m, k, n) in shapes {
             let (a, b) = data(m, k, n, (m * k + n) as u64);
             let want = chain(&a, &b, m, k, n);
             for &isa in &isas {
