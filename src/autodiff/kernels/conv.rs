@@ -7,7 +7,7 @@
 //! forward      per image, in parallel: cols_b = im2col(x_b); y_b = W cols_b (+ bias)
 //! weight_grad  per group of DW_GROUP images, in parallel: sum cols_b g_b^T; groups summed in order
 //! input_grad   per image, in parallel: dx_b += col2im(W^T g_b), W^T formed once
-//! bias_grad    per image and channel, in order: sum of g over the pixels
+//! bias_grad    per image, in parallel: each channel's sum of g over the pixels; images added in order
 //! ```
 //!
 //! Every split is by image or by a fixed group of images, never by thread count, and partial
@@ -253,13 +253,18 @@ pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[
         .for_each_init(|| phase_scratch(g), |ph, ((xb, yb), cb)| one_image(ph, xb, yb, cb));
 }
 
-/// `dbias[o] = sum over images and pixels of g` (overwrites `db [O]`'s zeros by accumulating).
+/// `dbias[o] += sum over images and pixels of g` (`db [O]`). Each image's per-channel sums are
+/// formed in parallel (a channel's pixels added left to right, as `Iterator::sum` adds them)
+/// and added to `db` image after image: the order one loop over the batch would use, so the
+/// bits do not depend on the threads.
 pub(crate) fn bias_grad<T: Real>(g: &ConvGeom, gs: &[T], db: &mut [T]) {
-    let np = g.pixels();
-    for gb in gs.chunks_exact(g.c_out * np) {
-        for (oc, px) in gb.chunks_exact(np).enumerate() {
-            db[oc] += px.iter().copied().sum::<T>();
-        }
+    let (np, o) = (g.pixels(), g.c_out);
+    let sums: Vec<Vec<T>> = gs
+        .par_chunks(o * np)
+        .map(|gb| gb.chunks_exact(np).map(|px| px.iter().copied().sum::<T>()).collect())
+        .collect();
+    for s in sums {
+        db.iter_mut().zip(&s).for_each(|(d, &v)| *d += v);
     }
 }
 
