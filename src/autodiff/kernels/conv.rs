@@ -259,10 +259,8 @@ pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[
 /// bits do not depend on the threads.
 pub(crate) fn bias_grad<T: Real>(g: &ConvGeom, gs: &[T], db: &mut [T]) {
     let (np, o) = (g.pixels(), g.c_out);
-    let sums: Vec<Vec<T>> = gs
-        .par_chunks(o * np)
-        .map(|gb| gb.chunks_exact(np).map(|px| px.iter().copied().sum::<T>()).collect())
-        .collect();
+    let sums: Vec<Vec<T>> =
+        gs.par_chunks(o * np).map(|gb| gb.chunks_exact(np).map(|px| px.iter().copied().sum::<T>()).collect()).collect();
     for s in sums {
         db.iter_mut().zip(&s).for_each(|(d, &v)| *d += v);
     }

@@ -188,21 +188,26 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
     }
     // A caller's `g` may be a transposed or sliced array; the flat loops need it row-major.
     let g = row_major(g);
+    match reduce_flat(g.flat(), g.shape(), shape) {
+        Some(r) => r,
+        None => sum_to_shape(g, shape),
+    }
+}
+
+/// [`reduce_to_shape`] of the row-major values `gs` of shape `out`, for the broadcast patterns
+/// that sum runs of a flat slice (`None` for the others, and when nothing is summed).
+fn reduce_flat<T: Real>(gs: &[T], out: &[usize], shape: &[usize]) -> Option<Tensor<T>> {
     let n: usize = shape.iter().product();
-    let gs = g.flat();
-    match pattern(shape, g.shape()) {
+    let reduced = match pattern(shape, out) {
         Pattern::Cycle => {
             // Sum the repetitions in order: row after row.
             let mut out = vec![T::zero(); n];
             for row in gs.chunks_exact(n) {
                 out.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
             }
-            Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
+            out
         }
-        Pattern::Stretch(inner) => {
-            let out: Vec<T> = gs.chunks_exact(inner).map(|c| c.iter().copied().sum()).collect();
-            Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
-        }
+        Pattern::Stretch(inner) => gs.chunks_exact(inner).map(|c| c.iter().copied().sum()).collect(),
         Pattern::Middle { mid, inner } => {
             let mut out = vec![T::zero(); n];
             for (o, block) in out.chunks_exact_mut(inner).zip(gs.chunks_exact(mid * inner)) {
@@ -210,10 +215,11 @@ pub fn reduce_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
                     o.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
                 }
             }
-            Tensor::from_shape_vec(shape.to_vec(), out).expect("n elements")
+            out
         }
-        Pattern::Full | Pattern::Other => sum_to_shape(g, shape),
-    }
+        Pattern::Full | Pattern::Other => return None,
+    };
+    Some(Tensor::from_shape_vec(shape.to_vec(), reduced).expect("n elements"))
 }
 
 /// The backward of `kind` in plain tensor form: with `A` and `B` the operands broadcast to the
@@ -320,6 +326,14 @@ impl<T: Real> Backward<T> for Binary {
                 let sign = if kind == BinaryKind::Add { one } else { -one };
                 for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
                     if acc.wants(v) {
+                        // With the sign +1 a broadcast operand's gradient is `g` summed down to
+                        // its shape, read in place (`g * 1` would be a copy of the same bits).
+                        if s == one && shape[..] != out[..] {
+                            if let Some(r) = reduce_flat(gs, &out, shape) {
+                                acc.add(v, r);
+                                continue;
+                            }
+                        }
                         let mut d = acc.overwritten(&out);
                         map1(gs, d.flat_mut(), move |gv| gv * s);
                         acc.add(v, reduce_to_shape(d, shape));
@@ -327,11 +341,24 @@ impl<T: Real> Backward<T> for Binary {
                 }
             }
             BinaryKind::Mul => {
-                grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv * q));
-                grad(acc, b, &sb, (true, false), &|ea, _, d| map2(ea, gs, d, |p, gv| gv * p));
+                // `g` times the other operand, read through its broadcast pattern instead of
+                // expanded to the output's size first.
+                let times = |acc: &mut GradSlots<'_, T>, v: Var, other: Var, shape: &[usize]| {
+                    if acc.wants(v) {
+                        let mut d = acc.overwritten(&out);
+                        forward_kernel(g, acc.value(other), &mut d, |gv, q| gv * q);
+                        acc.add(v, reduce_to_shape(d, shape));
+                    }
+                };
+                times(acc, a, b, &sa);
+                times(acc, b, a, &sb);
             }
             BinaryKind::Div => {
-                grad(acc, a, &sa, (false, true), &|_, eb, d| map2(eb, gs, d, |q, gv| gv / q));
+                if acc.wants(a) {
+                    let mut d = acc.overwritten(&out);
+                    forward_kernel(g, acc.value(b), &mut d, |gv, q| gv / q);
+                    acc.add(a, reduce_to_shape(d, &sa));
+                }
                 grad(acc, b, &sb, (true, true), &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
             }
             BinaryKind::Minimum => {
