@@ -1,11 +1,12 @@
 //! The convolution's fast path, below the op ([`crate::autodiff::ops::conv`], whose docs give
 //! the formulas and whose `conv2d_reference` is the definition): im2col + the row kernel, the
-//! batch split across rayon threads image by image, and the patch matrices in whatever buffer the
-//! op hands in. The op calls the four functions below and knows nothing of threads or layouts.
+//! batch split across rayon threads image by image, each image's patch matrix in a per-thread
+//! scratch buffer. The op calls the four functions below and knows nothing of threads or layouts.
 //!
 //! ```text
 //! forward      per image, in parallel: cols_b = im2col(x_b); y_b = W cols_b (+ bias)
-//! weight_grad  per group of DW_GROUP images, in parallel: sum cols_b g_b^T; groups summed in order
+//! weight_grad  per group of DW_GROUP images, in parallel: cols_b = im2col(x_b) again, sum
+//!              cols_b g_b^T; groups summed in order
 //! input_grad   per image, in parallel: dx_b += col2im(W^T g_b), W^T formed once
 //! bias_grad    per image, in parallel: each channel's sum of g over the pixels; images added in order
 //! ```
@@ -233,12 +234,13 @@ fn phase_scratch<T: Real>(g: &ConvGeom) -> Vec<T> {
 }
 
 /// `y = conv(x, W) + bias` for the whole batch: `xs [B, C, H, W]`, `ws [O, C KH KW]`,
-/// `bias [O]`, `ys [B, O, OH OW]` (overwritten); `cols [B, C KH KW, OH OW]` receives every image's
-/// patch matrix (overwritten), which backward reads.
-pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[T]>, ys: &mut [T], cols: &mut [T]) {
+/// `bias [O]`, `ys [B, O, OH OW]` (overwritten). Each image's patch matrix is formed in a
+/// per-thread scratch buffer small enough to stay in cache, used at once and overwritten by the
+/// next image's.
+pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[T]>, ys: &mut [T]) {
     let (np, kk, o) = (g.pixels(), g.patch(), g.c_out);
     let img = g.c_in * g.h * g.w;
-    let one_image = |ph: &mut Vec<T>, xb: &[T], yb: &mut [T], cb: &mut [T]| {
+    let one_image = |(ph, cb): &mut (Vec<T>, Vec<T>), xb: &[T], yb: &mut [T]| {
         im2col(g, xb, ph, cb);
         gemm_rows(ws, cb, yb, o, kk, np);
         if let Some(bv) = bias {
@@ -249,8 +251,7 @@ pub(crate) fn forward<T: Real>(g: &ConvGeom, xs: &[T], ws: &[T], bias: Option<&[
     };
     xs.par_chunks(img)
         .zip(ys.par_chunks_mut(o * np))
-        .zip(cols.par_chunks_mut(kk * np))
-        .for_each_init(|| phase_scratch(g), |ph, ((xb, yb), cb)| one_image(ph, xb, yb, cb));
+        .for_each_init(|| (phase_scratch(g), vec![T::zero(); kk * np]), |s, (xb, yb)| one_image(s, xb, yb));
 }
 
 /// `dbias[o] += sum over images and pixels of g` (`db [O]`). Each image's per-channel sums are
@@ -269,17 +270,23 @@ pub(crate) fn bias_grad<T: Real>(g: &ConvGeom, gs: &[T], db: &mut [T]) {
 /// `dW [O, C KH KW] = sum_b g_b cols_b^T` (overwritten), computed as `dW^T += cols_b g_b^T` on the
 /// row kernel (`g_b^T` is the small transpose, `O x OH OW` against `cols_b`'s `C KH KW x OH OW`),
 /// in groups of [`DW_GROUP`] images in parallel, the groups' partial sums added in group order.
-pub(crate) fn weight_grad<T: Real>(g: &ConvGeom, gs: &[T], cols: &[T], dw: &mut [T]) {
+/// Each image's patch matrix is formed again from `xs` in a scratch buffer that stays in cache:
+/// cheaper than keeping the whole batch's from the forward pass (tens of MiB, written to memory
+/// and read back).
+pub(crate) fn weight_grad<T: Real>(g: &ConvGeom, xs: &[T], gs: &[T], dw: &mut [T]) {
     let (np, kk, o) = (g.pixels(), g.patch(), g.c_out);
+    let img = g.c_in * g.h * g.w;
     let partials: Vec<Vec<T>> = gs
         .par_chunks(DW_GROUP * o * np)
-        .zip(cols.par_chunks(DW_GROUP * kk * np))
-        .map(|(gg, cg)| {
+        .zip(xs.par_chunks(DW_GROUP * img))
+        .map(|(gg, xg)| {
             let mut part = vec![T::zero(); kk * o];
             let mut gt = vec![T::zero(); np * o];
-            for (gb, cb) in gg.chunks_exact(o * np).zip(cg.chunks_exact(kk * np)) {
+            let (mut ph, mut cb) = (phase_scratch(g), vec![T::zero(); kk * np]);
+            for (gb, xb) in gg.chunks_exact(o * np).zip(xg.chunks_exact(img)) {
+                im2col(g, xb, &mut ph, &mut cb);
                 transpose(gb, o, np, &mut gt);
-                gemm_rows_acc(cb, &gt, &mut part, kk, np, o);
+                gemm_rows_acc(&cb, &gt, &mut part, kk, np, o);
             }
             part
         })

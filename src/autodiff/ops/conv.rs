@@ -14,8 +14,8 @@
 //! ```
 //!
 //! Shapes: `x [B, C, H, W]`, `w [O, C, KH, KW]`, `bias [O]`, `y [B, O, OH, OW]` with
-//! `OH = (H + 2 pad - KH) / stride + 1` (floor), likewise `OW`. The im2col matrices are saved for
-//! backward (recording tapes only). The op checks shapes and hands flat slices to the fast path
+//! `OH = (H + 2 pad - KH) / stride + 1` (floor), likewise `OW`. No im2col matrix outlives its
+//! image's product: backward forms each again from the input for the weight gradient. The op checks shapes and hands flat slices to the fast path
 //! below it, [`crate::autodiff::kernels::conv`], which does the im2col, the products and the split
 //! of the batch across rayon threads (`dW` summed over fixed-size groups of images in index order,
 //! so the result has the same bits for any thread count).
@@ -45,7 +45,6 @@
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::conv as conv_kernels;
-use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 
@@ -121,17 +120,16 @@ impl ConvGeom {
     }
 }
 
-/// A recorded convolution, with the im2col matrices of the whole batch saved for backward
-/// (`[B, C KH KW, OH OW]`, empty unless an input wants a gradient).
-pub(crate) struct Conv2d<T> {
+/// A recorded convolution: backward reads the input's value and forms each image's im2col
+/// matrix again (see [`crate::autodiff::kernels::conv::weight_grad`]).
+pub(crate) struct Conv2d {
     x: Var,
     w: Var,
     b: Option<Var>,
     geom: ConvGeom,
-    cols: Vec<T>,
 }
 
-impl<T: Real> Backward<T> for Conv2d<T> {
+impl<T: Real> Backward<T> for Conv2d {
     fn name(&self) -> &'static str {
         "conv2d"
     }
@@ -140,12 +138,8 @@ impl<T: Real> Backward<T> for Conv2d<T> {
         [Some(self.x), Some(self.w), self.b].into_iter().flatten().collect()
     }
 
-    fn recycle(self: Box<Self>, pool: &mut BufferPool<T>) {
-        pool.recycle_vec(self.cols);
-    }
-
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
-        let (x, w, b, geom, cols) = (self.x, self.w, self.b, &self.geom, &self.cols[..]);
+        let (x, w, b, geom) = (self.x, self.w, self.b, &self.geom);
         let (o, gs) = (geom.c_out, g.flat());
         if let Some(b) = b.filter(|&b| acc.wants(b)) {
             // dbias = sum over images and pixels of g.
@@ -157,7 +151,7 @@ impl<T: Real> Backward<T> for Conv2d<T> {
             // dW = sum over images of g_b cols_b^T.
             let wshape = acc.value(w).shape().to_vec();
             let mut dw = acc.overwritten(&wshape);
-            conv_kernels::weight_grad(geom, gs, cols, dw.flat_mut());
+            conv_kernels::weight_grad(geom, acc.value(x).flat(), gs, dw.flat_mut());
             acc.add(w, dw);
         }
         if acc.wants(x) {
@@ -182,21 +176,13 @@ impl<T: Real> Tape<T> {
                 });
             }
         }
-        let (np, kk, o) = (geom.pixels(), geom.patch(), geom.c_out);
         let inputs: Vec<Var> = [Some(x), Some(w), bias].into_iter().flatten().collect();
-        let keep = self.is_recording() && inputs.iter().any(|&v| self.requires_grad(v));
-        let mut y = self.overwritten(&[geom.batch, o, geom.oh, geom.ow]);
-        // The im2col matrices of the whole batch, from the pool: saved for backward when
-        // recording, returned to the pool right away otherwise.
-        let mut cols = self.pool.overwritten(geom.batch * kk * np);
+        let mut y = self.overwritten(&[geom.batch, geom.c_out, geom.oh, geom.ow]);
         {
             let bv = bias.map(|b| self.value(b).flat());
-            conv_kernels::forward(&geom, self.value(x).flat(), self.value(w).flat(), bv, y.flat_mut(), &mut cols);
+            conv_kernels::forward(&geom, self.value(x).flat(), self.value(w).flat(), bv, y.flat_mut());
         }
-        if !keep {
-            self.pool.recycle_vec(std::mem::take(&mut cols));
-        }
-        Ok(self.push(y, &inputs, Conv2d { x, w, b: bias, geom, cols }))
+        Ok(self.push(y, &inputs, Conv2d { x, w, b: bias, geom }))
     }
 }
 
