@@ -15,7 +15,8 @@
 //!
 //! Shapes: `x [B, C, H, W]`, `w [O, C, KH, KW]`, `bias [O]`, `y [B, O, OH, OW]` with
 //! `OH = (H + 2 pad - KH) / stride + 1` (floor), likewise `OW`. No im2col matrix outlives its
-//! image's product: backward forms each again from the input for the weight gradient. The op checks shapes and hands flat slices to the fast path
+//! image's product: backward forms each again from the input for the weight gradient. The op
+//! checks shapes and hands flat slices to the fast path
 //! below it, [`crate::autodiff::kernels::conv`], which does the im2col, the products and the split
 //! of the batch across rayon threads (`dW` summed over fixed-size groups of images in index order,
 //! so the result has the same bits for any thread count).
