@@ -589,18 +589,31 @@ fn column_panel<T: Real, K: Tiles<T>, const W: usize>(
     let mut i = 0;
     while i < m {
         let r = MR.min(m - i);
-        let (ai, ci) = (lhs.from(i, kb), c.rows_from(i));
-        match r {
-            8 => K::tile::<8, W>(ai, bk, ci, kc, j, load),
-            7 => K::tile::<7, W>(ai, bk, ci, kc, j, load),
-            6 => K::tile::<6, W>(ai, bk, ci, kc, j, load),
-            5 => K::tile::<5, W>(ai, bk, ci, kc, j, load),
-            4 => K::tile::<4, W>(ai, bk, ci, kc, j, load),
-            3 => K::tile::<3, W>(ai, bk, ci, kc, j, load),
-            2 => K::tile::<2, W>(ai, bk, ci, kc, j, load),
-            _ => K::tile::<1, W>(ai, bk, ci, kc, j, load),
-        }
+        row_tile::<T, K, W>(r, lhs.from(i, kb), bk, c.rows_from(i), kc, j, load);
         i += r;
+    }
+}
+
+/// One tile of `r <= MR` rows and `W` columns: the run-time row count picks the compiled tile.
+#[inline(always)]
+fn row_tile<T: Real, K: Tiles<T>, const W: usize>(
+    r: usize,
+    a: Lhs<'_, T>,
+    b: &[T],
+    c: Out<T>,
+    kc: usize,
+    j: usize,
+    load: bool,
+) {
+    match r {
+        8 => K::tile::<8, W>(a, b, c, kc, j, load),
+        7 => K::tile::<7, W>(a, b, c, kc, j, load),
+        6 => K::tile::<6, W>(a, b, c, kc, j, load),
+        5 => K::tile::<5, W>(a, b, c, kc, j, load),
+        4 => K::tile::<4, W>(a, b, c, kc, j, load),
+        3 => K::tile::<3, W>(a, b, c, kc, j, load),
+        2 => K::tile::<2, W>(a, b, c, kc, j, load),
+        _ => K::tile::<1, W>(a, b, c, kc, j, load),
     }
 }
 
@@ -639,17 +652,7 @@ fn narrow<T: Real, K: Tiles<T>, const W: usize>(
             }
         }
         let t = Out { ptr: tmp.as_mut_ptr().cast::<T>(), n: W };
-        let ai = a.from(i, 0);
-        match r {
-            8 => K::tile::<8, W>(ai, &bp, t, kc, 0, load),
-            7 => K::tile::<7, W>(ai, &bp, t, kc, 0, load),
-            6 => K::tile::<6, W>(ai, &bp, t, kc, 0, load),
-            5 => K::tile::<5, W>(ai, &bp, t, kc, 0, load),
-            4 => K::tile::<4, W>(ai, &bp, t, kc, 0, load),
-            3 => K::tile::<3, W>(ai, &bp, t, kc, 0, load),
-            2 => K::tile::<2, W>(ai, &bp, t, kc, 0, load),
-            _ => K::tile::<1, W>(ai, &bp, t, kc, 0, load),
-        }
+        row_tile::<T, K, W>(r, a.from(i, 0), &bp, t, kc, 0, load);
         for (l, row) in tmp.iter().enumerate().take(r) {
             ci.write(l, j, &row[..w]);
         }
