@@ -371,8 +371,9 @@ mod tests {
 
     #[test]
     fn matches_the_composed_ops_in_values_and_every_gradient() {
-        // 150 nodes: three chunks, and the last 12 nodes have no incoming edge.
-        for (seed, heads, dh, de) in [(1, 4, 4, 3), (2, 2, 9, 1), (3, 1, 5, 4)] {
+        // 150 nodes: three chunks, and the last 12 nodes have no incoming edge. 4 heads of 16
+        // is the layers' layout, whose forward runs on compile-time sizes.
+        for (seed, heads, dh, de) in [(1, 4, 4, 3), (2, 2, 9, 1), (3, 1, 5, 4), (6, 4, 16, 3)] {
             let c = case(seed, 150, 480, 12, heads, dh, de);
             let g = Gen::new(seed + 10).uniform(&[150, heads * dh], -1.0, 1.0);
             let (va, aa, ga) = run(&c, fused::<f64>, [true; 5], &g);
