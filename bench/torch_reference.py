@@ -11,10 +11,15 @@ scatter_reduce(..., "amax")), CPU build is enough. The README's figures used PyT
 
 Install:  pip install -r bench/requirements.txt   (torch >= 1.12, the CPU build)
 Run:      python bench/torch_reference.py [--model mm-degat] [--batch 64] [--threads 2] [--reps 30]
+                                          [--floor]
 
 It prints the parameter and edge counts and the median milliseconds of a forward pass (no_grad)
 and of a train step (forward, a policy-gradient-shaped loss, backward, gradient-norm clipping at
-250, one Adam step at lr 1e-4), after 3 warm-up reps.
+250, one Adam step at lr 1e-4), after 3 warm-up reps, and the share of CPU time the hypervisor
+stole during the timed reps (cpu_steal_pct, as `mmdegat bench` reports it; n/a off Linux).
+With --floor it then prints the train step's GFLOP of products and convolutions (PyTorch's FLOP
+counter), the rate of a 2048^3 GEMM on the same threads, and their quotient: the "GEMM floor", the
+least time any implementation could take at this machine's dense rate (README, "Performance").
 
 `mmdegat bench --model M --batch B --threads T` (src/cli/bench.rs) times the same network on the
 same kind of workload in the Rust crate and prints one JSON line; run both with the same M, B and
@@ -163,12 +168,63 @@ class Net(nn.Module):
         return self.actor(f), self.critic(f)
 
 
+def cpu_time():
+    """(steal, total) jiffies of the machine-wide `cpu` line of /proc/stat, or None off Linux.
+
+    Mirrors src/cli/cpu_steal.rs: user, nice, system, idle, iowait, irq, softirq and steal."""
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                if line.startswith("cpu "):
+                    v = [int(t) for t in line.split()[1:9]]
+                    return (v[7], sum(v)) if len(v) == 8 else None
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def steal_pct(start, end):
+    """Share of CPU time stolen by the hypervisor between two cpu_time() samples, in percent."""
+    if start is None or end is None or end[1] <= start[1]:
+        return "n/a"
+    return f"{100.0 * (end[0] - start[0]) / (end[1] - start[1]):.1f}"
+
+
+def train_step_flops(net, opt, img, x, src, dst, ea, gon, B, act):
+    """FLOPs of one train step's products and convolutions (forward and backward), as PyTorch's
+    FLOP counter (torch.utils.flop_counter, torch >= 2.1) counts them: 2 per multiply-add.
+    Elementwise ops, the graph scatters and Adam are not counted: they are memory-bound, and the
+    floor is the time the dense arithmetic alone would take."""
+    from torch.utils.flop_counter import FlopCounterMode
+    with FlopCounterMode(display=False) as counter:
+        mu, v = net(img, x, src, dst, ea, gon, B)
+        logp = (-0.5 * ((act - mu) / net.log_std.exp()) ** 2 - net.log_std).sum(1)
+        loss = -(logp * torch.randn(B)).mean() + 0.5 * (v.squeeze(1) ** 2).mean()
+        opt.zero_grad(); loss.backward()
+    opt.zero_grad()
+    return counter.get_total_flops()
+
+
+def gemm_gflops(n=2048, reps=10):
+    """Best-of-`reps` rate of PyTorch's own n^3 float32 GEMM on the current threads, in GFLOP/s:
+    what this machine's dense arithmetic reaches right now, so the floor moves with the machine."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    for _ in range(3):
+        a @ b
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter(); a @ b; best = min(best, time.perf_counter() - t0)
+    return 2 * n ** 3 / best / 1e9
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--model", default="mm-degat")
     ap.add_argument("--reps", type=int, default=30)
+    ap.add_argument("--floor", action="store_true",
+                    help="also count the train step's FLOPs and time a 2048^3 GEMM, and print the floor")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
@@ -182,6 +238,8 @@ def main():
     act = torch.randn(B, 2 * K, generator=gen)
     fw, step = [], []
     for r in range(a.reps + 3):
+        if r == 3:
+            steal_start = cpu_time()
         t0 = time.perf_counter()
         with torch.no_grad():
             net(img, x, src, dst, ea, gon, B)
@@ -195,8 +253,13 @@ def main():
         t2 = time.perf_counter()
         if r >= 3:
             fw.append((t1 - t0) * 1e3); step.append((t2 - t1) * 1e3)
+    steal = steal_pct(steal_start, cpu_time())
     print(f"torch {torch.__version__} model={a.model} threads={a.threads} batch={B} params={nparams} edges={src.shape[0]}")
-    print(f"forward_ms median={statistics.median(fw):.2f}  train_step_ms median={statistics.median(step):.2f}")
+    print(f"forward_ms median={statistics.median(fw):.2f}  train_step_ms median={statistics.median(step):.2f}  cpu_steal_pct={steal}")
+    if a.floor:
+        gflop = train_step_flops(net, opt, img, x, src, dst, ea, gon, B, act) / 1e9
+        rate = gemm_gflops()
+        print(f"floor train_step_gflop={gflop:.3f}  gemm_gflops={rate:.1f}  floor_ms={1e3 * gflop / rate:.2f}")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ use crate::autodiff::Tape;
 use crate::nn::synthetic::{bench_loss, workload, Scene};
 use crate::nn::{clip_grad_norm, ActorCritic, Adam, ModelConfig, ModelKind, Result};
 
-use super::CliError;
+use super::{cpu_steal, CliError};
 
 /// Options of `mmdegat bench`.
 #[derive(Debug, clap::Args)]
@@ -85,26 +85,35 @@ fn training(args: &Args) -> std::result::Result<String, CliError> {
     };
     let mut trainer = Trainer::new(cfg).map_err(|e| CliError::Invalid(e.to_string()))?;
     let (mut inference, mut env, mut update, mut steps) = (0.0, 0.0, 0.0, 0u64);
+    let steal_start = cpu_steal::Sample::now();
     for _ in 0..args.updates {
         let r = trainer.update().map_err(|e| CliError::Invalid(e.to_string()))?;
         let t = trainer.last_timing();
         (inference, env, update) = (inference + t.inference_s, env + t.env_s, update + t.update_s);
         steps = r.env_steps;
     }
+    let steal = steal_start.zip(cpu_steal::Sample::now()).and_then(|(a, b)| a.steal_share(b));
     let total = inference + env + update;
     Ok(format!(
         "{{\"model\":\"{}\",\"preset\":\"{}\",\"actors\":{},\"threads\":{},\"updates\":{},\"env_steps\":{steps},\
-         \"env_steps_per_s\":{:.1},\"inference_s\":{inference:.2},\"env_s\":{env:.2},\"update_s\":{update:.2}}}",
+         \"env_steps_per_s\":{:.1},\"inference_s\":{inference:.2},\"env_s\":{env:.2},\"update_s\":{update:.2},\"cpu_steal_pct\":{}}}",
         args.model,
         args.preset.as_deref().unwrap_or("table-ii"),
         args.actors,
         args.threads,
         args.updates,
-        steps as f64 / total
+        steps as f64 / total,
+        steal_pct(steal)
     ))
 }
 
 const WARMUP: usize = 3;
+
+/// A steal share as the JSON value of `cpu_steal_pct`: a percentage with one decimal, or `null`
+/// where the machine does not report steal time.
+fn steal_pct(share: Option<f64>) -> String {
+    share.map_or_else(|| "null".to_string(), |s| format!("{:.1}", 100.0 * s))
+}
 
 /// The median of `xs` (which is not empty).
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -123,6 +132,8 @@ struct Timing {
     train_step_ms: f64,
     params: usize,
     edges: usize,
+    /// The share of CPU time the hypervisor stole during the timed reps ([`cpu_steal`]).
+    steal: Option<f64>,
     /// With `--profile`: the op tables of the forward pass and of the train step.
     profile: Option<(String, String)>,
 }
@@ -142,7 +153,11 @@ fn time(args: &Args) -> Result<Timing> {
     let pt = model.bind(&mut tape);
     let (mut fw, mut step) = (Vec::new(), Vec::new());
     let profiled = if args.profile { args.reps } else { 0 };
+    let (mut steal_start, mut steal_end) = (None, None);
     for rep in 0..WARMUP + args.reps + profiled {
+        if rep == WARMUP {
+            steal_start = cpu_steal::Sample::now();
+        }
         if rep == WARMUP + args.reps {
             inf.set_profiling(true);
             tape.set_profiling(true);
@@ -166,6 +181,9 @@ fn time(args: &Args) -> Result<Timing> {
             fw.push((t1 - t0).as_secs_f64() * 1e3);
             step.push((t2 - t1).as_secs_f64() * 1e3);
         }
+        if rep + 1 == WARMUP + args.reps {
+            steal_end = cpu_steal::Sample::now();
+        }
     }
     let passes = u32::try_from(profiled).unwrap_or(u32::MAX);
     let profile = match (inf.profile(), tape.profile()) {
@@ -177,6 +195,7 @@ fn time(args: &Args) -> Result<Timing> {
         train_step_ms: median(step),
         params: model.num_params(),
         edges: w.obs.graphs.num_edges(),
+        steal: steal_start.zip(steal_end).and_then(|(a, b)| a.steal_share(b)),
         profile,
     })
 }
@@ -203,12 +222,15 @@ pub fn run(args: &Args) -> std::result::Result<(), CliError> {
         println!("{}", pool.install(|| training(args))?);
         return Ok(());
     }
-    let Timing { forward_ms, train_step_ms, params, edges, profile } = pool.install(|| time(args))?;
+    let Timing { forward_ms, train_step_ms, params, edges, steal, profile } = pool.install(|| time(args))?;
     // Written by hand to keep the documented key order.
     let line = format!(
         "{{\"model\":\"{}\",\"batch\":{},\"threads\":{},\"params\":{params},\"edges\":{edges},\
-         \"forward_ms\":{forward_ms:.3},\"train_step_ms\":{train_step_ms:.3}}}",
-        args.model, args.batch, args.threads
+         \"forward_ms\":{forward_ms:.3},\"train_step_ms\":{train_step_ms:.3},\"cpu_steal_pct\":{}}}",
+        args.model,
+        args.batch,
+        args.threads,
+        steal_pct(steal)
     );
     println!("{line}");
     if let Some((forward, step)) = profile {

@@ -2,6 +2,7 @@
 //! and returns a [`CliError`] instead of panicking, so that bad input gives a one-line message.
 
 mod bench;
+mod cpu_steal;
 pub mod eval;
 mod gradcheck;
 pub mod report;
