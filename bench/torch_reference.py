@@ -11,7 +11,7 @@ scatter_reduce(..., "amax")), CPU build is enough. The README's figures used PyT
 
 Install:  pip install -r bench/requirements.txt   (torch >= 1.12, the CPU build)
 Run:      python bench/torch_reference.py [--model mm-degat] [--batch 64] [--threads 2] [--reps 30]
-                                          [--floor]
+                                          [--floor | --gemm-only]
 
 It prints the parameter and edge counts and the median milliseconds of a forward pass (no_grad)
 and of a train step (forward, a policy-gradient-shaped loss, backward, gradient-norm clipping at
@@ -20,6 +20,9 @@ stole during the timed reps (cpu_steal_pct, as `mmdegat bench` reports it; n/a o
 With --floor it then prints the train step's GFLOP of products and convolutions (PyTorch's FLOP
 counter), the rate of a 2048^3 GEMM on the same threads, and their quotient: the "GEMM floor", the
 least time any implementation could take at this machine's dense rate (README, "Performance").
+It also prints the GEMM's rate on 1 thread: their ratio says whether the threads really had a
+core each (about 2x on 2 threads) or shared one with each other or with another guest.
+--gemm-only prints the two GEMM rates and nothing else (bench/compare.py's probe of the machine).
 
 `mmdegat bench --model M --batch B --threads T` (src/cli/bench.rs) times the same network on the
 same kind of workload in the Rust crate and prints one JSON line; run both with the same M, B and
@@ -225,7 +228,15 @@ def main():
     ap.add_argument("--reps", type=int, default=30)
     ap.add_argument("--floor", action="store_true",
                     help="also count the train step's FLOPs and time a 2048^3 GEMM, and print the floor")
+    ap.add_argument("--gemm-only", action="store_true",
+                    help="only time the 2048^3 GEMM on --threads threads and on 1, and print both rates")
     a = ap.parse_args()
+    if a.gemm_only:
+        torch.set_num_threads(a.threads)
+        rate = gemm_gflops()
+        torch.set_num_threads(1)
+        print(f"gemm gemm_gflops={rate:.1f}  gemm_gflops_1_thread={gemm_gflops():.1f}")
+        return
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
@@ -259,7 +270,11 @@ def main():
     if a.floor:
         gflop = train_step_flops(net, opt, img, x, src, dst, ea, gon, B, act) / 1e9
         rate = gemm_gflops()
-        print(f"floor train_step_gflop={gflop:.3f}  gemm_gflops={rate:.1f}  floor_ms={1e3 * gflop / rate:.2f}")
+        torch.set_num_threads(1)
+        rate1 = gemm_gflops()
+        torch.set_num_threads(a.threads)
+        print(f"floor train_step_gflop={gflop:.3f}  gemm_gflops={rate:.1f}  floor_ms={1e3 * gflop / rate:.2f}  "
+              f"gemm_gflops_1_thread={rate1:.1f}")
 
 
 if __name__ == "__main__":
