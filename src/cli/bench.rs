@@ -8,7 +8,9 @@
 //! `-(logp(action) * advantage).mean() + 0.5 (value^2).mean()` with random actions and
 //! advantages, backward, global gradient clipping at 250, one Adam step (lr 1e-4). Three
 //! warm-up reps are dropped; the medians of the rest are reported. Everything runs inside a
-//! rayon pool of `--threads` threads.
+//! rayon pool of `--threads` threads. The line ends with `cpu_steal_pct`, the share of the
+//! machine's CPU time the hypervisor stole during the timed reps ([`super::cpu_steal`]), so a
+//! figure from a contended virtual machine can be told from a slow one.
 //!
 //! With `--profile`, a further `--reps` reps run with the tape's op profiler on
 //! ([`crate::autodiff::profile`]) and per-op tables go to stderr; the JSON line is unaffected.
@@ -18,7 +20,8 @@
 //! inference, env stepping and the update. The settings are Table II's (whole 500-slot episodes,
 //! 3 epochs, minibatches of 64, the spec network) unless `--preset` names a reproduction preset,
 //! whose training settings (scenario, network, PPO) are then used (`study`: 50-step segments,
-//! 10 epochs, minibatches of 16, the small network).
+//! 10 epochs, minibatches of 16, the small network). Its line also ends with `cpu_steal_pct`, over
+//! all the updates.
 
 use std::time::Instant;
 
