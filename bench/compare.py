@@ -175,8 +175,10 @@ def ratios(recs, key, invert=False):
 
 
 def text(rs, fmt="{:.2f}x"):
-    """'best / median' of sorted ratios, or a note when there are none."""
-    return "none quiet" if not rs else f"{fmt.format(rs[0])} / {fmt.format(statistics.median(rs))}"
+    """'best / median / worst' of sorted ratios, or a note when there are none."""
+    if not rs:
+        return "none quiet"
+    return f"{fmt.format(rs[0])} / {fmt.format(statistics.median(rs))} / {fmt.format(rs[-1])}"
 
 
 def steal_range(recs):
@@ -194,45 +196,50 @@ def summarise(recs, a):
                for r in cells if "gemm_gflops_1_thread" in r["torch"]}
     scaling_train = {r["round"]: r["gemm"]["gemm_gflops"] / r["gemm"]["gemm_gflops_1_thread"] for r in train if "gemm" in r}
     rounds = sorted({r["round"] for r in recs})
-    print(f"{len(rounds)} rounds; ratios are ours / PyTorch, best / median over rounds (speed-ups: worst / median); "
-          f"quiet = both runs at most "
+    print(f"{len(rounds)} rounds; milliseconds are medians of the quiet rounds; ratios are ours / PyTorch, "
+          f"best / median / worst over rounds (speed-ups: worst / median / best); quiet = both runs at most "
           f"{a.max_steal:g} % steal and the round's GEMM at least {min_scaling(a, recs[0]['threads']):g}x its 1-thread rate\n")
     for name, sc in (("", scaling), ("training ", scaling_train)):
         if sc:
             print(f"GEMM scaling per {name}round: " + ", ".join(f"{k}: {v:.2f}x" for k, v in sorted(sc.items())) + "\n")
     if cells:
-        print("| model | batch | forward ms, ours / PyTorch | train step ms, ours / PyTorch | train step ratio, all rounds "
-              "| train step ratio, quiet rounds | forward ratio, quiet rounds | quiet rounds | steal % |")
+        print("| model | batch | forward ms, ours / PyTorch | train step ms, ours / PyTorch | train step ratio, quiet rounds "
+              "| forward ratio, quiet rounds | train step ratio, all rounds | quiet rounds | steal % |")
         print("|---|---|---|---|---|---|---|---|---|")
         for model, batch in CELLS:
             rs = [r for r in cells if (r["model"], r["batch"]) == (model, batch)]
             if not rs:
                 continue
             q = [r for r in rs if is_quiet(r, scaling, a)]
-            med = lambda side, key: statistics.median(r[side][key] for r in rs)
+            ms = q or rs  # milliseconds: medians of the quiet rounds, or of all where none was quiet
+            med = lambda side, key: statistics.median(r[side][key] for r in ms)
             print(f"| {model} | {batch} | {med('ours', 'fwd'):.3g} / {med('torch', 'fwd'):.3g} "
-                  f"| {med('ours', 'train'):.3g} / {med('torch', 'train'):.3g} | {text(ratios(rs, 'train'))} "
-                  f"| {text(ratios(q, 'train'))} | {text(ratios(q, 'fwd'))} | {len(q)} of {len(rs)} | {steal_range(rs)} |")
+                  f"| {med('ours', 'train'):.3g} / {med('torch', 'train'):.3g} | {text(ratios(q, 'train'))} "
+                  f"| {text(ratios(q, 'fwd'))} | {text(ratios(rs, 'train'))} | {len(q)} of {len(rs)} | {steal_range(rs)} |")
         fl = [r for r in cells if (r["model"], r["batch"]) == FLOOR_CELL and "floor_ms" in r["torch"]]
         if fl:
             over = lambda rs: sorted(r["ours"]["train"] / r["torch"]["floor_ms"] for r in rs)
             q = [r for r in fl if is_quiet(r, scaling, a)]
             g = [r["torch"]["gemm_gflops"] for r in fl]
-            print(f"\nMM-DEGAT batch-64 train step over the GEMM floor, best / median: all rounds {text(over(fl))}, "
-                  f"quiet rounds {text(over(q))}; GEMM {min(g):.0f}-{max(g):.0f} GFLOP/s on {fl[0]['threads']} threads")
+            gq = [r["torch"]["gemm_gflops"] for r in q] or g
+            print(f"\nMM-DEGAT batch-64 train step over the GEMM floor, best / median / worst: quiet rounds {text(over(q))}, "
+                  f"all rounds {text(over(fl))}; GEMM {min(gq):.0f}-{max(gq):.0f} GFLOP/s on {fl[0]['threads']} threads "
+                  f"in the quiet rounds ({min(g):.0f}-{max(g):.0f} in all)")
     if train:
-        print("\n| model | env steps/s, ours / PyTorch | speed-up, all rounds (worst / median) "
-              "| speed-up, quiet rounds (worst / median) | steal % |")
-        print("|---|---|---|---|---|")
+        print("\n| model | env steps/s, ours / PyTorch | speed-up, quiet rounds | speed-up, all rounds | quiet rounds "
+              "| steal % |")
+        print("|---|---|---|---|---|---|")
         for model in MODELS:
             rs = [r for r in train if r["model"] == model]
             if not rs:
                 continue
             q = [r for r in rs if is_quiet(r, scaling_train, a)]
-            o = statistics.median(r["ours"]["env_steps_per_s"] for r in rs)
-            t = statistics.median(r["torch"]["env_steps_per_s"] for r in rs)
+            ms = q or rs
+            o = statistics.median(r["ours"]["env_steps_per_s"] for r in ms)
+            t = statistics.median(r["torch"]["env_steps_per_s"] for r in ms)
             inv = lambda rs: sorted(r["ours"]["env_steps_per_s"] / r["torch"]["env_steps_per_s"] for r in rs)
-            print(f"| {model} | {o:.0f} / {t:.0f} | {text(inv(rs), '{:.1f}x')} | {text(inv(q), '{:.1f}x')} | {steal_range(rs)} |")
+            print(f"| {model} | {o:.0f} / {t:.0f} | {text(inv(q), '{:.1f}x')} | {text(inv(rs), '{:.1f}x')} "
+                  f"| {len(q)} of {len(rs)} | {steal_range(rs)} |")
 
 
 def main():
