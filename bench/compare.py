@@ -33,6 +33,8 @@ Run:      cargo build --release
                                   [--reps 30] [--max-steal 5] [--min-scaling 1.8] [--raw FILE]
                                   [--training]
           python bench/compare.py --summarise FILE [--max-steal 5] [--min-scaling 1.8]
+          python bench/compare.py --check     (self-checks of the quiet criterion and the table's
+                                              arithmetic; the standard library only)
 """
 import argparse, json, os, statistics, subprocess, sys
 
@@ -242,6 +244,33 @@ def summarise(recs, a):
                   f"| {len(q)} of {len(rs)} | {steal_range(rs)} |")
 
 
+def check():
+    """Self-checks of the quiet criterion and the table arithmetic on made-up records (no torch,
+    no binary needed): python bench/compare.py --check."""
+    a = argparse.Namespace(max_steal=5.0, min_scaling=None)
+    run = lambda steal_o, steal_t, rnd, ours=10.0, torch_ms=40.0: {
+        "kind": "cell", "round": rnd, "threads": 2, "model": "mm-degat", "batch": 64,
+        "ours": {"fwd": ours / 3, "train": ours, "steal": steal_o},
+        "torch": {"fwd": torch_ms / 3, "train": torch_ms, "steal": steal_t}}
+    scaling = {1: 1.95, 2: 1.5, 3: 2.0}
+    assert is_quiet(run(0.0, 4.9, 1), scaling, a) and is_quiet(run(5.0, 5.0, 3), scaling, a), "at most 5 % is quiet"
+    assert not is_quiet(run(5.1, 0.0, 1), scaling, a), "steal above the bound on our side"
+    assert not is_quiet(run(0.0, 30.0, 1), scaling, a), "steal above the bound on PyTorch's side"
+    assert not is_quiet(run(0.0, 0.0, 2), scaling, a), "a round whose GEMM scaled 1.5x on 2 threads"
+    assert is_quiet(run(None, None, 4), scaling, a), "no steal figure and no probe count as quiet"
+    assert min_scaling(a, 2) == 1.8 and min_scaling(a, 1) == 0.9
+    assert min_scaling(argparse.Namespace(min_scaling=1.5), 2) == 1.5
+    rs = [run(0, 0, 1, 10, 40), run(0, 0, 3, 12, 30), run(0, 0, 2, 5, 50)]
+    assert ratios(rs, "train") == [0.1, 0.25, 0.4]
+    assert text(ratios(rs, "train")) == "0.10x / 0.25x / 0.40x" and text([]) == "none quiet"
+    assert steal_range([run(1.0, 3.0, 1), run(None, 7.4, 2)]) == "1-7"
+    assert parse_torch("forward_ms median=1.50  train_step_ms median=4.25  cpu_steal_pct=n/a\n"
+                       "floor train_step_gflop=4.394  gemm_gflops=200.0  floor_ms=21.97  gemm_gflops_1_thread=101.0") == {
+        "fwd": 1.5, "train": 4.25, "steal": None, "floor_ms": 21.97, "gemm_gflops": 200.0, "gemm_gflops_1_thread": 101.0}
+    assert steal_between((10, 1000), (60, 1200)) == 25.0 and steal_between((10, 1000), (10, 1000)) is None
+    print("compare.py: all checks passed")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--mmdegat", default=os.path.join(HERE, "..", "target", "release", "mmdegat"),
@@ -255,7 +284,11 @@ def main():
     ap.add_argument("--raw", help="append every pair of runs to this file as JSON lines")
     ap.add_argument("--summarise", metavar="FILE", help="print the table of an earlier --raw file and exit")
     ap.add_argument("--training", action="store_true", help="compare training throughput instead")
+    ap.add_argument("--check", action="store_true", help="run the self-checks and exit")
     a = ap.parse_args()
+    if a.check:
+        check()
+        return
     if a.summarise:
         try:
             with open(a.summarise) as f:
