@@ -198,7 +198,7 @@ def summarise(recs, a):
                for r in cells if "gemm_gflops_1_thread" in r["torch"]}
     scaling_train = {r["round"]: r["gemm"]["gemm_gflops"] / r["gemm"]["gemm_gflops_1_thread"] for r in train if "gemm" in r}
     rounds = sorted({r["round"] for r in recs})
-    print(f"{len(rounds)} rounds; milliseconds are medians of the quiet rounds; ratios are ours / PyTorch, "
+    print(f"{len(rounds)} rounds; milliseconds and env steps/s are medians of the quiet rounds; ratios are ours / PyTorch, "
           f"best / median / worst over rounds (speed-ups: worst / median / best); quiet = both runs at most "
           f"{a.max_steal:g} % steal and the round's GEMM at least {min_scaling(a, recs[0]['threads']):g}x its 1-thread rate\n")
     for name, sc in (("", scaling), ("training ", scaling_train)):
