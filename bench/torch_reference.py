@@ -198,7 +198,10 @@ def train_step_flops(net, opt, img, x, src, dst, ea, gon, B, act):
     FLOP counter (torch.utils.flop_counter, torch >= 2.1) counts them: 2 per multiply-add.
     Elementwise ops, the graph scatters and Adam are not counted: they are memory-bound, and the
     floor is the time the dense arithmetic alone would take."""
-    from torch.utils.flop_counter import FlopCounterMode
+    try:
+        from torch.utils.flop_counter import FlopCounterMode
+    except ImportError:
+        raise SystemExit(f"torch_reference.py: --floor needs torch >= 2.1 (its FLOP counter); this is {torch.__version__}")
     with FlopCounterMode(display=False) as counter:
         mu, v = net(img, x, src, dst, ea, gon, B)
         logp = (-0.5 * ((act - mu) / net.log_std.exp()) ** 2 - net.log_std).sum(1)
