@@ -251,6 +251,7 @@ def main():
     nparams = sum(p.numel() for p in net.parameters())
     act = torch.randn(B, 2 * K, generator=gen)
     fw, step = [], []
+    steal_start = None
     for r in range(a.reps + 3):
         if r == 3:
             steal_start = cpu_time()
