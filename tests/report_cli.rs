@@ -277,3 +277,84 @@ fn each_training_run_gets_a_diagnostics_picture_with_one_panel_per_logged_metric
     let curves = read(&out.join("curves_k2n10.svg"));
     assert!(curves.contains("MM-DEGAT (1 seed)") && !curves.contains("1 seeds"), "{curves}");
 }
+
+#[test]
+fn test_and_validation_evaluations_lie_side_by_side_and_never_share_a_table() {
+    let dir = scratch(SUITE, "splits");
+    let config = scenario(&dir, "s.json", 2, "");
+    let runs = dir.join("runs");
+    let out = runs.join("greedy").display().to_string();
+    let eval = |split: &str| {
+        run_ok(&[
+            "eval",
+            "--policy",
+            "greedy",
+            "--config",
+            &config,
+            "--seed",
+            "2",
+            "--episodes",
+            "2",
+            "--split",
+            split,
+            "--out",
+            &out,
+        ])
+    };
+    eval("validation");
+    eval("test");
+    // Each split writes its own file, records its split and meets its own layouts.
+    let validation: Value = serde_json::from_str(&read(&runs.join("greedy/eval.json"))).unwrap();
+    let test: Value = serde_json::from_str(&read(&runs.join("greedy/eval_test.json"))).unwrap();
+    assert_eq!((validation["split"].as_str(), test["split"].as_str()), (Some("validation"), Some("test")));
+    let seeds = |v: &Value| {
+        v["manifest"]["episode_seeds"].as_array().unwrap().iter().map(|s| s.as_u64().unwrap()).collect::<Vec<_>>()
+    };
+    assert_eq!(seeds(&validation), [1_002_000, 1_002_001]);
+    assert_eq!(seeds(&test), [3_100_002_000, 3_100_002_001]);
+    // A second evaluation of the same split is refused, as before.
+    let err = fails_with_one_line(&[
+        "eval",
+        "--policy",
+        "greedy",
+        "--config",
+        &config,
+        "--seed",
+        "2",
+        "--episodes",
+        "2",
+        "--split",
+        "test",
+        "--out",
+        &out,
+    ]);
+    assert!(err.contains("already holds eval_test.json"), "{err}");
+
+    // The two splits never share a table: the report asks which, and says which it shows.
+    let runs_arg = runs.display().to_string();
+    let report_dir = dir.join("report").display().to_string();
+    let err = fails_with_one_line(&["report", &runs_arg, "--out", &report_dir]);
+    assert!(err.contains("validation and test splits") && err.contains("--split"), "{err}");
+    run_ok(&["report", &runs_arg, "--out", &report_dir, "--split", "test"]);
+    let md = read(&dir.join("report/REPORT.md"));
+    assert!(md.contains("**Split: test.**") && md.contains("never used to choose a setting"), "{md}");
+    assert!(md.contains("| Greedy | 1 |"), "one seed, the test one only: {md}");
+    assert!(!md.contains("fixed before any run"), "{md}");
+    // verify re-runs each evaluation on its own split's layouts, the test one included.
+    run_ok(&["verify", &out]);
+    let file = runs.join("greedy/eval_test.json");
+    let honest = read(&file);
+    let at = honest.find("\"reward\": ").unwrap() + "\"reward\": ".len();
+    let forged = format!("{}9{}", &honest[..at], &honest[at..]);
+    std::fs::write(&file, forged).unwrap();
+    let out_run = bin().args(["verify", &out]).output().unwrap();
+    assert!(!out_run.status.success() && text(&out_run.stdout).contains("eval_test.json"), "{}", text(&out_run.stdout));
+    std::fs::write(&file, honest).unwrap();
+
+    // Hand-given seeds are validation layouts, and the test range is refused under that name.
+    let err =
+        fails_with_one_line(&["eval", "--policy", "greedy", "--config", &config, "--seeds", "9000001,3100002000"]);
+    assert!(err.contains("3100002000") && err.contains("--split test"), "{err}");
+    let err = fails_with_one_line(&["eval", "--policy", "greedy", "--config", &config, "--split", "holdout"]);
+    assert!(err.contains("split") && err.contains("holdout"), "{err}");
+}

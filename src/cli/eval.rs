@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use crate::env::ScenarioConfig;
 use crate::experiment::evaluation::{self, EvalJob, EvalResult, EvalSummary, PolicyChoice};
 use crate::experiment::presets::{parse_scenario, scenario_label};
+use crate::experiment::split::Split;
 use crate::experiment::ExpError;
 
 use super::CliError;
@@ -29,10 +30,15 @@ pub struct EvalArgs {
     /// A ScenarioConfig JSON file instead of --scenario.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Evaluation episodes (seeds derived from the run seed).
+    /// Evaluation episodes (seeds derived from the run seed and the split).
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
-    /// Explicit episode seeds, comma-separated (overrides --episodes).
+    /// Which layouts: validation (for every decision) or test (for final tables only; never
+    /// choose a setting by its numbers). README, "Splits".
+    #[arg(long, default_value = "validation")]
+    pub split: Split,
+    /// Explicit episode seeds, comma-separated (overrides --episodes); validation layouts, which
+    /// must lie outside the test range.
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
     /// The run seed the evaluation belongs to (default: the checkpoint's, or 1).
@@ -75,6 +81,7 @@ fn job(args: &EvalArgs) -> Result<EvalJob, CliError> {
         scenario,
         seeds: args.seeds.clone(),
         episodes: args.episodes,
+        split: args.split,
         seed: args.seed,
         threads: args.threads,
         out: args.out.clone(),
@@ -96,8 +103,14 @@ pub fn table(r: &EvalResult) -> String {
     // The scenario's hash tells it from others of its size, as the report does.
     let scenario =
         r.manifest.scenario.as_ref().and_then(|s| scenario_label(s).ok()).unwrap_or_else(|| r.scenario.clone());
-    let mut out =
-        format!("{} on {} (run seed {}, {} episodes), mean ± 95% CI:\n", r.method, scenario, r.seed, r.episodes.len());
+    let mut out = format!(
+        "{} on {} (run seed {}, {} episodes, {} split), mean ± 95% CI:\n",
+        r.method,
+        scenario,
+        r.seed,
+        r.episodes.len(),
+        r.split
+    );
     match &r.sampled {
         None => rows.iter().for_each(|(name, f)| out += &format!("  {name}  {}\n", f(s))),
         Some(sampled) => {

@@ -3,6 +3,7 @@
 
 mod bench;
 mod cpu_steal;
+pub mod diagnose;
 pub mod eval;
 mod gradcheck;
 pub mod report;
@@ -134,6 +135,8 @@ pub enum Command {
     Report(report::ReportArgs),
     /// Re-run finished runs (or a whole reproduction) from their manifests; compare every hash.
     Verify(verify::VerifyArgs),
+    /// Split a checkpoint's next update's gradients by loss term and branch; how far each moved.
+    Diagnose(diagnose::DiagnoseArgs),
 }
 
 /// Parses `std::env::args` and runs the chosen subcommand.
@@ -175,5 +178,6 @@ pub fn run() -> Result<(), CliError> {
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Verify(args) => verify::run(&args),
+        Command::Diagnose(args) => diagnose::run(&args),
     }
 }

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use crate::experiment::report;
+use crate::experiment::split::Split;
 
 use super::CliError;
 
@@ -18,12 +19,16 @@ pub struct ReportArgs {
     /// Where to write the report (default: the first directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Tabulate the evaluations of this split (validation or test); needed only when the
+    /// directories hold both, which never share a table.
+    #[arg(long)]
+    pub split: Option<Split>,
 }
 
 /// Runs `mmdegat report`.
 pub fn run(args: &ReportArgs) -> Result<(), CliError> {
     let out = args.out.clone().or_else(|| args.dirs.first().cloned()).unwrap_or_default();
-    let outcome = report::report(&args.dirs, &out)?;
+    let outcome = report::report(&args.dirs, &out, args.split)?;
     for note in &outcome.notes {
         eprintln!("note: {note}");
     }

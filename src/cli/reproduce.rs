@@ -20,9 +20,10 @@ use std::sync::Mutex;
 use clap::Parser;
 
 use crate::experiment::interrupt;
-use crate::experiment::layout::{EVAL, MANIFEST};
+use crate::experiment::layout::{eval_file, MANIFEST};
 use crate::experiment::plan::{self, hms, RUNS};
 use crate::experiment::presets::{parse_scenario, ReproPreset};
+use crate::experiment::split::Split;
 use crate::experiment::{report, ExpError};
 
 use super::{Cli, CliError, Command};
@@ -49,6 +50,10 @@ pub struct ReproduceArgs {
     /// Replace a different plan and re-run every job from scratch.
     #[arg(long)]
     pub force: bool,
+    /// Which layouts the evaluations use: validation (the default, for every decision) or test
+    /// (final tables only; README, "Splits").
+    #[arg(long, default_value = "validation")]
+    pub split: Split,
     /// Only these of the preset's scenarios (comma-separated, e.g. `k4n100`); default all. The
     /// Fig. 3 single-environment run belongs to the first of them.
     #[arg(long, value_delimiter = ',')]
@@ -76,7 +81,10 @@ fn run_line(line: &str, base: &Path, force: bool, lines: bool) -> Result<bool, C
         }
         Command::Eval(mut a) => {
             let out = base.join(a.out.take().unwrap_or_default());
-            if !force && out.join(EVAL).exists() {
+            // A plan's evaluations are a checkpoint's on its own scenario or a rule's: eval.json
+            // on validation, eval_test.json on test.
+            let file = eval_file(&Default::default(), None, a.split)?;
+            if !force && out.join(file).exists() {
                 return Ok(false);
             }
             a.checkpoint = a.checkpoint.map(|c| base.join(c));
@@ -156,7 +164,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
             return Err(ExpError::Usage("give exactly one of --out DIR (run) or --plan DIR (plan only)".into()).into())
         }
     };
-    let grid = plan::build(&spec, args.threads);
+    let grid = plan::build(&spec, args.threads, args.split);
     println!(
         "preset {}: {} scenarios x {} seeds, {} training runs and {} evaluations; estimated wall time on 2 cores: {}",
         preset.name(),
@@ -176,7 +184,7 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     // Every training run first, then the evaluations, which read the checkpoints.
     run_phase(&grid.train, 0, total, &dir, args)?;
     run_phase(&grid.eval, grid.train.len(), total, &dir, args)?;
-    let outcome = report::report(&[dir.join(RUNS)], &dir)?;
+    let outcome = report::report(&[dir.join(RUNS)], &dir, Some(args.split))?;
     for note in &outcome.notes {
         eprintln!("note: {note}");
     }

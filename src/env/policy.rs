@@ -191,7 +191,8 @@ pub const PATROL_RADIUS_M: f64 = 150.0;
 pub const PATROL_STEP_M: f64 = 150.0;
 
 /// A hand-written reference policy, **not a method of the paper**: every UAV circles a charging
-/// station. It is there to show how far learning gets toward a sensible hand-made ceiling.
+/// station. It is a sensible hand-made reference to set learning against, not a ceiling (learned
+/// policies beat it on k4n100).
 ///
 /// Precisely, per UAV k and slot t (`env.slot()`, the slot about to be played, from 0):
 /// - UAV k belongs to station s = `stations[k mod M]` (M the config's station count). With no

@@ -4,12 +4,13 @@
 //! ```text
 //! EvalJob --eval--> the policy: a checkpoint (load_checkpoint, its network refused on a scenario
 //!     whose observations it cannot read) or a rule (greedy, random, patrol)
-//!   --> the episode seeds: given, or eval_seeds(run seed), layouts no training run meets
+//!   --> the episode seeds: given by hand (validation), or the split's seeds of the run seed
+//!     ([`Split::seeds`]), layouts no training run meets
 //!   --evaluate (episodes in parallel, results in seed order; run_episode, the one episode loop
 //!     of every policy)--> EvalEpisode per seed --> EvalSummary (mean and 95% CI)
 //!   a learned policy again with sampled actions, on the same layouts --> SampledEval
-//!   --> EvalResult with its Manifest --> eval.json or eval_<scenario>_<hash>.json in --out
-//!       ([`super::layout::eval_file`])
+//!   --> EvalResult with its split and Manifest --> eval.json or eval_<scenario>_<hash>.json in
+//!       --out, `eval_test...` on the test split ([`super::layout::eval_file`])
 //! ```
 //!
 //! An evaluation writes its manifest, the per-episode KPIs and their summaries into its output
@@ -30,9 +31,10 @@ use crate::env::kpi::Kpis;
 use crate::env::{Env, Greedy, Patrol, Policy, RandomPolicy, ScenarioConfig};
 use crate::rl::{ActionMode, LearnedPolicy};
 
-use super::layout::{eval_file, existing_run_file, CHECKPOINT, EVAL};
+use super::layout::{eval_file, existing_run_file, is_eval_file, CHECKPOINT};
 use super::manifest::Manifest;
 use super::run::load_checkpoint;
+use super::split::{self, Split};
 use super::stats::Summary;
 use super::{io_err, pool, sha256_hex, to_json, write_atomic, ExpError, Result};
 
@@ -126,6 +128,9 @@ pub struct EvalResult {
     pub num_users: usize,
     /// The run seed the evaluation belongs to.
     pub seed: u64,
+    /// Which layouts ([`Split`]); files written before splits existed were all validation.
+    #[serde(default)]
+    pub split: Split,
     /// Every episode (a learned policy acting with its mean action).
     pub episodes: Vec<EvalEpisode>,
     /// Mean and 95% CI over the episodes.
@@ -145,10 +150,13 @@ pub struct EvalJob {
     pub policy: PolicyChoice,
     /// The scenario; `None` takes the checkpoint's.
     pub scenario: Option<ScenarioConfig>,
-    /// The episode seeds.
+    /// The episode seeds: `None` takes the split's seeds of the run seed ([`Split::seeds`]).
+    /// Given seeds must lie in the test range on the test split and outside it on validation.
     pub seeds: Option<Vec<u64>>,
-    /// Episodes when `seeds` is `None`: seeds [`eval_seeds`] of the run seed.
+    /// Episodes when `seeds` is `None`.
     pub episodes: usize,
+    /// Which layouts: validation (hand runs) or test (final tables).
+    pub split: Split,
     /// The run seed (a checkpoint's own seed when `None`).
     pub seed: Option<u64>,
     /// Rayon threads (episodes run in parallel; results do not depend on it).
@@ -178,11 +186,30 @@ fn check_fits(path: &Path, model: &crate::nn::ModelConfig, scenario: &ScenarioCo
     Ok(())
 }
 
-/// The evaluation episode seeds of run seed `seed`: `1_000_000 + 1000 seed + i`. Training draws
-/// its episode seeds from 64-bit random streams, so these layouts are unseen in training (with
-/// overwhelming probability), and every method of the same run seed meets the same layouts.
-pub fn eval_seeds(seed: u64, episodes: usize) -> Vec<u64> {
-    (0..episodes as u64).map(|i| 1_000_000 + 1000 * seed + i).collect()
+/// The layout seeds of an evaluation: `given` ones, checked against the split (hand seeds are
+/// validation and must avoid the test range; on the test split they must lie in it), or the
+/// split's own seeds of run seed `seed` ([`Split::seeds`]), which every method of the run seed
+/// meets alike.
+pub fn episode_seeds(split: Split, given: Option<&[u64]>, seed: u64, episodes: usize) -> Result<Vec<u64>> {
+    let seeds = match given {
+        None => split.seeds(seed, episodes)?,
+        Some(given) => {
+            match split {
+                Split::Test => {
+                    if let Some(s) = given.iter().find(|&&s| !split::in_test_range(s)) {
+                        return Err(ExpError::Usage(format!("layout seed {s} is not a test layout (--split test)")));
+                    }
+                }
+                Split::Validation => split::check_hand_seeds(given)?,
+                Split::Train => split.seeds(seed, 0).map(|_| ())?,
+            }
+            given.to_vec()
+        }
+    };
+    if seeds.is_empty() {
+        return Err(ExpError::Usage("no evaluation episodes (give --episodes >= 1 or --seeds)".into()));
+    }
+    Ok(seeds)
 }
 
 /// Runs one episode of `policy` on layout `seed`: the one evaluation path of every method.
@@ -256,23 +283,24 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
     if let (PolicyChoice::Checkpoint(path), Some(c)) = (&job.policy, &train_config) {
         check_fits(path, &c.model, &scenario)?;
     }
-    let file = eval_file(&scenario, train_config.as_ref().map(|c| &c.scenario))?;
+    let file = eval_file(&scenario, train_config.as_ref().map(|c| &c.scenario), job.split)?;
     if let Some(dir) = &job.out {
         // A checkpoint's evaluations belong beside its training run, one file per scenario; a
         // rule-based policy's evaluation needs a directory of its own.
         let taken = match job.policy {
             PolicyChoice::Checkpoint(_) => dir.join(&file).exists().then(|| file.clone()),
-            _ => existing_run_file(dir).map(|f| if f == EVAL { f } else { format!("a run ({f})") }),
+            _ => match dir.join(&file).exists() {
+                true => Some(file.clone()),
+                // The other split's evaluation of the same policy may lie beside it.
+                false => existing_run_file(dir).filter(|f| !is_eval_file(f)).map(|f| format!("a run ({f})")),
+            },
         };
         if let (Some(what), false) = (taken, job.force) {
             return Err(ExpError::EvalExists { dir: dir.display().to_string(), what });
         }
     }
     let seed = job.seed.or(train_config.as_ref().map(|c| c.seed)).unwrap_or(1);
-    let seeds = job.seeds.clone().unwrap_or_else(|| eval_seeds(seed, job.episodes));
-    if seeds.is_empty() {
-        return Err(ExpError::Usage("no evaluation episodes (give --episodes >= 1 or --seeds)".into()));
-    }
+    let seeds = episode_seeds(job.split, job.seeds.as_deref(), seed, job.episodes)?;
     let pool = pool(job.threads)?;
     let episodes = pool.install(|| evaluate(&scenario, &seeds, model.as_ref(), &job.policy))?;
     // A learned policy is also evaluated with sampled actions, on the same layouts.
@@ -295,6 +323,7 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
         num_uavs: scenario.num_uavs,
         num_users: scenario.num_users,
         seed,
+        split: job.split,
         summary: EvalSummary::of(&episodes),
         episodes,
         sampled,
@@ -312,8 +341,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn evaluation_seeds_depend_on_the_run_seed_only() {
-        assert_eq!(eval_seeds(2, 3), vec![1_002_000, 1_002_001, 1_002_002]);
-        assert_ne!(eval_seeds(1, 3), eval_seeds(2, 3));
+    fn hand_seeds_are_checked_against_the_split() {
+        let test = Split::Test.seeds(1, 2).unwrap();
+        assert_eq!(episode_seeds(Split::Validation, None, 2, 2).unwrap(), vec![1_002_000, 1_002_001]);
+        assert_eq!(episode_seeds(Split::Test, None, 1, 2).unwrap(), test);
+        assert_eq!(episode_seeds(Split::Validation, Some(&[9_000_001]), 1, 5).unwrap(), vec![9_000_001]);
+        assert_eq!(episode_seeds(Split::Test, Some(&test), 1, 5).unwrap(), test, "verify re-runs a test evaluation");
+        assert!(episode_seeds(Split::Validation, Some(&test), 1, 5).is_err(), "test layouts under the validation name");
+        assert!(episode_seeds(Split::Test, Some(&[9_000_001]), 1, 5).is_err(), "validation layouts called test");
+        assert!(episode_seeds(Split::Train, Some(&[9_000_001]), 1, 5).is_err());
+        assert!(episode_seeds(Split::Validation, None, 1, 0)
+            .unwrap_err()
+            .to_string()
+            .contains("no evaluation episodes"));
     }
 }

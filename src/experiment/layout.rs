@@ -18,6 +18,8 @@
 //! eval.json        an evaluation ([`super::evaluation`]): a rule-based policy's, or a
 //!                  checkpoint's on its own training scenario
 //! eval_<scenario>_<hash>.json  a checkpoint's evaluation on another scenario ([`eval_file`])
+//! eval_test.json, eval_test_<scenario>_<hash>.json  the same on the test split
+//!                  ([`super::split`]), so that both splits' evaluations can lie side by side
 //! mmdegat.lock     the lock of the one process writing the run (its pid while it runs)
 //! ```
 //!
@@ -33,6 +35,7 @@ use std::path::Path;
 
 use crate::env::ScenarioConfig;
 
+use super::split::Split;
 use super::{io_err, ExpError, Result};
 
 /// The resolved config.
@@ -64,18 +67,23 @@ pub const LOCK: &str = "mmdegat.lock";
 pub const RUN_FILES: [&str; 9] =
     [CONFIG, METRICS, EPISODES, CHECKPOINT, CHECKPOINT_HASHES, TIMING, CURVE, MANIFEST, EVAL];
 
-/// The file an evaluation of `scenario` writes: [`EVAL`] for a rule-based policy
+/// The file an evaluation of `scenario` on `split` writes: [`EVAL`] for a rule-based policy
 /// (`trained_on` is `None`) and for a checkpoint on the scenario it was trained on, else
 /// `eval_<name>_<hash>.json` with the scenario's [`scenario_name`](super::presets::scenario_name)
-/// and [`scenario_hash`](super::presets::scenario_hash).
-pub fn eval_file(scenario: &ScenarioConfig, trained_on: Option<&ScenarioConfig>) -> Result<String> {
+/// and [`scenario_hash`](super::presets::scenario_hash); on the test split `eval_test.json` and
+/// `eval_test_<name>_<hash>.json`.
+pub fn eval_file(scenario: &ScenarioConfig, trained_on: Option<&ScenarioConfig>, split: Split) -> Result<String> {
+    let stem = match split {
+        Split::Test => "eval_test",
+        Split::Train | Split::Validation => "eval",
+    };
     match trained_on {
         Some(own) if own != scenario => Ok(format!(
-            "eval_{}_{}.json",
+            "{stem}_{}_{}.json",
             super::presets::scenario_name(scenario),
             super::presets::scenario_hash(scenario)?
         )),
-        _ => Ok(EVAL.to_owned()),
+        _ => Ok(format!("{stem}.json")),
     }
 }
 
@@ -174,13 +182,17 @@ mod tests {
     fn a_checkpoint_on_another_scenario_writes_a_file_named_by_it() {
         let own = ScenarioConfig::default();
         let low = ScenarioConfig { uav_altitude_m: 60.0, ..own.clone() };
-        assert_eq!(eval_file(&low, None).unwrap(), EVAL, "a rule-based policy");
-        assert_eq!(eval_file(&own, Some(&own)).unwrap(), EVAL, "a checkpoint on its own scenario");
-        let other = eval_file(&low, Some(&own)).unwrap();
+        let v = Split::Validation;
+        assert_eq!(eval_file(&low, None, v).unwrap(), EVAL, "a rule-based policy");
+        assert_eq!(eval_file(&own, Some(&own), v).unwrap(), EVAL, "a checkpoint on its own scenario");
+        assert_eq!(eval_file(&own, Some(&own), Split::Test).unwrap(), "eval_test.json");
+        let other = eval_file(&low, Some(&own), v).unwrap();
+        let other_test = eval_file(&low, Some(&own), Split::Test).unwrap();
+        assert_eq!(other_test, other.replacen("eval_", "eval_test_", 1));
         let hash = other.strip_prefix("eval_k4n100_").and_then(|h| h.strip_suffix(".json")).unwrap_or_default();
         assert!(hash.len() == 8 && hash.chars().all(|c| c.is_ascii_hexdigit()), "{other}");
-        assert_ne!(other, eval_file(&own, Some(&low)).unwrap(), "each scenario its own file");
-        for name in [EVAL, other.as_str()] {
+        assert_ne!(other, eval_file(&own, Some(&low), v).unwrap(), "each scenario its own file");
+        for name in [EVAL, other.as_str(), "eval_test.json", other_test.as_str()] {
             assert!(is_eval_file(name), "{name}");
         }
         for name in ["eval.json.tmp", "eval_k4n100_0011aabb.json.tmp", "evaluation.json", "manifest.json"] {

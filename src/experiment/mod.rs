@@ -14,6 +14,7 @@
 //! - [`layout`]: the files of a run directory, evaluation file names, the directory's lock.
 //! - [`run_csv`]: the run CSVs' columns (defined once), the rows written, reading them by name.
 //! - [`run`]: the training driver: fresh and resumed runs, checkpoints, progress.
+//! - [`split`]: the train, validation and test layouts, by name, and the rule of their use.
 //! - [`evaluation`]: evaluating a checkpoint or a rule-based policy on fixed layouts.
 //! - [`manifest`]: the manifest of a finished run or evaluation, with the git commit.
 //! - [`stats`]: mean and Student-t 95% confidence intervals.
@@ -36,6 +37,7 @@ pub mod presets;
 pub mod report;
 pub mod run;
 pub mod run_csv;
+pub mod split;
 pub mod stats;
 pub mod verify;
 

@@ -20,6 +20,7 @@ use crate::nn::ModelKind;
 use crate::rl::TrainConfig;
 
 use super::presets::{PresetSpec, TABLE_ORDER};
+use super::split::Split;
 use super::{io_err, to_json, write_atomic, ExpError, Result};
 
 /// The training job list.
@@ -97,8 +98,14 @@ pub struct Plan {
     pub estimate_s: f64,
 }
 
-/// Builds the grid of `spec` with `threads` threads per job.
-pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
+/// Builds the grid of `spec` with `threads` threads per job, its evaluations on `split`.
+pub fn build(spec: &PresetSpec, threads: usize, split: Split) -> Plan {
+    // Validation lines carry no flag (the default), so plans written before splits existed
+    // remain the same plan.
+    let split_flag = match split {
+        Split::Validation => String::new(),
+        other => format!(" --split {other}"),
+    };
     let mut plan = Plan {
         train_configs: Vec::new(),
         scenario_configs: Vec::new(),
@@ -134,7 +141,7 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                     .push(format!("mmdegat train --config configs/{file} --out {out} --threads {threads} --resume"));
                 if evaluate {
                     plan.eval.push(format!(
-                        "mmdegat eval --checkpoint {out}/checkpoint.json --episodes {} --out {out} --threads {threads}",
+                        "mmdegat eval --checkpoint {out}/checkpoint.json --episodes {}{split_flag} --out {out} --threads {threads}",
                         spec.eval_episodes
                     ));
                     // Twice: with the mean action and with sampled actions.
@@ -145,10 +152,10 @@ pub fn build(spec: &PresetSpec, threads: usize) -> Plan {
                 plan.train_configs.push((file, config));
             }
             // Greedy (the paper's baseline), and two reference points that are not in the paper:
-            // uniform random actions (a floor) and the hand-written patrol policy (a ceiling).
+            // uniform random actions and the hand-written patrol policy (references, not ceilings).
             for rule in ["greedy", "random", "patrol"] {
                 plan.eval.push(format!(
-                    "mmdegat eval --policy {rule} --config configs/{sfile} --seed {seed} --episodes {} --out {RUNS}/{sname}/{rule}/seed{seed} --threads {threads}",
+                    "mmdegat eval --policy {rule} --config configs/{sfile} --seed {seed} --episodes {}{split_flag} --out {RUNS}/{sname}/{rule}/seed{seed} --threads {threads}",
                     spec.eval_episodes
                 ));
                 plan.estimate_s += (spec.eval_episodes * spec.scenario(scenario).episode_slots) as f64
@@ -211,12 +218,25 @@ fn slurm(plan: &Plan) -> String {
 
 /// Whether two job lists hold the same jobs: equal line by line once the flags that change how
 /// a job runs but not what it writes are dropped. Plans written before the lines were
-/// requeue-safe had `--quiet` and no `--resume`; such a plan is the same plan, rewritten.
+/// requeue-safe had `--quiet` and no `--resume`; such a plan is the same plan, rewritten. The
+/// evaluations' `--split` is dropped too: each split writes its own files
+/// ([`super::layout::eval_file`]), so one plan's runs can be evaluated on both.
 fn same_jobs(a: &str, b: &str) -> bool {
     let jobs = |text: &str| -> Vec<Vec<String>> {
         text.lines()
             .map(|l| {
-                l.split_whitespace().filter(|w| !matches!(*w, "--resume" | "--quiet")).map(str::to_owned).collect()
+                let mut words = Vec::new();
+                let mut it = l.split_whitespace();
+                while let Some(w) = it.next() {
+                    match w {
+                        "--resume" | "--quiet" => {}
+                        "--split" => {
+                            it.next();
+                        }
+                        _ => words.push(w.to_owned()),
+                    }
+                }
+                words
             })
             .collect()
     };
@@ -230,9 +250,8 @@ pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
     let existing = dir.join(TRAIN_JOBS);
     if existing.exists() && !force {
         let old = std::fs::read_to_string(&existing).map_err(io_err(&existing))?;
-        if !same_jobs(&old, &train)
-            || std::fs::read_to_string(dir.join(EVAL_JOBS)).ok().as_deref() != Some(&text_lines(&plan.eval))
-        {
+        let old_eval = std::fs::read_to_string(dir.join(EVAL_JOBS)).unwrap_or_default();
+        if !same_jobs(&old, &train) || !same_jobs(&old_eval, &text_lines(&plan.eval)) {
             return Err(ExpError::Occupied(dir.display().to_string(), format!("a different plan in {TRAIN_JOBS}")));
         }
     }
@@ -248,4 +267,24 @@ pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
     write_atomic(&dir.join(EVAL_JOBS), text_lines(&plan.eval).as_bytes())?;
     write_atomic(&dir.join(SBATCH), sbatch().as_bytes())?;
     write_atomic(&dir.join(SLURM), slurm(plan).as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::presets::ReproPreset;
+
+    #[test]
+    fn test_split_plans_evaluate_on_test_and_are_the_same_plan_as_validation_ones() {
+        let spec = ReproPreset::Smoke.spec();
+        let (v, t) = (build(&spec, 1, Split::Validation), build(&spec, 1, Split::Test));
+        assert_eq!(v.train, t.train);
+        assert!(v.eval.iter().all(|l| !l.contains("--split")), "validation lines keep their old text");
+        assert!(t.eval.iter().all(|l| l.contains(" --split test ")), "{:?}", t.eval);
+        // One plan's runs may be evaluated on both splits (each writes its own files) ...
+        assert!(same_jobs(&text_lines(&v.eval), &text_lines(&t.eval)));
+        // ... but another evaluation count is another plan.
+        let fewer = PresetSpec { eval_episodes: 1, ..spec.clone() };
+        assert!(!same_jobs(&text_lines(&v.eval), &text_lines(&build(&fewer, 1, Split::Test).eval)));
+    }
 }

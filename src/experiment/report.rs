@@ -39,6 +39,7 @@ use super::paper::{self, TABLE_II};
 use super::plot::{curves, small_multiples, Panel, Series};
 use super::presets::{scenario_hash, scenario_name, Method};
 use super::run_csv::{header, CsvTable, UPDATE};
+use super::split::Split;
 use super::stats::{t_975, Summary};
 use super::{io_err, read_json, to_json, write_atomic, ExpError, Result};
 
@@ -268,8 +269,10 @@ impl TrainRun {
 /// Everything found under the input directories.
 #[derive(Debug, Default)]
 struct Found {
-    /// Sorted by scenario, method and seed, one per key.
+    /// Sorted by scenario, method and seed, one per key; all of one split.
     evals: Vec<FoundEval>,
+    /// The split of every evaluation in the tables.
+    split: Split,
     /// Sorted by scenario, method, actors and seed, one per key.
     trains: Vec<TrainRun>,
     /// The config of every scenario met.
@@ -446,6 +449,8 @@ pub struct Row {
     pub num_users: usize,
     /// Method name.
     pub method: String,
+    /// The layouts the evaluations were on (every row of a report has the same).
+    pub split: Split,
     /// Run seeds, ascending.
     pub seeds: Vec<u64>,
     /// Fairness over seeds.
@@ -480,22 +485,24 @@ pub struct ReportOutcome {
     pub notes: Vec<String>,
 }
 
-/// Aggregates every run under `inputs` into `out`.
-pub fn report(inputs: &[PathBuf], out: &Path) -> Result<ReportOutcome> {
-    build(inputs, out, out)
+/// Aggregates every run under `inputs` into `out`, the evaluations of `split` (`None`: the one
+/// split the inputs hold; inputs holding both are refused).
+pub fn report(inputs: &[PathBuf], out: &Path, split: Option<Split>) -> Result<ReportOutcome> {
+    build(inputs, out, out, split)
 }
 
 /// Aggregates every run under `inputs` into `out`, naming directories in the verify commands as
 /// a report in `shown_from` would: `mmdegat verify` rebuilds a report elsewhere to compare it.
-pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<ReportOutcome> {
+pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path, split: Option<Split>) -> Result<ReportOutcome> {
     let mut found = Found::default();
     for (i, dir) in inputs.iter().enumerate() {
         scan(dir, i, &mut found)?;
     }
+    let names = || inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
     if found.evals.is_empty() {
-        let names: Vec<String> = inputs.iter().map(|p| p.display().to_string()).collect();
-        return Err(ExpError::NoRuns(names.join(", ")));
+        return Err(ExpError::NoRuns(names()));
     }
+    found.split = keep_split(&mut found.evals, split, &names())?;
     let mut notes = Vec::new();
     merge_repeats(
         &mut found.evals,
@@ -536,6 +543,29 @@ pub fn build(inputs: &[PathBuf], out: &Path, shown_from: &Path) -> Result<Report
     write_atomic(&out.join(REPORT), md.as_bytes())?;
     files.push(REPORT.to_owned());
     Ok(ReportOutcome { rows, files, notes: found.notes })
+}
+
+/// Keeps the evaluations of one split: `split`, or the only one `evals` holds. Test and
+/// validation numbers never share a table, so inputs holding both are refused unless a split is
+/// named; a named split the inputs do not hold is refused too.
+fn keep_split(evals: &mut Vec<FoundEval>, split: Option<Split>, inputs: &str) -> Result<Split> {
+    let held: BTreeSet<Split> = evals.iter().map(|e| e.result.split).collect();
+    let list = || held.iter().map(|s| s.name()).collect::<Vec<_>>().join(" and ");
+    let split = match split {
+        Some(s) if held.contains(&s) => s,
+        Some(s) => {
+            return Err(ExpError::Usage(format!("{inputs} hold no evaluation on the {s} split (only {})", list())))
+        }
+        None if held.len() == 1 => held.into_iter().next().unwrap_or_default(),
+        None => {
+            return Err(ExpError::Usage(format!(
+                "{inputs} hold evaluations on the {} splits, which never share a table; give --split",
+                list()
+            )))
+        }
+    };
+    evals.retain(|e| e.result.split == split);
+    Ok(split)
 }
 
 /// The cells of an evaluation's [`PER_SEED`] row, one per [`PER_SEED_COLUMNS`] name.
@@ -608,6 +638,7 @@ fn table_rows(evals: &[FoundEval]) -> Vec<Row> {
             num_uavs: e.num_uavs,
             num_users: e.num_users,
             method: e.method.clone(),
+            split: e.split,
             seeds: runs.iter().map(|e| e.seed).collect(),
             fairness: of(|e| e.summary.fairness.mean),
             efficiency: of(|e| e.summary.efficiency.mean),
@@ -682,7 +713,7 @@ fn draw_curves(found: &Found, stems: &BTreeMap<ScenarioId, String>, out: &Path) 
             })
             .collect();
         // Dashed lines at the mean evaluation reward of the paper's rule-based baseline and of our
-        // hand-written ceiling, where they were evaluated on this scenario.
+        // hand-written reference, where they were evaluated on this scenario.
         let refs: Vec<(String, f64)> = [("greedy", "Greedy"), ("patrol", "Patrol, not in the paper")]
             .into_iter()
             .filter_map(|(method, name)| {
@@ -823,6 +854,13 @@ fn markdown(
     let mut md = String::from("# MM-DEGAT reproduction report\n\n");
     let _ = writeln!(
         md,
+        "**Split: {}.** Every evaluation in this report is on {}. Validation numbers may have been looked \
+         at to choose settings; test numbers are only reported (README, \"Splits\").\n",
+        found.split,
+        found.split.describe()
+    );
+    let _ = writeln!(
+        md,
         "Built by `mmdegat report` from {} evaluations and {} finished training runs. Our numbers are \
          the mean ± 95% confidence interval (Student t) over run seeds of each seed's mean over its \
          evaluation episodes; the per-seed values are in `{PER_SEED}`. The paper's numbers (Tables III \
@@ -894,8 +932,7 @@ fn markdown(
     md.push_str(&departures_section(&found.trains));
     md.push_str(
         "\n## Results\n\nThe learned methods' main columns act with the Gaussian's **mean action** (the \
-         deterministic policy). That choice was fixed before any run of this version was evaluated, and it \
-         is the same for every method. The `Comp. (sampled)` column evaluates the same checkpoints on \
+         deterministic policy), the same for every method. The `Comp. (sampled)` column evaluates the same checkpoints on \
          the same layouts with sampled actions, as the training episodes act; both are legitimate \
          readings of a stochastic policy, and `per_seed.csv` has all three KPIs of both.\n\n\
          A scenario is named by its size and the first 8 hex digits of the SHA-256 of its full config \
@@ -1311,11 +1348,27 @@ mod tests {
             num_uavs: 4,
             num_users: 100,
             seed: 1,
+            split: Split::Validation,
             episodes: episodes.clone(),
             summary,
             sampled: None,
             manifest: Manifest::new("eval", 1, 1),
         };
+        // Test and validation evaluations never share a table.
+        let test = EvalResult { split: Split::Test, ..rule.clone() };
+        let both = || {
+            [&rule, &test]
+                .map(|r| FoundEval { result: r.clone(), scenario: scenario.clone(), input: 0, file: "e".into() })
+                .to_vec()
+        };
+        let err = keep_split(&mut both(), None, "runs").unwrap_err().to_string();
+        assert!(err.contains("validation and test") && err.contains("--split"), "{err}");
+        let mut kept = both();
+        assert_eq!(keep_split(&mut kept, Some(Split::Test), "runs").unwrap(), Split::Test);
+        assert_eq!(kept.iter().map(|f| f.result.split).collect::<Vec<_>>(), [Split::Test]);
+        let err = keep_split(&mut kept, Some(Split::Validation), "runs").unwrap_err().to_string();
+        assert!(err.contains("no evaluation on the validation split (only test)"), "{err}");
+        assert_eq!(keep_split(&mut kept, None, "runs").unwrap(), Split::Test, "the one split held");
         let learned =
             EvalResult { method: "mm-degat".into(), sampled: Some(SampledEval { episodes, summary }), ..rule.clone() };
         let found =

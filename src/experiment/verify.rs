@@ -31,6 +31,7 @@ use super::manifest::{self, Manifest};
 use super::report::{self, REPORT};
 use super::run::{self, Existing, TrainJob};
 use super::run_csv::{csv_rows_from, csv_rows_up_to, CsvTable, UPDATE};
+use super::split::Split;
 use super::{io_err, read_json, read_text, sha256_hex, to_json, ExpError, Result};
 use crate::experiment::plan::RUNS;
 
@@ -418,6 +419,7 @@ fn rerun_eval(dir: &Path, file: &str, e: &EvalResult, options: &Options) -> Resu
         scenario: Some(scenario),
         seeds: Some(m.episode_seeds.clone()),
         episodes: m.episode_seeds.len(),
+        split: e.split,
         seed: Some(m.seed),
         threads: options.threads.unwrap_or(m.threads),
         out: None,
@@ -431,10 +433,23 @@ fn rerun_eval(dir: &Path, file: &str, e: &EvalResult, options: &Options) -> Resu
     Ok(compare(file, &hash_of(&path), got, Source::ReRun))
 }
 
+/// The split DIR's report was built on, as its summary.json records it (`None` where it cannot
+/// be read: the rebuild then takes the one split DIR/runs holds).
+fn report_split(dir: &Path) -> Option<Split> {
+    #[derive(serde::Deserialize)]
+    struct RowSplit {
+        #[serde(default)]
+        split: Split,
+    }
+    let text = std::fs::read_to_string(dir.join(report::SUMMARY)).ok()?;
+    let rows: Vec<RowSplit> = serde_json::from_str(&text).ok()?;
+    rows.first().map(|r| r.split)
+}
+
 /// Rebuilds the report from DIR/runs and compares every file it writes with DIR's.
 fn verify_report(dir: &Path) -> Result<Verdict> {
     let scratch = Scratch::new()?;
-    let outcome = report::build(&[dir.join(RUNS)], &scratch.0, dir)?;
+    let outcome = report::build(&[dir.join(RUNS)], &scratch.0, dir, report_split(dir))?;
     for file in &outcome.files {
         if let Some(d) =
             compare(file.as_str(), &hash_of(&dir.join(file)), hash_of(&scratch.0.join(file)), Source::Rebuilt)

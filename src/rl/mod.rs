@@ -17,6 +17,7 @@
 //!
 //! - [`update`]: one update (rollout, normalisation, GAE, epochs of minibatch steps, statistics);
 //!   the sync mode, and Alg. 1 with one actor.
+//! - [`diagnose`]: one update's gradients split by loss term and branch; how far each branch moved.
 //! - [`modes`]: the paper's barrier and asynchronous modes (local epochs, U gradients per step).
 //! - [`trainer`]: the run's config and checks, the [`Trainer`] state, schedules, the report.
 //! - [`checkpoint`]: a run's [`TrainState`], taken and checked for bit-identical resume.
@@ -33,6 +34,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod diagnose;
 pub mod error;
 pub mod gae;
 pub mod gaussian;

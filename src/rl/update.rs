@@ -297,6 +297,11 @@ pub struct Experience {
 }
 
 impl Experience {
+    /// Every actor's trajectory with its advantages, in actor order.
+    pub fn data(&self) -> &[ActorData] {
+        &self.data
+    }
+
     /// Transitions held (all actors).
     pub fn len(&self) -> usize {
         self.data.iter().map(|d| d.traj.len()).sum()
