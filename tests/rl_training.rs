@@ -3,7 +3,7 @@
 
 use mmdegat::env::ScenarioConfig;
 use mmdegat::nn::conv::CnnConfig;
-use mmdegat::nn::{ActorHeadKind, CriticHeadKind, GateInit, ModelConfig, ModelKind};
+use mmdegat::nn::{ActorHeadKind, CriticHeadKind, GateGradient, GateInit, ModelConfig, ModelKind};
 use mmdegat::rl::{DistMode, PpoConfig, TrainConfig, Trainer, UpdateReport};
 
 /// A small network of `kind` for `uavs` UAVs on 16x16 images.
@@ -24,6 +24,7 @@ fn small_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         uav_identity: true,
         critic_head: CriticHeadKind::Team,
         gate_init: GateInit::Random,
+        gate_gradient: GateGradient::All,
     }
 }
 

@@ -28,7 +28,7 @@ use std::str::FromStr;
 
 use crate::env::{DifferenceReward, Preset, ScenarioConfig};
 use crate::nn::conv::CnnConfig;
-use crate::nn::{ActorHeadKind, CriticHeadKind, GateInit, ModelConfig, ModelKind};
+use crate::nn::{ActorHeadKind, CriticHeadKind, GateGradient, GateInit, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
 
 use super::paper::TABLE_II;
@@ -430,6 +430,7 @@ pub fn tiny_model(kind: ModelKind, uavs: usize) -> ModelConfig {
         uav_identity: true,
         critic_head: CriticHeadKind::Team,
         gate_init: GateInit::Random,
+        gate_gradient: GateGradient::All,
     }
 }
 

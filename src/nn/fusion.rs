@@ -53,6 +53,38 @@ impl GateInit {
     }
 }
 
+/// Which losses train the fusion gate (`model.gate_gradient`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GateGradient {
+    /// Actor and critic read the same fused vector, so both losses move the gate (the default;
+    /// the paper feeds one fused vector to both heads).
+    #[default]
+    All,
+    /// The critic reads the fused vector through a copy of the gate that passes no gradient
+    /// ([`GatedFusion::fuse_for_critic`]): only the actor's loss moves the gate, while both
+    /// losses still train the two branches. Not in the paper, and in no preset: it tests
+    /// whether the critic is what moves the gate. Early in training the value term's gradient
+    /// is many times the policy term's in the shared layers (`mmdegat diagnose`), yet with the
+    /// critic cut off the gate left the graph as fast (docs/EXPERIMENTS.md).
+    Actor,
+}
+
+impl GateGradient {
+    /// The config name (`all`, `actor`).
+    pub fn name(self) -> &'static str {
+        match self {
+            GateGradient::All => "all",
+            GateGradient::Actor => "actor",
+        }
+    }
+
+    /// Whether this is the default (left out of configs, so older ones keep their bytes).
+    pub fn is_default(&self) -> bool {
+        *self == GateGradient::All
+    }
+}
+
 /// Fusion's outputs.
 #[derive(Debug, Clone, Copy)]
 pub struct FusionOutput {
@@ -60,6 +92,10 @@ pub struct FusionOutput {
     pub fused: Var,
     /// `[g_1, g_2]` per state, `[B, 2]` (rows sum to 1).
     pub gate: Var,
+    /// The graph branch after its residual and LN, `f_g`, `[B, d]`.
+    pub graph: Var,
+    /// The image branch after its residual and LN, `f_i`, `[B, d]`.
+    pub image: Var,
 }
 
 /// Gated fusion (module docs).
@@ -142,13 +178,27 @@ impl GatedFusion {
         let both = tape.concat(&[fg, fi], 1)?;
         let logits = self.gate.forward(tape, p, both)?;
         let gate = tape.softmax(logits, 1)?;
-        let g1 = tape.slice(gate, 1, 0, 1)?;
-        let g2 = tape.slice(gate, 1, 1, 2)?;
-        let a = tape.mul(fg, g1)?;
-        let b = tape.mul(fi, g2)?;
-        debug_assert_eq!(tape.shape(a)[1], d);
-        Ok(FusionOutput { fused: tape.add(a, b)?, gate })
+        let fused = weighted_sum(tape, fg, fi, gate)?;
+        debug_assert_eq!(tape.shape(fused)[1], d);
+        Ok(FusionOutput { fused, gate, graph: fg, image: fi })
     }
+
+    /// The fused vector of `out` again, with the gate's values taken as constants: gradients
+    /// reach the two branches but not the gate ([`GateGradient::Actor`]'s critic input).
+    pub fn fuse_for_critic<T: Real>(tape: &mut Tape<T>, out: &FusionOutput) -> Result<Var> {
+        let fixed = tape.value(out.gate).clone();
+        let gate = tape.constant(fixed);
+        weighted_sum(tape, out.graph, out.image, gate)
+    }
+}
+
+/// `g_1 f_g + g_2 f_i` (eq. 27), `gate` `[B, 2]`.
+fn weighted_sum<T: Real>(tape: &mut Tape<T>, fg: Var, fi: Var, gate: Var) -> Result<Var> {
+    let g1 = tape.slice(gate, 1, 0, 1)?;
+    let g2 = tape.slice(gate, 1, 1, 2)?;
+    let a = tape.mul(fg, g1)?;
+    let b = tape.mul(fi, g2)?;
+    Ok(tape.add(a, b)?)
 }
 
 #[cfg(test)]
@@ -182,6 +232,39 @@ mod tests {
         for row in gate.rows() {
             assert!((row.sum() - 1.0).abs() < 1e-12 && row.iter().all(|&x| x > 0.0));
         }
+    }
+
+    #[test]
+    fn the_critics_copy_of_the_fused_vector_has_its_values_and_no_gate_gradient() {
+        let mut store = ParamStore::<f64>::new();
+        let fu = GatedFusion::new(&mut store, &mut Init::new(2), "fuse", 4, GateInit::Random).unwrap();
+        let mut g = Gen::new(7);
+        let mut tape = Tape::new();
+        let p = store.bind(&mut tape);
+        let x: Vec<Var> = (0..4).map(|_| tape.param(g.uniform(&[3, 4], -2.0, 2.0))).collect();
+        let out = fu.forward(&mut tape, &p, x[0], x[1], x[2], x[3]).unwrap();
+        let critic = GatedFusion::fuse_for_critic(&mut tape, &out).unwrap();
+        assert_eq!(tape.value(critic), tape.value(out.fused), "the same values");
+        // (A plain sum would be 0: every fused row has mean 0.)
+        let w = tape.constant(g.uniform(&[3, 4], -1.0, 1.0));
+        let loss = tape.mul(critic, w).unwrap();
+        let loss = tape.sum_all(loss);
+        tape.backward(loss).unwrap();
+        // The branches (here the inputs) get a gradient; the gate's weights get none.
+        assert!(tape.grad(x[0]).unwrap().iter().any(|v| v.abs() > 1e-9));
+        assert!(tape.grad(x[2]).unwrap().iter().any(|v| v.abs() > 1e-9));
+        let dw = tape.grad(p.var(fu.gate.w));
+        assert!(dw.is_none_or(|d| d.iter().all(|&v| v == 0.0)), "{dw:?}");
+        // Through the actor's fused vector the same loss does move the gate.
+        let mut tape = Tape::new();
+        let p = store.bind(&mut tape);
+        let x: Vec<Var> = (0..4).map(|_| tape.param(g.uniform(&[3, 4], -2.0, 2.0))).collect();
+        let out = fu.forward(&mut tape, &p, x[0], x[1], x[2], x[3]).unwrap();
+        let w = tape.constant(g.uniform(&[3, 4], -1.0, 1.0));
+        let loss = tape.mul(out.fused, w).unwrap();
+        let loss = tape.sum_all(loss);
+        tape.backward(loss).unwrap();
+        assert!(tape.grad(p.var(fu.gate.w)).unwrap().iter().any(|v| v.abs() > 1e-9));
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub(crate) mod testing;
 pub use adam::{clip_grad_norm, grad_norm, Adam};
 pub use batch::{Graph, GraphBatch, ImageBatch, ObsBatch};
 pub use error::{NnError, Result};
-pub use fusion::GateInit;
+pub use fusion::{GateGradient, GateInit};
 pub use heads::{gaussian_entropy, gaussian_log_prob, gaussian_log_prob_per_uav, ActorHeadKind, CriticHeadKind};
 pub use model::{ActorCritic, ModelConfig, ModelKind, ModelOutput, ObsVars};
 pub use params::{Bound, ParamId, ParamStore};

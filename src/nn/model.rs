@@ -33,7 +33,7 @@ use super::batch::{GraphBatch, ObsBatch};
 use super::conv::{CnnConfig, CnnEncoder};
 use super::degat::{DegatEncoder, Edges};
 use super::error::{in_range, NnError, Result};
-use super::fusion::{GateInit, GatedFusion};
+use super::fusion::{GateGradient, GateInit, GatedFusion};
 use super::gcn::GcnEncoder;
 use super::heads::{ActorHead, ActorHeadKind, CriticHead, CriticHeadKind};
 use super::init::{Init, GAIN_HIDDEN};
@@ -159,6 +159,12 @@ pub struct ModelConfig {
     /// [`GateInit`]). Only MM-DEGAT has a gate, so `graph` is an error for the other kinds.
     #[serde(default)]
     pub gate_init: GateInit,
+    /// Which losses train MM-DEGAT's fusion gate: `all` (default, the paper's one fused vector
+    /// for both heads) or `actor` (the critic's copy of the gate passes no gradient; not in the
+    /// paper; see [`GateGradient`]). Left out of configs when `all`, so older configs and
+    /// checkpoints keep their bytes; `actor` is an error for the kinds without a gate.
+    #[serde(default, skip_serializing_if = "GateGradient::is_default")]
+    pub gate_gradient: GateGradient,
 }
 
 fn bounded_default() -> bool {
@@ -184,6 +190,7 @@ impl ModelConfig {
             uav_identity: true,
             critic_head: CriticHeadKind::Team,
             gate_init: GateInit::Random,
+            gate_gradient: GateGradient::All,
         }
     }
 
@@ -255,6 +262,12 @@ impl ModelConfig {
             return Err(NnError::config(
                 "model.gate_init",
                 format!("{} has no fusion gate (only mm-degat has one), so it must be random", self.kind),
+            ));
+        }
+        if !self.gate_gradient.is_default() && self.kind != ModelKind::MmDegat {
+            return Err(NnError::config(
+                "model.gate_gradient",
+                format!("{} has no fusion gate (only mm-degat has one), so it must be all", self.kind),
             ));
         }
         self.cnn.validate()?;
@@ -345,6 +358,8 @@ enum Body {
 /// the last graph layer (none for CNN-PPO), and MM-DEGAT's gate.
 struct BodyOutput {
     fused: Var,
+    /// The critic's input where it differs from the actor's ([`GateGradient::Actor`]).
+    critic_fused: Option<Var>,
     nodes: Option<Var>,
     gate: Option<Var>,
 }
@@ -416,8 +431,9 @@ impl Body {
         tape: &mut Tape<T>,
         p: &Bound,
         obs: &ObsVars<'_, T>,
-        graph_hidden: usize,
+        c: &ModelConfig,
     ) -> Result<BodyOutput> {
+        let graph_hidden = c.graph_hidden;
         let g = obs.graphs;
         let b = g.num_graphs;
         let images = || obs.images.ok_or_else(|| missing("images"));
@@ -432,14 +448,21 @@ impl Body {
                 let enh_g = fusion.graph_from_img.forward(tape, p, f_graph, img.tokens)?.out;
                 let enh_i = fusion.img_from_graph.forward(tape, p, img.feature, node_tokens)?.out;
                 let out = fusion.gate.forward(tape, p, f_graph, enh_g, img.feature, enh_i)?;
-                BodyOutput { fused: out.fused, nodes: Some(h), gate: Some(out.gate) }
+                let critic_fused = match c.gate_gradient {
+                    GateGradient::All => None,
+                    GateGradient::Actor => Some(GatedFusion::fuse_for_critic(tape, &out)?),
+                };
+                BodyOutput { fused: out.fused, critic_fused, nodes: Some(h), gate: Some(out.gate) }
             }
-            Body::CnnPpo { cnn } => {
-                BodyOutput { fused: cnn.forward(tape, p, images()?)?.feature, nodes: None, gate: None }
-            }
+            Body::CnnPpo { cnn } => BodyOutput {
+                fused: cnn.forward(tape, p, images()?)?.feature,
+                critic_fused: None,
+                nodes: None,
+                gate: None,
+            },
             Body::DegatPpo { graph } => {
                 let (h, f_graph) = graph.forward(tape, p, obs)?;
-                BodyOutput { fused: f_graph, nodes: Some(h), gate: None }
+                BodyOutput { fused: f_graph, critic_fused: None, nodes: Some(h), gate: None }
             }
             Body::GcnPpo { encoder, proj } => {
                 let edges = Edges { src: &g.src, dst: &g.dst, num_nodes: g.num_nodes() };
@@ -447,7 +470,7 @@ impl Body {
                 let h = encoder.forward(tape, p, x, edges)?;
                 let pooled = mean_pool(tape, h, &g.node_graph, b)?;
                 let f = proj.forward(tape, p, pooled)?;
-                BodyOutput { fused: tape.relu(f), nodes: Some(h), gate: None }
+                BodyOutput { fused: tape.relu(f), critic_fused: None, nodes: Some(h), gate: None }
             }
         })
     }
@@ -526,7 +549,7 @@ impl<T: Real> ActorCritic<T> {
     pub fn forward_vars(&self, tape: &mut Tape<T>, p: &Bound, obs: &ObsVars<'_, T>) -> Result<ModelOutput> {
         let g = obs.graphs;
         let b = g.num_graphs;
-        let BodyOutput { fused, nodes, gate } = self.body.forward(tape, p, obs, self.config.graph_hidden)?;
+        let BodyOutput { fused, critic_fused, nodes, gate } = self.body.forward(tape, p, obs, &self.config)?;
         // Each UAV's own embedding, for the per-UAV heads.
         let uavs = if self.config.per_uav_input() {
             let k = self.config.num_uavs;
@@ -543,7 +566,7 @@ impl<T: Real> ActorCritic<T> {
             None
         };
         let mean = self.actor.forward(tape, p, fused, uavs)?;
-        let value = self.critic.forward(tape, p, fused, uavs)?;
+        let value = self.critic.forward(tape, p, critic_fused.unwrap_or(fused), uavs)?;
         Ok(ModelOutput { mean, value, log_std: p.var(self.actor.log_std), gate })
     }
 }
@@ -575,6 +598,7 @@ mod tests {
             uav_identity: true,
             critic_head: CriticHeadKind::Team,
             gate_init: GateInit::Random,
+            gate_gradient: GateGradient::All,
         }
     }
 
@@ -585,8 +609,9 @@ mod tests {
             small(kind).validate().unwrap();
         }
         type Breaker = fn(&mut ModelConfig);
-        let cases: [(ModelKind, &str, Breaker); 10] = [
+        let cases: [(ModelKind, &str, Breaker); 11] = [
             (ModelKind::DegatPpo, "model.gate_init", |c| c.gate_init = GateInit::Graph),
+            (ModelKind::CnnPpo, "model.gate_gradient", |c| c.gate_gradient = GateGradient::Actor),
             (ModelKind::MmDegat, "model.graph_heads", |c| c.graph_heads = 0),
             (ModelKind::GcnPpo, "model.graph_hidden", |c| c.graph_hidden = 0),
             (ModelKind::MmDegat, "model.d_model", |c| c.d_model = 0),
@@ -755,6 +780,50 @@ mod tests {
         let c = ActorCritic::<f32>::new(ModelConfig::spec(ModelKind::GcnPpo), 5).unwrap();
         assert_eq!(a.params(), b.params());
         assert_ne!(a.params(), c.params());
+    }
+
+    #[test]
+    fn the_actor_only_gate_keeps_the_outputs_and_cuts_the_value_loss_from_the_gate() {
+        let all = ActorCritic::<f64>::new(small(ModelKind::MmDegat), 4).unwrap();
+        let actor_only =
+            ActorCritic::<f64>::new(ModelConfig { gate_gradient: GateGradient::Actor, ..small(ModelKind::MmDegat) }, 4)
+                .unwrap();
+        assert_eq!(all.params(), actor_only.params(), "the same weights");
+        // The default is left out of the JSON, so older configs keep their bytes.
+        let json = serde_json::to_string(all.config()).unwrap();
+        assert!(!json.contains("gate_gradient"), "{json}");
+        let back: ModelConfig = serde_json::from_str(&serde_json::to_string(actor_only.config()).unwrap()).unwrap();
+        assert_eq!(back.gate_gradient, GateGradient::Actor);
+        // The value is the same; a loss on it no longer reaches the gate. (It still trains the
+        // branches, though no longer through the gate's logits, which read them.)
+        let obs = small_obs(2, 3);
+        let grads = |m: &ActorCritic<f64>, of_value: bool| {
+            let mut tape = Tape::new();
+            let p = m.bind(&mut tape);
+            let out = m.forward(&mut tape, &p, &obs).unwrap();
+            let y = if of_value { out.value } else { out.mean };
+            let v = tape.value(y).clone();
+            let loss = tape.square(y);
+            let loss = tape.sum_all(loss);
+            tape.backward(loss).unwrap();
+            (v, p.grads(&tape))
+        };
+        let gate_of = |g: &[Tensor<f64>]| -> Vec<f64> {
+            all.params()
+                .iter()
+                .zip(g)
+                .filter(|((n, _), _)| n.starts_with("fusion.gate"))
+                .flat_map(|(_, t)| t.iter().copied())
+                .collect()
+        };
+        let ((va, ga), (vb, gb)) = (grads(&all, true), grads(&actor_only, true));
+        assert_eq!(va, vb);
+        assert!(gate_of(&ga).iter().any(|x| x.abs() > 1e-9));
+        assert!(gate_of(&gb).iter().all(|&x| x == 0.0));
+        assert!(ga.iter().zip(&gb).any(|(a, b)| a.iter().zip(b).any(|(x, y)| x != y)));
+        // The actor's path is untouched: a loss on the mean gets the same gradient everywhere.
+        let ((ma, ga), (mb, gb)) = (grads(&all, false), grads(&actor_only, false));
+        assert_eq!((ma, ga), (mb, gb));
     }
 
     #[test]
