@@ -15,6 +15,7 @@
 //! - [`run_csv`]: the run CSVs' columns (defined once), the rows written, reading them by name.
 //! - [`run`]: the training driver: fresh and resumed runs, checkpoints, progress.
 //! - [`split`]: the train, validation and test layouts, by name, and the rule of their use.
+//! - [`claims`]: paired contrasts, their aggregate over scenarios, the paper's claims judged.
 //! - [`evaluation`]: evaluating a checkpoint or a rule-based policy on fixed layouts.
 //! - [`manifest`]: the manifest of a finished run or evaluation, with the git commit.
 //! - [`stats`]: mean and Student-t 95% confidence intervals.
@@ -26,6 +27,7 @@
 //! Everything a run writes except `timing.csv` and the progress bar is a function of its config
 //! and seed, so the same inputs give byte-identical files.
 
+pub mod claims;
 pub mod evaluation;
 pub mod interrupt;
 pub mod layout;

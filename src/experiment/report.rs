@@ -32,6 +32,7 @@ use serde::Serialize;
 use crate::env::ScenarioConfig;
 use crate::rl::TrainConfig;
 
+use super::claims;
 use super::evaluation::{EvalResult, EvalSummary};
 use super::layout::{is_eval_file, EPISODES, MANIFEST, METRICS};
 use super::manifest::Manifest;
@@ -992,6 +993,8 @@ fn markdown(
         md.push_str(&learned);
         verify_trainings(&mut md, "\n");
     }
+    let scores = claims::Scores::new(&seed_scores(&found.evals));
+    md.push_str(&claims::markdown(&scores, fig3(found).as_ref()));
     md.push_str("\n## Where our numbers differ from the paper's\n\n");
     md.push_str(&differences(rows));
     md.push_str(
@@ -1058,6 +1061,47 @@ fn diagnostics_section(pictures: &[DiagnosticsPicture]) -> String {
         );
     }
     md
+}
+
+/// Every evaluation as a per-seed score for the paired contrasts ([`claims`]).
+fn seed_scores(evals: &[FoundEval]) -> Vec<claims::SeedScore> {
+    evals
+        .iter()
+        .map(|f| {
+            let s = &f.result.summary;
+            claims::SeedScore {
+                scenario: f.scenario.label(),
+                num_uavs: f.result.num_uavs,
+                num_users: f.result.num_users,
+                method: f.result.method.clone(),
+                seed: f.result.seed,
+                kpis: [s.fairness.mean, s.efficiency.mean, s.composite.mean],
+            }
+        })
+        .collect()
+}
+
+/// The Fig. 3 runs as paired differences: per seed, the last tenth's training reward of MM-DEGAT
+/// with several actors minus that with one, on the first scenario that has both.
+fn fig3(found: &Found) -> Option<claims::Fig3> {
+    let mm = |t: &&TrainRun| t.config.model.kind == crate::nn::ModelKind::MmDegat;
+    let single = found.trains.iter().filter(mm).find(|t| t.single())?;
+    let last = |t: &TrainRun| tenths(&t.curve).map(|(_, last)| last);
+    let diffs: Vec<(u64, f64)> = found
+        .trains
+        .iter()
+        .filter(mm)
+        .filter(|t| t.single() && t.scenario == single.scenario)
+        .filter_map(|s| {
+            let d = found
+                .trains
+                .iter()
+                .filter(mm)
+                .find(|t| !t.single() && t.scenario == s.scenario && t.config.seed == s.config.seed)?;
+            Some((s.config.seed, last(d)? - last(s)?))
+        })
+        .collect();
+    (!diffs.is_empty()).then(|| claims::Fig3 { scenario: single.scenario.label(), diffs })
 }
 
 /// The mean reward of the first and of the last tenth of a training curve's episodes; `None`
