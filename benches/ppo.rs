@@ -18,6 +18,7 @@ fn ppo_update(c: &mut Criterion) {
         seed: 0,
         episodes: 1_000,
         fixed_scenario_seed: None,
+        variant: None,
     };
     let mut trainer = Trainer::new(cfg).expect("valid config");
     let experience = trainer.collect().expect("rollout");

@@ -33,7 +33,15 @@ fn tiny(kind: ModelKind, mode: DistMode) -> TrainConfig {
     let scenario =
         ScenarioConfig { num_uavs: 2, num_users: 10, episode_slots: 8, image_cells: 16, ..Default::default() };
     let ppo = PpoConfig { actors: 3, minibatch_size: 4, epochs: 2, mode, ..Default::default() };
-    TrainConfig { scenario, model: small_model(kind, 2), ppo, seed: 11, episodes: 3, fixed_scenario_seed: None }
+    TrainConfig {
+        scenario,
+        model: small_model(kind, 2),
+        ppo,
+        seed: 11,
+        episodes: 3,
+        fixed_scenario_seed: None,
+        variant: None,
+    }
 }
 
 fn run(cfg: &TrainConfig, threads: usize, updates: usize) -> (String, Vec<UpdateReport>) {
@@ -192,7 +200,7 @@ fn ppo_learns_to_fly_one_uav_to_its_users() {
         entropy_coef: 0.0,
         ..Default::default()
     };
-    let cfg = TrainConfig { scenario, model, ppo, seed: 5, episodes: 60, fixed_scenario_seed: Some(7) };
+    let cfg = TrainConfig { scenario, model, ppo, seed: 5, episodes: 60, fixed_scenario_seed: Some(7), variant: None };
 
     let oracle = episode_return(&cfg, &mut Oracle);
     let random: f64 = (0..5).map(|s| episode_return(&cfg, &mut mmdegat::env::RandomPolicy::new(s))).sum::<f64>() / 5.0;

@@ -83,7 +83,15 @@ fn training(args: &Args) -> std::result::Result<String, CliError> {
             let scenario = crate::env::ScenarioConfig::default();
             let model = ModelConfig { num_uavs: scenario.num_uavs, ..ModelConfig::spec(args.model) };
             let ppo = PpoConfig { actors: args.actors, ..PpoConfig::default() };
-            TrainConfig { scenario, model, ppo, seed: args.seed, episodes: args.updates, fixed_scenario_seed: None }
+            TrainConfig {
+                scenario,
+                model,
+                ppo,
+                seed: args.seed,
+                episodes: args.updates,
+                fixed_scenario_seed: None,
+                variant: None,
+            }
         }
     };
     let mut trainer = Trainer::new(cfg).map_err(|e| CliError::Invalid(e.to_string()))?;

@@ -254,7 +254,7 @@ fn resolve_with_sources(args: &TrainArgs) -> Result<(TrainConfig, Sources), CliE
             sources.set("ppo", &preset_source);
             sources.set("episodes", &preset_source);
             let ppo = spec.ppo_config(spec.actors);
-            TrainConfig { scenario, model, ppo, seed: 1, episodes: spec.episodes, fixed_scenario_seed: None }
+            TrainConfig { scenario, model, ppo, seed: 1, episodes: spec.episodes, fixed_scenario_seed: None, variant: None }
         }
     };
     let flag = "flags";

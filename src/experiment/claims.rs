@@ -490,6 +490,7 @@ pub fn markdown(scores: &Scores, fig3: Option<&Fig3>) -> String {
     for c in claims(scores, fig3) {
         let _ = writeln!(md, "| {} | {} | **{}** |", c.claim, c.figure, c.verdict.name());
     }
+    md.push_str(&ablation(scores));
     let table = scores.table();
     md.push_str(
         "\n## Paired contrasts (composite)\n\nMean over seeds of the per-seed difference, with its 95% CI (Student t), \
@@ -544,6 +545,41 @@ pub fn markdown(scores: &Scores, fig3: Option<&Fig3>) -> String {
                 g.verdict().name()
             );
         }
+    }
+    md
+}
+
+/// The ablation table, where the scores hold variants of MM-DEGAT (`mm-degat/{variant}`): each
+/// variant's composite over seeds and its paired difference to MM-DEGAT as the preset has it.
+fn ablation(scores: &Scores) -> String {
+    let mut rows = Vec::new();
+    for ((scenario, method), seeds) in &scores.by_cell {
+        if !method.starts_with("mm-degat/") {
+            continue;
+        }
+        let composite = Summary::of(&seeds.values().map(|k| k[Kpi::Composite.index()]).collect::<Vec<_>>());
+        if let Some(x) = scores.contrast(scenario, method, "mm-degat", Kpi::Composite) {
+            rows.push(format!(
+                "| {scenario} | {} | {} | {} | {} | {:+.1} % |",
+                method.trim_start_matches("mm-degat/"),
+                x.diff.n,
+                composite.display(3),
+                signed(&x),
+                x.relative_pct
+            ));
+        }
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\n## Ablation: the preset's departures from the paper, one undone at a time\n\nMM-DEGAT as the preset \
+         has it against the same preset with one setting put back as the paper has it (`paper-literal`: every \
+         such setting at once, at the same budget); the difference is paired by seed. Reported, never used to \
+         choose a setting.\n\n| scenario | variant | seeds | composite | variant - preset | relative |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(md, "{r}");
     }
     md
 }
@@ -603,14 +639,15 @@ mod tests {
 
     #[test]
     fn the_aggregate_weighs_scenarios_alike_and_its_interval_brackets_the_mean() {
-        let rows: Vec<SeedScore> = [("k3n100 (a)", &[0.1, 0.2, 0.3][..]), ("k4n100 (b)", &[-0.1, 0.0, 0.1, 0.0, 0.0][..])]
-            .iter()
-            .flat_map(|(s, d)| {
-                d.iter().enumerate().flat_map(move |(i, &x)| {
-                    [score(s, "mm-degat", i as u64 + 1, 0.5 + x), score(s, "degat-ppo", i as u64 + 1, 0.5)]
+        let rows: Vec<SeedScore> =
+            [("k3n100 (a)", &[0.1, 0.2, 0.3][..]), ("k4n100 (b)", &[-0.1, 0.0, 0.1, 0.0, 0.0][..])]
+                .iter()
+                .flat_map(|(s, d)| {
+                    d.iter().enumerate().flat_map(move |(i, &x)| {
+                        [score(s, "mm-degat", i as u64 + 1, 0.5 + x), score(s, "degat-ppo", i as u64 + 1, 0.5)]
+                    })
                 })
-            })
-            .collect();
+                .collect();
         let scores = Scores::new(&rows);
         let cs: Vec<Contrast> = ["k3n100 (a)", "k4n100 (b)"]
             .iter()
@@ -651,5 +688,11 @@ mod tests {
         assert_eq!(verdict("Distributed training"), Some(Verdict::Reproduced));
         let md = markdown(&scores, Some(&fig3));
         assert!(md.contains("| k4n100 (00000000) | mm-degat - degat-ppo | 3 | -0.030 ± 0.000 |"), "{md}");
+        assert!(!md.contains("## Ablation"), "no variants, no ablation table");
+        // A variant of MM-DEGAT is set against the preset's MM-DEGAT, seed by seed.
+        let mut with_variant = rows.clone();
+        with_variant.extend((1..=3).map(|seed| score(s, "mm-degat/no-index", seed, 0.75 + seed as f64 * 0.005)));
+        let md = markdown(&Scores::new(&with_variant), None);
+        assert!(md.contains("| k4n100 (00000000) | no-index | 3 | 0.760 ± 0.012 | -0.050 ± 0.000 |"), "{md}");
     }
 }

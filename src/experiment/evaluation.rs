@@ -263,7 +263,7 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
             let c = load_checkpoint(path)?;
             // The trainer's policy carries the run's observation normalisation, if it used one.
             let model = c.trainer.policy();
-            let method = c.config.model.kind.name().to_owned();
+            let method = c.config.method_label();
             (Some(model), Some(c.config), method, vec![(CHECKPOINT.to_owned(), sha256_hex(&c.bytes))])
         }
         PolicyChoice::Greedy => (None, None, "greedy".to_owned(), Vec::new()),

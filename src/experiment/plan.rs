@@ -19,7 +19,7 @@ use crate::env::ScenarioConfig;
 use crate::nn::ModelKind;
 use crate::rl::TrainConfig;
 
-use super::presets::{PresetSpec, TABLE_ORDER};
+use super::presets::{ablation_variants, PresetSpec, TABLE_ORDER};
 use super::split::Split;
 use super::{io_err, to_json, write_atomic, ExpError, Result};
 
@@ -118,10 +118,18 @@ pub fn build(spec: &PresetSpec, threads: usize, split: Split) -> Plan {
         let sfile = format!("{sname}-scenario.json");
         plan.scenario_configs.push((sfile.clone(), spec.scenario(scenario)));
         for &seed in &spec.seeds {
-            let mut runs: Vec<(String, TrainConfig, bool)> = TABLE_ORDER
+            let kinds: &[ModelKind] = if spec.ablation { &[ModelKind::MmDegat] } else { &TABLE_ORDER };
+            let mut runs: Vec<(String, TrainConfig, bool)> = kinds
                 .iter()
                 .map(|&kind| (kind.name().to_owned(), spec.train_config(kind, scenario, seed, spec.actors), true))
                 .collect();
+            if spec.ablation {
+                let base = spec.train_config(ModelKind::MmDegat, scenario, seed, spec.actors);
+                for c in ablation_variants(&base) {
+                    let label = format!("mm-degat-{}", c.variant.as_deref().unwrap_or_default());
+                    runs.push((label, c, true));
+                }
+            }
             if i == 0 && spec.single_env_comparison {
                 runs.push(("mm-degat-single".into(), spec.train_config(ModelKind::MmDegat, scenario, seed, 1), false));
             }
@@ -153,7 +161,8 @@ pub fn build(spec: &PresetSpec, threads: usize, split: Split) -> Plan {
             }
             // Greedy (the paper's baseline), and two reference points that are not in the paper:
             // uniform random actions and the hand-written patrol policy (references, not ceilings).
-            for rule in ["greedy", "random", "patrol"] {
+            let rules: &[&str] = if spec.ablation { &[] } else { &["greedy", "random", "patrol"] };
+            for rule in rules {
                 plan.eval.push(format!(
                     "mmdegat eval --policy {rule} --config configs/{sfile} --seed {seed} --episodes {}{split_flag} --out {RUNS}/{sname}/{rule}/seed{seed} --threads {threads}",
                     spec.eval_episodes
@@ -273,6 +282,29 @@ pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
 mod tests {
     use super::*;
     use crate::experiment::presets::ReproPreset;
+
+    #[test]
+    fn the_ablation_plan_trains_mm_degat_and_each_departure_undone() {
+        let plan = build(&ReproPreset::Ablation.spec(), 1, Split::Test);
+        // k4n100, 3 seeds, the preset's run and 9 variants each; no rule-based evaluation.
+        assert_eq!((plan.train.len(), plan.eval.len()), (30, 30));
+        assert!(plan.eval.iter().all(|l| l.contains("--checkpoint")));
+        let s1: Vec<&TrainConfig> = plan.train_configs.iter().filter(|(_, c)| c.seed == 1).map(|(_, c)| c).collect();
+        let base = s1.iter().find(|c| c.variant.is_none()).unwrap();
+        assert_eq!(base.model.kind, ModelKind::MmDegat);
+        for c in s1.iter().filter(|c| c.variant.is_some()) {
+            let departures = |x: &TrainConfig| crate::experiment::paper::departures(x).len();
+            assert!(departures(c) < departures(base), "{:?} undoes a departure", c.variant);
+            let name = c.variant.clone().unwrap_or_default();
+            assert!(plan.train.iter().any(|l| l.contains(&format!("runs/k4n100/mm-degat-{name}/seed1 "))), "{name}");
+        }
+        let literal = s1.iter().find(|c| c.variant.as_deref() == Some("paper-literal")).unwrap();
+        assert_eq!(
+            crate::experiment::paper::departures(literal).iter().filter(|(k, _, _)| k.starts_with("ppo.")).count(),
+            0
+        );
+        assert_eq!(literal.episodes, base.episodes, "the study's budget");
+    }
 
     #[test]
     fn test_split_plans_evaluate_on_test_and_are_the_same_plan_as_validation_ones() {

@@ -16,9 +16,12 @@
 //! | quick | k4n100 | 2 | 4 | see [`ReproPreset::spec`] | 50 | small, 16x16 image | learning |
 //! | study | all four | 3 | 4 | see [`ReproPreset::spec`] | 500 | small, 16x16 image | learning |
 //! | paper | all four | 10 | 15 | 2500 | 500 | spec | Table II |
+//! | ablation | k4n100 | 3 | 4 | as study | 500 | as study | as study |
 //! | smoke | k3n100 | 2 | 2 | 2 | 2 | small, 16x16 image | Table II, lr 1e-3 |
 //!
-//! (`smoke` takes seconds and exists for the tests of the local and planned paths.)
+//! `ablation` trains only MM-DEGAT: the study preset's run and one run per departure of the
+//! study preset undone ([`ablation_variants`]), plus the paper-literal settings at the study's
+//! budget. (`smoke` takes seconds and exists for the tests of the local and planned paths.)
 //!
 //! Every deviation is a field of [`PresetSpec`] (the PPO settings as a whole [`PpoConfig`]) and
 //! ends up in each run's `config.json`.
@@ -26,7 +29,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::env::{DifferenceReward, Preset, ScenarioConfig};
+use crate::env::{DifferenceReward, FairnessReward, Preset, ScenarioConfig};
 use crate::nn::conv::CnnConfig;
 use crate::nn::{ActorHeadKind, CriticHeadKind, GateGradient, GateInit, ModelConfig, ModelKind};
 use crate::rl::{PpoConfig, TrainConfig};
@@ -156,13 +159,16 @@ pub enum ReproPreset {
     Study,
     /// Table II as written.
     Paper,
+    /// MM-DEGAT on k4n100 with the study preset and with each of its departures undone.
+    Ablation,
     /// A seconds-long grid for tests: two seeds, two-slot episodes, the small network.
     Smoke,
 }
 
 impl ReproPreset {
     /// Every preset.
-    pub const ALL: [ReproPreset; 4] = [ReproPreset::Quick, ReproPreset::Study, ReproPreset::Paper, ReproPreset::Smoke];
+    pub const ALL: [ReproPreset; 5] =
+        [ReproPreset::Quick, ReproPreset::Study, ReproPreset::Paper, ReproPreset::Ablation, ReproPreset::Smoke];
 
     /// The CLI name.
     pub fn name(self) -> &'static str {
@@ -170,6 +176,7 @@ impl ReproPreset {
             ReproPreset::Quick => "quick",
             ReproPreset::Study => "study",
             ReproPreset::Paper => "paper",
+            ReproPreset::Ablation => "ablation",
             ReproPreset::Smoke => "smoke",
         }
     }
@@ -195,6 +202,7 @@ impl ReproPreset {
                 ppo: learning_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
+                ablation: false,
             },
             ReproPreset::Study => PresetSpec {
                 preset: self,
@@ -216,6 +224,14 @@ impl ReproPreset {
                 ppo: study_ppo(),
                 eval_episodes: 10,
                 single_env_comparison: true,
+                ablation: false,
+            },
+            ReproPreset::Ablation => PresetSpec {
+                preset: self,
+                scenarios: vec![Preset::K4N100],
+                single_env_comparison: false,
+                ablation: true,
+                ..ReproPreset::Study.spec()
             },
             ReproPreset::Smoke => PresetSpec {
                 preset: self,
@@ -232,6 +248,7 @@ impl ReproPreset {
                 ppo: PpoConfig { learning_rate: 1e-3, ..PpoConfig::default() },
                 eval_episodes: 2,
                 single_env_comparison: true,
+                ablation: false,
             },
             ReproPreset::Paper => PresetSpec {
                 preset: self,
@@ -248,6 +265,7 @@ impl ReproPreset {
                 ppo: PpoConfig::default(),
                 eval_episodes: 10,
                 single_env_comparison: true,
+                ablation: false,
             },
         }
     }
@@ -260,7 +278,7 @@ impl FromStr for ReproPreset {
         ReproPreset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
             what: "preset",
             name: s.into(),
-            expected: "quick, study, paper, smoke".into(),
+            expected: "quick, study, paper, ablation, smoke".into(),
         })
     }
 }
@@ -323,6 +341,9 @@ pub struct PresetSpec {
     pub eval_episodes: usize,
     /// Also train MM-DEGAT with one actor in the first scenario (the Fig. 3 comparison).
     pub single_env_comparison: bool,
+    /// Train only MM-DEGAT, as the preset has it and as each of [`ablation_variants`] has it;
+    /// evaluate no rule-based policy.
+    pub ablation: bool,
 }
 
 impl PresetSpec {
@@ -357,8 +378,32 @@ impl PresetSpec {
         let scenario = self.scenario(scenario);
         let model = self.model_config(kind, &scenario);
         let ppo = self.ppo_config(actors);
-        TrainConfig { scenario, model, ppo, seed, episodes: self.episodes, fixed_scenario_seed: None }
+        TrainConfig { scenario, model, ppo, seed, episodes: self.episodes, fixed_scenario_seed: None, variant: None }
     }
+}
+
+/// The ablation rows of `base` (a study-preset run): one departure from the paper undone at a
+/// time, and every setting with a literal reading set to it ([`super::paper::literal`]) at the
+/// same budget. Each carries its name as the run's `variant`.
+pub fn ablation_variants(base: &TrainConfig) -> Vec<TrainConfig> {
+    let v = |name: &str, change: &dyn Fn(&mut TrainConfig)| {
+        let mut c = base.clone();
+        change(&mut c);
+        c.model.node_dim = crate::env::observation::node_features(&c.scenario);
+        c.variant = Some(name.to_owned());
+        c
+    };
+    vec![
+        v("team-reward", &|c| c.model.critic_head = CriticHeadKind::Team),
+        v("keep-links", &|c| c.scenario.difference_reward = DifferenceReward::KeepLinks),
+        v("running-fairness", &|c| c.scenario.fairness_reward = FairnessReward::Running),
+        v("joint-actor", &|c| c.model.actor_head = ActorHeadKind::Joint),
+        v("no-index", &|c| c.model.uav_identity = false),
+        v("learned-sigma", &|c| c.ppo.final_log_std = None),
+        v("no-velocity", &|c| c.scenario.uav_velocity_features = false),
+        v("random-gate", &|c| c.model.gate_init = GateInit::Random),
+        v("paper-literal", &|c| *c = super::paper::literal(c)),
+    ]
 }
 
 /// PPO settings that optimise within the `quick` and `study` budgets (50k-480k environment
@@ -445,6 +490,38 @@ pub fn model_config(kind: ModelKind, scenario: &ScenarioConfig, tiny: bool) -> M
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_ablation_row_is_a_valid_run_that_differs_from_the_preset_in_its_one_setting() {
+        let spec = ReproPreset::Ablation.spec();
+        let base = spec.train_config(ModelKind::MmDegat, Preset::K4N100, 1, spec.actors);
+        let variants = ablation_variants(&base);
+        assert_eq!(variants.len(), 9);
+        let fields = |c: &TrainConfig| -> std::collections::BTreeMap<String, String> {
+            let mut out = std::collections::BTreeMap::new();
+            let v = serde_json::to_value(c).unwrap();
+            for (section, map) in v.as_object().unwrap() {
+                for (k, x) in map.as_object().into_iter().flatten() {
+                    out.insert(format!("{section}.{k}"), x.to_string());
+                }
+            }
+            out
+        };
+        let b = fields(&base);
+        for c in &variants {
+            crate::rl::Trainer::new(c.clone()).unwrap_or_else(|e| panic!("{:?}: {e}", c.variant));
+            let f = fields(c);
+            // Over both configs' fields: a setting back at its default is left out of the JSON.
+            let keys: std::collections::BTreeSet<&String> = b.keys().chain(f.keys()).collect();
+            let changed: Vec<&String> =
+                keys.into_iter().filter(|k| b.get(*k) != f.get(*k) && *k != "model.node_dim").collect();
+            match c.variant.as_deref() {
+                Some("paper-literal") => assert!(changed.len() > 3, "{changed:?}"),
+                Some(name) => assert_eq!(changed.len(), 1, "{name}: {changed:?}"),
+                None => panic!("a variant without a name"),
+            }
+        }
+    }
 
     #[test]
     fn scenario_hashes_tell_every_setting_apart_and_ignore_the_order_of_fields() {

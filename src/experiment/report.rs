@@ -244,8 +244,8 @@ struct TrainRun {
 }
 
 impl TrainRun {
-    fn method(&self) -> &'static str {
-        self.config.model.kind.name()
+    fn method(&self) -> String {
+        self.config.method_label()
     }
 
     fn single(&self) -> bool {
@@ -253,7 +253,7 @@ impl TrainRun {
     }
 
     fn key(&self) -> (ScenarioId, MethodKey, usize, u64) {
-        (self.scenario.clone(), method_key(self.method()), self.config.ppo.actors, self.config.seed)
+        (self.scenario.clone(), method_key(&self.method()), self.config.ppo.actors, self.config.seed)
     }
 
     fn describe(&self) -> String {
@@ -700,7 +700,7 @@ fn draw_curves(found: &Found, stems: &BTreeMap<ScenarioId, String>, out: &Path) 
                 single.entry(&t.scenario).or_default().push(t);
             }
         } else {
-            by_scenario.entry(&t.scenario).or_default().entry(method_key(t.method())).or_default().push(t);
+            by_scenario.entry(&t.scenario).or_default().entry(method_key(&t.method())).or_default().push(t);
         }
     }
     let mut pictures = Vec::new();
@@ -784,11 +784,11 @@ fn draw_diagnostics(
     let mut pictures = Vec::new();
     for t in &found.trains {
         let stem = stems.get(&t.scenario).cloned().unwrap_or_else(|| t.scenario.name.clone());
-        let name = setup_name(t.method(), t.single());
+        let name = setup_name(&t.method(), t.single());
         let file = format!("diagnostics_{stem}_{name}_s{}.svg", t.config.seed);
         let title = format!(
             "{} training on {}, seed {}, {}: per-update diagnostics",
-            display_name(t.method()),
+            display_name(&t.method()),
             t.scenario.label(),
             t.config.seed,
             if t.single() { "1 actor".to_owned() } else { format!("{} actors", t.config.ppo.actors) }
@@ -796,7 +796,7 @@ fn draw_diagnostics(
         small_multiples(&t.diagnostics.panels, &out.join(&file), &title, "update")?;
         pictures.push(DiagnosticsPicture {
             scenario: t.scenario.clone(),
-            method: method_key(t.method()),
+            method: method_key(&t.method()),
             single: t.single(),
             seed: t.config.seed,
             file,
@@ -896,7 +896,7 @@ fn markdown(
     md.push_str("## Training budgets\n\n| Scenario | Method | Seeds | Actors | Episodes per actor | T_max (slots) | Network d_model | Image |\n|---|---|---|---|---|---|---|---|\n");
     let mut budgets: BTreeMap<(&ScenarioId, MethodKey, usize), (usize, &TrainConfig)> = BTreeMap::new();
     for t in &found.trains {
-        let key = (&t.scenario, method_key(t.method()), t.config.ppo.actors);
+        let key = (&t.scenario, method_key(&t.method()), t.config.ppo.actors);
         budgets.entry(key).or_insert((0, &t.config)).0 += 1;
     }
     for ((id, (_, m), actors), (n, c)) in &budgets {
@@ -1168,7 +1168,7 @@ fn did_it_learn(found: &Found) -> String {
     let mut groups: BTreeMap<Setup, Vec<(f64, f64)>> = BTreeMap::new();
     for t in &found.trains {
         if let Some(pair) = tenths(&t.curve) {
-            groups.entry((&t.scenario, method_key(t.method()), t.single())).or_default().push(pair);
+            groups.entry((&t.scenario, method_key(&t.method()), t.single())).or_default().push(pair);
         }
     }
     if groups.is_empty() {
@@ -1211,13 +1211,13 @@ fn departures_section(trains: &[TrainRun]) -> String {
     let mut seen: BTreeMap<(String, String, String), BTreeSet<MethodKey>> = BTreeMap::new();
     for t in trains {
         for d in paper::departures(&t.config) {
-            seen.entry(d).or_default().insert(method_key(t.method()));
+            seen.entry(d).or_default().insert(method_key(&t.method()));
         }
     }
     if trains.is_empty() {
         return String::new();
     }
-    let all: BTreeSet<MethodKey> = trains.iter().map(|t| method_key(t.method())).collect();
+    let all: BTreeSet<MethodKey> = trains.iter().map(|t| method_key(&t.method())).collect();
     let mut md = String::from(
         "\n## Settings that depart from the paper\n\nEvery setting of these training runs that has a literal \
          reading in the paper (Table II's PPO, the joint actor head with an unbounded mean, the team critic, \

@@ -68,6 +68,10 @@ pub enum GateGradient {
     /// is many times the policy term's in the shared layers (`mmdegat diagnose`), yet with the
     /// critic cut off the gate left the graph as fast (docs/EXPERIMENTS.md).
     Actor,
+    /// Neither head's loss moves the gate: it stays where [`GateInit`] puts it. Not in the paper,
+    /// and in no preset: with `gate_init = graph` it asks what MM-DEGAT does with the image
+    /// held at weight 0.05, i.e. how much of its gap to DEGAT-PPO the learned gate explains.
+    Frozen,
 }
 
 impl GateGradient {
@@ -76,6 +80,7 @@ impl GateGradient {
         match self {
             GateGradient::All => "all",
             GateGradient::Actor => "actor",
+            GateGradient::Frozen => "frozen",
         }
     }
 

@@ -448,11 +448,12 @@ impl Body {
                 let enh_g = fusion.graph_from_img.forward(tape, p, f_graph, img.tokens)?.out;
                 let enh_i = fusion.img_from_graph.forward(tape, p, img.feature, node_tokens)?.out;
                 let out = fusion.gate.forward(tape, p, f_graph, enh_g, img.feature, enh_i)?;
-                let critic_fused = match c.gate_gradient {
-                    GateGradient::All => None,
-                    GateGradient::Actor => Some(GatedFusion::fuse_for_critic(tape, &out)?),
+                let (fused, critic_fused) = match c.gate_gradient {
+                    GateGradient::All => (out.fused, None),
+                    GateGradient::Actor => (out.fused, Some(GatedFusion::fuse_for_critic(tape, &out)?)),
+                    GateGradient::Frozen => (GatedFusion::fuse_for_critic(tape, &out)?, None),
                 };
-                BodyOutput { fused: out.fused, critic_fused, nodes: Some(h), gate: Some(out.gate) }
+                BodyOutput { fused, critic_fused, nodes: Some(h), gate: Some(out.gate) }
             }
             Body::CnnPpo { cnn } => BodyOutput {
                 fused: cnn.forward(tape, p, images()?)?.feature,
@@ -824,6 +825,17 @@ mod tests {
         // The actor's path is untouched: a loss on the mean gets the same gradient everywhere.
         let ((ma, ga), (mb, gb)) = (grads(&all, false), grads(&actor_only, false));
         assert_eq!((ma, ga), (mb, gb));
+        // Frozen: the same outputs, and neither head's loss reaches the gate.
+        let frozen = ActorCritic::<f64>::new(
+            ModelConfig { gate_gradient: GateGradient::Frozen, ..small(ModelKind::MmDegat) },
+            4,
+        )
+        .unwrap();
+        for of_value in [true, false] {
+            let ((a, _), (b, g)) = (grads(&all, of_value), grads(&frozen, of_value));
+            assert_eq!(a, b);
+            assert!(gate_of(&g).iter().all(|&x| x == 0.0), "value {of_value}");
+        }
     }
 
     #[test]

@@ -38,6 +38,21 @@ pub struct TrainConfig {
     /// Replay one fixed scenario (this episode seed) in every episode instead of fresh ones:
     /// a debugging aid (can the model fit one layout?) and the smoke test's task.
     pub fixed_scenario_seed: Option<u64>,
+    /// A name for a run that departs from its preset on purpose (an ablation row, such as
+    /// `no-index`): reports show it as the method `{model}/{variant}`. Lower-case letters, digits
+    /// and `-`; left out of configs when `None`, so older configs and checkpoints keep their bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<String>,
+}
+
+impl TrainConfig {
+    /// The method name reports use: the model's (`mm-degat`), with `/{variant}` for a variant.
+    pub fn method_label(&self) -> String {
+        match &self.variant {
+            Some(v) => format!("{}/{v}", self.model.kind.name()),
+            None => self.model.kind.name().to_owned(),
+        }
+    }
 }
 
 /// What one update did, for logs and the learning curve.
@@ -141,6 +156,16 @@ impl Trainer {
     /// A fresh run.
     pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
         config.scenario.validate().map_err(|e| e.within("scenario"))?;
+        if let Some(v) = &config.variant {
+            let ok = !v.is_empty()
+                && v.len() <= 64
+                && v.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-');
+            if !ok {
+                return Err(TrainError::Invalid(format!(
+                    "variant {v:?} must be 1 to 64 lower-case letters, digits and '-'"
+                )));
+            }
+        }
         config.ppo.validate()?;
         // Each field on its own before the checks of how model and scenario fit together.
         config.model.validate()?;
