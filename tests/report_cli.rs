@@ -284,23 +284,14 @@ fn test_and_validation_evaluations_lie_side_by_side_and_never_share_a_table() {
     let config = scenario(&dir, "s.json", 2, "");
     let runs = dir.join("runs");
     let out = runs.join("greedy").display().to_string();
-    let eval = |split: &str| {
-        run_ok(&[
-            "eval",
-            "--policy",
-            "greedy",
-            "--config",
-            &config,
-            "--seed",
-            "2",
-            "--episodes",
-            "2",
-            "--split",
-            split,
-            "--out",
-            &out,
-        ])
+    let args = |split: &'static str| -> Vec<String> {
+        ["eval", "--policy", "greedy", "--config", config.as_str(), "--seed", "2", "--episodes", "2", "--split", split]
+            .into_iter()
+            .map(str::to_owned)
+            .chain(["--out".to_owned(), out.clone()])
+            .collect()
     };
+    let eval = |split: &'static str| run_ok(&args(split));
     eval("validation");
     eval("test");
     // Each split writes its own file, records its split and meets its own layouts.
@@ -313,21 +304,8 @@ fn test_and_validation_evaluations_lie_side_by_side_and_never_share_a_table() {
     assert_eq!(seeds(&validation), [1_002_000, 1_002_001]);
     assert_eq!(seeds(&test), [3_100_002_000, 3_100_002_001]);
     // A second evaluation of the same split is refused, as before.
-    let err = fails_with_one_line(&[
-        "eval",
-        "--policy",
-        "greedy",
-        "--config",
-        &config,
-        "--seed",
-        "2",
-        "--episodes",
-        "2",
-        "--split",
-        "test",
-        "--out",
-        &out,
-    ]);
+    let again = args("test");
+    let err = fails_with_one_line(&again.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(err.contains("already holds eval_test.json"), "{err}");
 
     // The two splits never share a table: the report asks which, and says which it shows.
