@@ -20,7 +20,7 @@ use std::sync::Mutex;
 use clap::Parser;
 
 use crate::experiment::interrupt;
-use crate::experiment::layout::{eval_file, MANIFEST};
+use crate::experiment::layout::{own_eval_file, MANIFEST};
 use crate::experiment::plan::{self, hms, RUNS};
 use crate::experiment::presets::{parse_scenario, ReproPreset};
 use crate::experiment::split::Split;
@@ -83,8 +83,7 @@ fn run_line(line: &str, base: &Path, force: bool, lines: bool) -> Result<bool, C
             let out = base.join(a.out.take().unwrap_or_default());
             // A plan's evaluations are a checkpoint's on its own scenario or a rule's: eval.json
             // on validation, eval_test.json on test.
-            let file = eval_file(&Default::default(), None, a.split)?;
-            if !force && out.join(file).exists() {
+            if !force && out.join(own_eval_file(a.split)).exists() {
                 return Ok(false);
             }
             a.checkpoint = a.checkpoint.map(|c| base.join(c));

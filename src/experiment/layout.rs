@@ -73,17 +73,23 @@ pub const RUN_FILES: [&str; 9] =
 /// and [`scenario_hash`](super::presets::scenario_hash); on the test split `eval_test.json` and
 /// `eval_test_<name>_<hash>.json`.
 pub fn eval_file(scenario: &ScenarioConfig, trained_on: Option<&ScenarioConfig>, split: Split) -> Result<String> {
-    let stem = match split {
-        Split::Test => "eval_test",
-        Split::Train | Split::Validation => "eval",
-    };
     match trained_on {
         Some(own) if own != scenario => Ok(format!(
-            "{stem}_{}_{}.json",
+            "{}_{}_{}.json",
+            own_eval_file(split).trim_end_matches(".json"),
             super::presets::scenario_name(scenario),
             super::presets::scenario_hash(scenario)?
         )),
-        _ => Ok(format!("{stem}.json")),
+        _ => Ok(own_eval_file(split).to_owned()),
+    }
+}
+
+/// The evaluation file of a rule-based policy, or of a checkpoint on its own scenario, on
+/// `split`: [`EVAL`], or `eval_test.json` on the test split.
+pub fn own_eval_file(split: Split) -> &'static str {
+    match split {
+        Split::Test => "eval_test.json",
+        Split::Train | Split::Validation => EVAL,
     }
 }
 
