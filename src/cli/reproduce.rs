@@ -31,7 +31,7 @@ use super::{Cli, CliError, Command};
 /// Arguments of `mmdegat reproduce`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReproduceArgs {
-    /// quick (minutes), study (about an hour a scenario), paper (Table II) or smoke (seconds, for tests).
+    /// quick (minutes), study (about an hour a scenario), paper (Table II), ablation (MM-DEGAT and its variants on k4n100) or smoke (seconds, for tests).
     #[arg(long, default_value = "quick")]
     pub preset: String,
     /// Run everything into this directory (plan, runs/, REPORT.md); default `results/PRESET`.

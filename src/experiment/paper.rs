@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use crate::env::{DifferenceReward, FairnessReward};
-use crate::nn::{ActorHeadKind, CriticHeadKind, GateInit};
+use crate::nn::{ActorHeadKind, CriticHeadKind, GateGradient, GateInit};
 use crate::rl::{PpoConfig, TrainConfig};
 
 /// A training budget, in the terms Table II states it.
@@ -26,7 +26,7 @@ pub const TABLE_II: TrainingBudget = TrainingBudget { episodes: 2500, actors: 15
 
 /// `config` with every setting that has a literal reading of the paper set to it: Table II's PPO
 /// ([`PpoConfig::default`]), the joint actor head on the fused feature with an unbounded mean and
-/// no UAV index, the team critic, the gate's random init, the running Jain index as r_F and the paper's UAV node features. The budget and
+/// no UAV index, the team critic, the gate's random init and learned gate (eq. 26), the running Jain index as r_F and the paper's UAV node features. The budget and
 /// the network's sizes (which a report's budget table shows), the seed and the physics (the
 /// scenario's own values) are kept.
 pub fn literal(config: &TrainConfig) -> TrainConfig {
@@ -37,6 +37,7 @@ pub fn literal(config: &TrainConfig) -> TrainConfig {
     paper.model.uav_identity = false;
     paper.model.critic_head = CriticHeadKind::Team;
     paper.model.gate_init = GateInit::Random;
+    paper.model.gate_gradient = GateGradient::All;
     paper.scenario.fairness_reward = FairnessReward::Running;
     paper.scenario.uav_velocity_features = false;
     paper.scenario.difference_reward = DifferenceReward::KeepLinks;

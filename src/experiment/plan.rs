@@ -286,15 +286,20 @@ mod tests {
     #[test]
     fn the_ablation_plan_trains_mm_degat_and_each_departure_undone() {
         let plan = build(&ReproPreset::Ablation.spec(), 1, Split::Test);
-        // k4n100, 3 seeds, the preset's run and 9 variants each; no rule-based evaluation.
-        assert_eq!((plan.train.len(), plan.eval.len()), (30, 30));
+        // k4n100, 3 seeds, the preset's run and 10 variants each; no rule-based evaluation.
+        assert_eq!((plan.train.len(), plan.eval.len()), (33, 33));
         assert!(plan.eval.iter().all(|l| l.contains("--checkpoint")));
         let s1: Vec<&TrainConfig> = plan.train_configs.iter().filter(|(_, c)| c.seed == 1).map(|(_, c)| c).collect();
         let base = s1.iter().find(|c| c.variant.is_none()).unwrap();
         assert_eq!(base.model.kind, ModelKind::MmDegat);
         for c in s1.iter().filter(|c| c.variant.is_some()) {
             let departures = |x: &TrainConfig| crate::experiment::paper::departures(x).len();
-            assert!(departures(c) < departures(base), "{:?} undoes a departure", c.variant);
+            // Every row undoes a departure but the frozen-gate probe, which adds one.
+            if c.variant.as_deref() == Some("frozen-gate") {
+                assert_eq!(departures(c), departures(base) + 1);
+            } else {
+                assert!(departures(c) < departures(base), "{:?} undoes a departure", c.variant);
+            }
             let name = c.variant.clone().unwrap_or_default();
             assert!(plan.train.iter().any(|l| l.contains(&format!("runs/k4n100/mm-degat-{name}/seed1 "))), "{name}");
         }

@@ -21,7 +21,7 @@
 //!
 //! `ablation` trains only MM-DEGAT: the study preset's run and one run per departure of the
 //! study preset undone ([`ablation_variants`]), plus the paper-literal settings at the study's
-//! budget. (`smoke` takes seconds and exists for the tests of the local and planned paths.)
+//! budget and a frozen-gate probe. (`smoke` takes seconds and exists for the tests of the local and planned paths.)
 //!
 //! Every deviation is a field of [`PresetSpec`] (the PPO settings as a whole [`PpoConfig`]) and
 //! ends up in each run's `config.json`.
@@ -383,8 +383,12 @@ impl PresetSpec {
 }
 
 /// The ablation rows of `base` (a study-preset run): one departure from the paper undone at a
-/// time, and every setting with a literal reading set to it ([`super::paper::literal`]) at the
-/// same budget. Each carries its name as the run's `variant`.
+/// time, every setting with a literal reading set to it ([`super::paper::literal`]) at the
+/// same budget, and one probe that is not a departure undone: `frozen-gate`, the fusion gate held
+/// at its initial graph weight (about 0.95) instead of learned by eq. 26. On the validation
+/// layouts the learned gate drifted towards the image and MM-DEGAT trailed DEGAT-PPO, while the
+/// frozen gate scored level with it (docs/EXPERIMENTS.md); the row measures that on the test
+/// split, as a report, not as a choice. Each carries its name as the run's `variant`.
 pub fn ablation_variants(base: &TrainConfig) -> Vec<TrainConfig> {
     let v = |name: &str, change: &dyn Fn(&mut TrainConfig)| {
         let mut c = base.clone();
@@ -403,6 +407,7 @@ pub fn ablation_variants(base: &TrainConfig) -> Vec<TrainConfig> {
         v("no-velocity", &|c| c.scenario.uav_velocity_features = false),
         v("random-gate", &|c| c.model.gate_init = GateInit::Random),
         v("paper-literal", &|c| *c = super::paper::literal(c)),
+        v("frozen-gate", &|c| c.model.gate_gradient = GateGradient::Frozen),
     ]
 }
 
@@ -496,7 +501,7 @@ mod tests {
         let spec = ReproPreset::Ablation.spec();
         let base = spec.train_config(ModelKind::MmDegat, Preset::K4N100, 1, spec.actors);
         let variants = ablation_variants(&base);
-        assert_eq!(variants.len(), 9);
+        assert_eq!(variants.len(), 10);
         let fields = |c: &TrainConfig| -> std::collections::BTreeMap<String, String> {
             let mut out = std::collections::BTreeMap::new();
             let v = serde_json::to_value(c).unwrap();
