@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::channel::Channel;
 use super::energy::Propulsion;
 use super::kpi::max_efficiency;
+use super::zones::Zone;
 
 /// Why a configuration was rejected. Every variant that concerns one field names it.
 #[derive(Debug, thiserror::Error)]
@@ -214,6 +215,11 @@ pub struct ScenarioConfig {
     pub num_users: usize,
     /// Charging station positions (x, y), m; M = its length. docs/PARAMETERS.md: the four quarter points.
     pub stations: Vec<[f64; 2]>,
+    /// No-fly zones (rectangles and discs, m) that UAVs may not fly into; see [`super::zones`].
+    /// Not in the paper's scenarios (its image has a value for them). Empty by default and then
+    /// left out of the JSON, so every config written before zones existed keeps its bytes.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub no_fly_zones: Vec<Zone>,
     /// UAV flight altitude h (all UAVs), m. docs/PARAMETERS.md: 100 m.
     pub uav_altitude_m: f64,
     /// Coverage range R_cov, 3-D UAV-user distance of eq. (7), m. Paper, Table I: 350 m.
@@ -324,6 +330,7 @@ impl Default for ScenarioConfig {
             num_uavs: 4,
             num_users: 100,
             stations: vec![[250.0, 250.0], [750.0, 250.0], [250.0, 750.0], [750.0, 750.0]],
+            no_fly_zones: Vec::new(),
             uav_altitude_m: 100.0,
             coverage_radius_m: 350.0,
             max_speed_mps: 20.0,
@@ -547,6 +554,7 @@ impl ScenarioConfig {
             ));
         }
         self.validate_stations()?;
+        super::zones::validate(&self.no_fly_zones, self.area_side_m, &self.stations)?;
         self.validate_derived()
     }
 

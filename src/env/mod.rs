@@ -12,14 +12,15 @@
 //!
 //! **Action space**: 2K numbers, UAV k's x and y velocity at indices `2k` and `2k + 1`. Each is
 //! clipped to [-1, 1] and scaled by V_max (`max_speed_mps`); the velocity is norm-clipped to V_max,
-//! flown for `movement_duration_s`, and the position clipped to the area (eqs. 16-17, [`Env::step`]).
+//! flown for `movement_duration_s`, and the position clipped to the area (eqs. 16-17, [`Env::step`])
+//! and stopped short of the first no-fly zone its straight path would enter ([`zones`]).
 //! **Observation space**: the 2-channel image and the graph of [`observation`] (every channel,
 //! node feature and edge in order).
 //!
 //! Modules, one per concept: [`config`] (every constant), [`scenario`] (seeded layout),
 //! [`channel`], [`association`], [`energy`] (propulsion and charging), [`kpi`] (efficiency, Jain,
 //! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random, Patrol)
-//! and [`trace`] (episode records). Physics is f64 throughout; observations are f32. Everything
+//! [`trace`] (episode records) and [`zones`] (no-fly zones, not in the paper). Physics is f64 throughout; observations are f32. Everything
 //! random is drawn from ChaCha8 streams derived from the episode seed, so the same seed and actions
 //! give the same bits.
 
@@ -33,6 +34,7 @@ pub mod policy;
 pub mod scenario;
 pub mod sim;
 pub mod trace;
+pub mod zones;
 
 #[cfg(test)]
 mod tests;
@@ -41,3 +43,4 @@ pub use config::{ConfigError, DifferenceReward, FairnessReward, Preset, Scenario
 pub use observation::{Graph, Image, Observation};
 pub use policy::{Greedy, Patrol, Policy, RandomPolicy};
 pub use sim::{Env, EnvError, StepInfo, StepResult};
+pub use zones::Zone;

@@ -11,8 +11,11 @@
 //!   off beyond 3 sigma along each axis (a square window); it is separable, so each user's per-axis
 //!   weights are computed once per episode (users are static) and a step only multiplies them in.
 //! - Channel 1, entity map: stations 0.5 and UAVs 1.0 (grounded ones included), each split bilinearly over the 4 nearest cell
-//!   centres (clamped at the border, so the mass is preserved). No-fly zones (-1) do not exist in the
-//!   paper's scenarios. The station layer is static and precomputed.
+//!   centres (clamped at the border, so the mass is preserved). A cell whose centre lies inside a
+//!   no-fly zone ([`super::zones`]; none in the paper's scenarios) holds -1 ([`ZONE_MARK`]) plus
+//!   whatever mass falls on it: a UAV flying along a wall, or a station beside one, adds its mass
+//!   to the -1, so no mass is lost and the zone-free map is the image plus the mask. The station
+//!   and zone layer is static and precomputed. The graph does not see zones (as in the paper).
 //!
 //! # Graph layout
 //! Nodes: UAVs `0..K`, users `K..K+N`, stations `K+N..K+N+M`. Features, 8 per node:
@@ -43,6 +46,8 @@ pub fn node_features(config: &ScenarioConfig) -> usize {
 pub const EDGE_FEATURES: usize = 3;
 /// Number of image channels.
 pub const IMAGE_CHANNELS: usize = 2;
+/// Channel 1's base value on a cell whose centre lies in a no-fly zone (the paper's -1).
+pub const ZONE_MARK: f32 = -1.0;
 
 /// The 2 x S x S image observation; see the module docs for the layout.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,7 +154,7 @@ pub struct ObservationBuilder {
     stamp_span: Vec<[usize; 4]>,
     /// Per user: `window` column weights, then `window` row weights.
     stamp_weights: Vec<f32>,
-    /// Channel 1 with only the stations splatted.
+    /// Channel 1 with only the zones marked and the stations splatted.
     station_layer: Vec<f32>,
 }
 
@@ -206,7 +211,17 @@ impl ObservationBuilder {
             }
             stamp_span.push(span);
         }
+        // Zone cells start at -1 and the masses add to it, so channel 1 plus the zone mask is
+        // exactly the zone-free entity map (every mass kept, wherever it falls).
         let mut station_layer = vec![0.0; cells * cells];
+        if !config.no_fly_zones.is_empty() {
+            for (i, v) in station_layer.iter_mut().enumerate() {
+                let centre = [((i % cells) as f64 + 0.5) * cell_m, ((i / cells) as f64 + 0.5) * cell_m];
+                if super::zones::inside_any(&config.no_fly_zones, centre) {
+                    *v = ZONE_MARK;
+                }
+            }
+        }
         for s in &config.stations {
             splat(&mut station_layer, cells, cell_m, *s, 0.5);
         }

@@ -7,6 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::observation::Observation;
 use super::sim::Env;
+use super::zones;
 
 /// Anything that maps the environment's state to an action of 2 K numbers in [-1, 1].
 pub trait Policy {
@@ -154,7 +155,11 @@ fn fly_to_targets(
     for (k, charging) in charging_mode.iter_mut().enumerate() {
         let q = env.uav_positions()[k];
         *charging = next_charging_mode(*charging, env.energies_j()[k] / capacity);
-        let t = if env.grounded()[k] { None } else { target(k, q, *charging) };
+        // A target inside a no-fly zone moves just outside it (the nearest side of a rect, along
+        // the radius of a disc), so a patrol circle that crosses a zone is bent around its edge.
+        // There is no path planning: a UAV whose straight path meets a zone stops at it.
+        let t = if env.grounded()[k] { None } else { target(k, q, *charging) }
+            .map(|t| zones::push_outside(&env.config().no_fly_zones, t));
         action.extend(t.map_or([0.0, 0.0], |t| toward(env, q, t)));
     }
     action

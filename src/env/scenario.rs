@@ -8,6 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::ScenarioConfig;
+use super::zones::draw_outside;
 
 /// The independent random components of an episode; each gets its own stream of the seed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,7 +35,8 @@ pub struct Scenario {
     pub hotspots: Vec<[f64; 2]>,
     /// Station positions (x, y), m (copied from the config).
     pub stations: Vec<[f64; 2]>,
-    /// UAV start positions (x, y), m, uniform in [0, L]^2; UAVs start at full battery.
+    /// UAV start positions (x, y), m, uniform in [0, L]^2 outside the no-fly zones; UAVs start
+    /// at full battery.
     pub uav_start: Vec<[f64; 2]>,
 }
 
@@ -73,7 +75,11 @@ impl Scenario {
             })
             .collect();
         let mut rng = rng_for(seed, Stream::UavStart);
-        let uav_start = (0..config.num_uavs).map(|_| [rng.random_range(0.0..=l), rng.random_range(0.0..=l)]).collect();
+        // A start inside a no-fly zone is drawn again from the same stream; without zones every
+        // UAV takes its first draw, as before zones existed.
+        let uav_start = (0..config.num_uavs)
+            .map(|_| draw_outside(&config.no_fly_zones, l, || [rng.random_range(0.0..=l), rng.random_range(0.0..=l)]))
+            .collect();
         Self { users, hotspots, stations: config.stations.clone(), uav_start }
     }
 }

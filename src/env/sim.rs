@@ -13,6 +13,7 @@ use super::energy::{update_battery, Charger, Propulsion};
 use super::kpi::{efficiency, jain_index, max_efficiency, uav_reward_parts, Kpis, RewardParts, UavSlot};
 use super::observation::{ObsState, Observation, ObservationBuilder};
 use super::scenario::Scenario;
+use super::zones;
 
 /// Errors of the environment. None of them leaves the environment in a changed state.
 #[derive(Debug, thiserror::Error)]
@@ -50,12 +51,21 @@ pub struct Violations {
     pub boundary: usize,
     /// UAVs grounded (battery 0), counted in every slot they stay grounded.
     pub grounded: usize,
+    /// UAVs whose move was stopped short of a no-fly zone (not in the paper, which has none).
+    /// Left out of the JSON when 0, so a zone-free trace keeps its bytes.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub zone: usize,
+}
+
+/// Serde's test for leaving a zero count out of the JSON.
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Violations {
     /// The total count r_p.
     pub fn total(&self) -> usize {
-        self.below_min_energy + self.boundary + self.grounded
+        self.below_min_energy + self.boundary + self.grounded + self.zone
     }
 }
 
@@ -68,6 +78,10 @@ pub struct StepInfo {
     pub speeds_mps: Vec<f64>,
     /// Whether each UAV's move was clipped at the border.
     pub boundary_clipped: Vec<bool>,
+    /// Whether each UAV's move was stopped short of a no-fly zone; empty when the scenario has
+    /// none (and then left out of the JSON).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub zone_blocked: Vec<bool>,
     /// The slot's associations, in assignment order.
     pub links: Vec<Link>,
     /// Bits delivered in the slot (sum of R dt_s over links).
@@ -197,12 +211,15 @@ impl Env {
         Ok(values)
     }
 
-    /// Eqs. (16)-(17): moves UAV `k` by its action `(ax, ay)`; returns (speed m/s, clipped?).
+    /// Eqs. (16)-(17): moves UAV `k` by its action `(ax, ay)`; returns (speed m/s, clipped at the
+    /// border?, stopped by a no-fly zone?).
     ///
     /// Each component is clipped to [-1, 1] and scaled by V_max; the velocity is then norm-clipped
-    /// to V_max, applied for dt_m, and the position clipped to [0, L]^2. The speed returned is the
-    /// actual displacement over dt_m, which is what the propulsion model is charged for.
-    fn move_uav(&mut self, k: usize, ax: f64, ay: f64) -> (f64, bool) {
+    /// to V_max, applied for dt_m, and the position clipped to [0, L]^2. The straight segment to
+    /// that point then stops short of the first no-fly zone it would enter ([`zones::blocked_move`]).
+    /// The speed returned is the actual displacement over dt_m, which is what the propulsion model
+    /// is charged for.
+    fn move_uav(&mut self, k: usize, ax: f64, ay: f64) -> (f64, bool, bool) {
         let c = &self.config;
         let (mut vx, mut vy) = (ax.clamp(-1.0, 1.0) * c.max_speed_mps, ay.clamp(-1.0, 1.0) * c.max_speed_mps);
         let norm = vx.hypot(vy);
@@ -213,12 +230,13 @@ impl Env {
         }
         let q = self.uavs[k];
         let target = [q[0] + vx * c.movement_duration_s, q[1] + vy * c.movement_duration_s];
-        let next = [target[0].clamp(0.0, c.area_side_m), target[1].clamp(0.0, c.area_side_m)];
+        let clipped = [target[0].clamp(0.0, c.area_side_m), target[1].clamp(0.0, c.area_side_m)];
+        let (next, blocked) = zones::blocked_move(&c.no_fly_zones, q, clipped);
         self.uavs[k] = next;
         let longest = c.max_speed_mps * c.movement_duration_s;
         self.velocities[k] = [(next[0] - q[0]) / longest, (next[1] - q[1]) / longest];
         let speed = ((next[0] - q[0]).hypot(next[1] - q[1]) / c.movement_duration_s).min(c.max_speed_mps);
-        (speed, next != target)
+        (speed, clipped != target, blocked)
     }
 
     /// For `DifferenceReward::Reassociate`: for each UAV k, the `(user, bits)` the slot's service
@@ -256,10 +274,11 @@ impl Env {
         // Movement phase.
         let mut speeds = vec![0.0; k_count];
         let mut clipped = vec![false; k_count];
+        let mut blocked = vec![false; k_count];
         for k in 0..k_count {
             self.velocities[k] = [0.0; 2];
             if !self.grounded[k] {
-                (speeds[k], clipped[k]) = self.move_uav(k, action[2 * k], action[2 * k + 1]);
+                (speeds[k], clipped[k], blocked[k]) = self.move_uav(k, action[2 * k], action[2 * k + 1]);
             }
         }
 
@@ -303,6 +322,7 @@ impl Env {
             below_min_energy: self.energies_j.iter().filter(|&&e| e < e_min).count(),
             boundary: clipped.iter().filter(|&&c| c).count(),
             grounded: self.grounded.iter().filter(|&&g| g).count(),
+            zone: blocked.iter().filter(|&&b| b).count(),
         };
         let jain = jain_index(&self.throughput_bits);
         let (fairness, fairness_scale) = match self.config.fairness_reward {
@@ -323,7 +343,8 @@ impl Env {
                 energy_j: uav_energy_j[k],
                 violations: usize::from(self.energies_j[k] < e_min)
                     + usize::from(clipped[k])
-                    + usize::from(self.grounded[k]),
+                    + usize::from(self.grounded[k])
+                    + usize::from(blocked[k]),
             })
             .collect();
         let link_bits: Vec<(usize, usize, f64)> =
@@ -345,6 +366,7 @@ impl Env {
             slot: self.slot,
             speeds_mps: speeds,
             boundary_clipped: clipped,
+            zone_blocked: if self.config.no_fly_zones.is_empty() { Vec::new() } else { blocked },
             links: self.links.clone(),
             slot_bits,
             slot_energy_j,

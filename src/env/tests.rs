@@ -347,3 +347,148 @@ fn charging_above_a_station_refills_and_serves_nobody() {
     assert!(env.charging().iter().all(|&c| c));
     assert!(env.energies_j().iter().all(|&e| e == 500e3));
 }
+
+/// A scenario with random no-fly zones that passes validation: rectangles and discs off the
+/// default stations, covering at most about a third of the area.
+fn zone_config() -> impl Strategy<Value = ScenarioConfig> {
+    use super::zones::Zone;
+    let zone = prop_oneof![
+        (0.0..900.0f64, 0.0..900.0f64, 1.0..250.0f64, 1.0..250.0f64)
+            .prop_map(|(x, y, w, h)| Zone::Rect { min: [x, y], max: [(x + w).min(1000.0), (y + h).min(1000.0)] }),
+        (100.0..900.0f64, 100.0..900.0f64, 1.0..100.0f64)
+            .prop_map(|(x, y, r)| Zone::Circle { centre: [x, y], radius: r }),
+    ];
+    prop::collection::vec(zone, 1..6).prop_filter_map("zones must validate", |zones| {
+        let c = ScenarioConfig { no_fly_zones: zones, episode_slots: 40, ..ScenarioConfig::default() };
+        c.validate().is_ok().then_some(c)
+    })
+}
+
+/// The action that flies every UAV at full speed towards the centre of the zone nearest it: the
+/// adversary of the zone physics.
+fn into_the_nearest_zone(env: &Env) -> Vec<f64> {
+    use super::zones::Zone;
+    let centre = |z: &Zone| match *z {
+        Zone::Rect { min, max } => [(min[0] + max[0]) / 2.0, (min[1] + max[1]) / 2.0],
+        Zone::Circle { centre, .. } => centre,
+    };
+    let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    env.uav_positions()
+        .iter()
+        .flat_map(|&q| {
+            let c =
+                env.config().no_fly_zones.iter().map(centre).min_by(|a, b| d(q, *a).total_cmp(&d(q, *b))).unwrap_or(q);
+            let n = d(q, c).max(1e-9);
+            [(c[0] - q[0]) / n, (c[1] - q[1]) / n]
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn no_policy_flies_into_or_through_a_zone(config in zone_config(), seed in any::<u64>(), which in 0usize..4) {
+        use super::policy::Patrol;
+        use super::zones::{inside_any, tests::segment_meets};
+        let mut env = Env::new(config).unwrap();
+        env.reset(seed);
+        let mut policy: Option<Box<dyn Policy>> = match which {
+            0 => Some(Box::new(RandomPolicy::new(seed))),
+            1 => Some(Box::new(Greedy::new())),
+            2 => Some(Box::new(Patrol::new())),
+            _ => None,
+        };
+        if let Some(p) = policy.as_mut() {
+            p.reset(&env);
+        }
+        let zones = env.config().no_fly_zones.clone();
+        for q in env.uav_positions() {
+            prop_assert!(!inside_any(&zones, *q), "start {q:?} in a zone");
+        }
+        let mut blocked_seen = 0;
+        for _ in 0..env.config().episode_slots {
+            let obs = env.observation();
+            let action = match policy.as_mut() {
+                Some(p) => p.act(&env, &obs),
+                None => into_the_nearest_zone(&env),
+            };
+            let before = env.uav_positions().to_vec();
+            let r = env.step(&action).unwrap();
+            blocked_seen += r.info.violations.zone;
+            prop_assert_eq!(r.info.zone_blocked.iter().filter(|&&b| b).count(), r.info.violations.zone);
+            for (k, (q, p)) in env.uav_positions().iter().zip(&before).enumerate() {
+                prop_assert!(!inside_any(&zones, *q), "UAV {k} at {q:?} is in a zone");
+                for z in &zones {
+                    prop_assert!(!segment_meets(z, *p, *q), "UAV {k}: {p:?} -> {q:?} crosses {z:?}");
+                }
+            }
+        }
+        // The adversary runs into its zone within 40 slots of full speed (5 moves cross the area).
+        if which == 3 {
+            prop_assert!(blocked_seen > 0);
+        }
+    }
+
+    #[test]
+    fn the_image_marks_exactly_the_cells_whose_centres_lie_in_zones(config in zone_config()) {
+        use super::observation::{ObsState, ObservationBuilder, ZONE_MARK};
+        use super::zones::inside_any;
+        // No station and no UAV, so channel 1 holds only the zone mark.
+        let config = ScenarioConfig { stations: Vec::new(), ..config };
+        let builder = ObservationBuilder::new(&config, &[]);
+        let state = ObsState { uavs: &[], energies_j: &[], charging: &[], throughput_bits: &[], velocities: &[] };
+        let image = builder.build(&state).image;
+        let (s, cell) = (config.image_cells, config.area_side_m / config.image_cells as f64);
+        for r in 0..s {
+            for c in 0..s {
+                let centre = [(c as f64 + 0.5) * cell, (r as f64 + 0.5) * cell];
+                let want = if inside_any(&config.no_fly_zones, centre) { ZONE_MARK } else { 0.0 };
+                prop_assert_eq!(image.at(1, r, c), want, "cell ({}, {})", r, c);
+            }
+        }
+    }
+
+    #[test]
+    fn the_zone_free_image_is_the_zoned_image_plus_the_mask(config in zone_config(), seed in any::<u64>()) {
+        use super::zones::inside_any;
+        let mut zoned = Env::new(config.clone()).unwrap();
+        let obs = zoned.reset(seed);
+        // The same UAV positions and stations without zones.
+        let free = ScenarioConfig { no_fly_zones: Vec::new(), ..config.clone() };
+        let builder = super::observation::ObservationBuilder::new(&free, &zoned.scenario().users);
+        let plain_obs = builder.build(&zoned.obs_state());
+        let plain = &plain_obs.image;
+        let (s, cell) = (config.image_cells, config.area_side_m / config.image_cells as f64);
+        for i in 0..s * s {
+            let centre = [((i % s) as f64 + 0.5) * cell, ((i / s) as f64 + 0.5) * cell];
+            let mask = if inside_any(&config.no_fly_zones, centre) { 1.0 } else { 0.0 };
+            prop_assert!((obs.image.data[s * s + i] + mask - plain.data[s * s + i]).abs() < 1e-6);
+            prop_assert_eq!(obs.image.data[i], plain.data[i], "channel 0 does not see zones");
+        }
+        prop_assert_eq!(&obs.graph, &plain_obs.graph, "the graph does not see zones");
+    }
+}
+
+#[test]
+fn zone_free_configs_serialise_without_the_field() {
+    let json = serde_json::to_string(&ScenarioConfig::default()).unwrap();
+    assert!(!json.contains("no_fly_zones"), "{json}");
+    let step = Env::new(ScenarioConfig::default()).unwrap().step(&[0.5; 8]).unwrap();
+    let json = serde_json::to_string(&step.info).unwrap();
+    assert!(!json.contains("zone"), "{json}");
+}
+
+#[test]
+fn a_zone_config_reads_as_the_issue_spells_it_and_bad_zones_name_their_index() {
+    let json = r#"{"no_fly_zones": [{"rect": {"min": [480, 0], "max": [520, 700]}},
+                                   {"circle": {"centre": [250, 500], "radius": 60}}]}"#;
+    let c: ScenarioConfig = serde_json::from_str(json).unwrap();
+    assert!(c.validate().is_ok());
+    assert_eq!(c.no_fly_zones.len(), 2);
+    let bad = r#"{"no_fly_zones": [{"rect": {"min": [480, 0], "max": [520, 700]}},
+                                  {"circle": {"centre": [250, 500], "radius": -1}}]}"#;
+    let c: ScenarioConfig = serde_json::from_str(bad).unwrap();
+    let err = c.validate().unwrap_err().to_string();
+    assert!(err.contains("no_fly_zones[1]") && err.contains("radius"), "{err}");
+}
