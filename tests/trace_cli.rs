@@ -238,3 +238,46 @@ fn the_html_page_plays_in_a_real_browser() {
     let bytes = std::fs::read(&png).unwrap();
     assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 20_000, "screenshot of {} bytes", bytes.len());
 }
+
+#[test]
+fn a_zone_scenario_is_traced_with_its_zones_counted_and_drawn() {
+    let config = scratch("zones.json");
+    std::fs::write(
+        &config,
+        r#"{"no_fly_zones": [{"rect": {"min": [480, 0], "max": [520, 700]}}, {"circle": {"centre": [250, 500], "radius": 60}}]}"#,
+    )
+    .unwrap();
+    let draw = |name: &str, config: Option<&PathBuf>| {
+        let (out, svg, page) =
+            (scratch(&format!("{name}.jsonl")), scratch(&format!("{name}.svg")), scratch(&format!("{name}.html")));
+        let mut args: Vec<String> = ["trace", "--policy", "patrol", "--seed", "1", "--steps", "60", "--force"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        for (flag, path) in [("--out", &out), ("--svg", &svg), ("--html", &page)] {
+            args.extend([flag.to_owned(), path.to_str().unwrap().to_owned()]);
+        }
+        if let Some(c) = config {
+            args.extend(["--config".to_owned(), c.to_str().unwrap().to_owned()]);
+        }
+        run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let read = |p: &PathBuf| std::fs::read_to_string(p).unwrap();
+        (read(&out), read(&svg), read(&page))
+    };
+    let (zoned, zoned_svg, zoned_page) = draw("zoned", Some(&config));
+    let (free, free_svg, free_page) = draw("free", None);
+    let lines: Vec<serde_json::Value> = zoned.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let zones = &lines[0]["config"]["no_fly_zones"];
+    assert_eq!(zones.as_array().map(Vec::len), Some(2));
+    // Patrol plans no paths: a UAV that starts on the far side of the wall from its station
+    // flies into the wall, and each such move is counted.
+    let blocked: u64 = lines[1..].iter().filter_map(|l| l["violations"]["zone"].as_u64()).sum();
+    assert!(blocked > 0, "no move was blocked");
+    assert!(!free.contains("\"zone\""), "a zone-free trace names no zone count");
+    // The rect and the disc are drawn: one more <rect> and one more <polygon> than without zones.
+    let count = |svg: &str, tag: &str| svg.matches(tag).count();
+    assert_eq!(count(&zoned_svg, "<rect") - count(&free_svg, "<rect"), 1);
+    assert_eq!(count(&zoned_svg, "<polygon") - count(&free_svg, "<polygon"), 1);
+    assert_eq!(&embedded_data(&zoned_page)["no_fly_zones"], zones);
+    assert!(embedded_data(&free_page).get("no_fly_zones").is_none());
+}

@@ -7,6 +7,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::env::trace::Trace;
+use crate::env::Zone;
 
 use super::CliError;
 
@@ -116,6 +117,19 @@ pub fn draw_trace(trace: &Trace, path: &Path) -> Result<(), CliError> {
         .draw()
         .map_err(|e| err(e.to_string()))?;
 
+    // No-fly zones first, so everything else is drawn over them.
+    let zone_colour = RGBColor(90, 90, 90).mix(0.45).filled();
+    for z in &h.config.no_fly_zones {
+        let drawn = match *z {
+            Zone::Rect { min, max } => {
+                chart.draw_series(std::iter::once(Rectangle::new([(min[0], min[1]), (max[0], max[1])], zone_colour)))
+            }
+            Zone::Circle { centre, radius } => {
+                chart.draw_series(std::iter::once(Polygon::new(circle(centre, radius), zone_colour)))
+            }
+        };
+        drawn.map_err(|e| err(e.to_string()))?;
+    }
     for s in &h.stations {
         chart
             .draw_series(LineSeries::new(circle(*s, h.config.charging_radius_m), BLACK.mix(0.5)))

@@ -20,6 +20,7 @@ use serde::Serialize;
 
 use crate::env::kpi::Kpis;
 use crate::env::trace::Trace;
+use crate::env::Zone;
 
 use super::CliError;
 
@@ -42,6 +43,9 @@ pub struct ViewerData<'a> {
     pub users: &'a [[f64; 2]],
     /// Station positions (x, y), m.
     pub stations: &'a [[f64; 2]],
+    /// The no-fly zones, drawn grey (left out when there are none).
+    #[serde(skip_serializing_if = "<[Zone]>::is_empty")]
+    pub no_fly_zones: &'a [Zone],
     /// UAV start positions (x, y), m.
     pub uav_start: &'a [[f64; 2]],
     /// One entry per slot.
@@ -85,6 +89,7 @@ impl<'a> ViewerData<'a> {
             battery_capacity_j: c.battery_capacity_j,
             users: &h.users,
             stations: &h.stations,
+            no_fly_zones: &c.no_fly_zones,
             uav_start: &h.uav_start,
             slots: trace
                 .slots
@@ -218,6 +223,16 @@ function drawMap(t) {
   const s = D.slots[t];
   mctx.clearRect(0, 0, map.width, map.height);
   mctx.lineWidth = 1;
+  mctx.fillStyle = "rgba(90, 90, 90, 0.45)";
+  for (const z of D.no_fly_zones || []) {
+    mctx.beginPath();
+    if (z.rect) {
+      mctx.rect(px(z.rect.min[0]), py(z.rect.max[1]), pr(z.rect.max[0] - z.rect.min[0]), pr(z.rect.max[1] - z.rect.min[1]));
+    } else if (z.circle) {
+      mctx.arc(px(z.circle.centre[0]), py(z.circle.centre[1]), pr(z.circle.radius), 0, 2 * Math.PI);
+    }
+    mctx.fill();
+  }
   for (const st of D.stations) {
     mctx.setLineDash([4, 4]);
     mctx.strokeStyle = "#555";
