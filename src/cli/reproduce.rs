@@ -19,6 +19,7 @@ use std::sync::Mutex;
 
 use clap::Parser;
 
+use crate::env::Preset;
 use crate::experiment::interrupt;
 use crate::experiment::layout::{own_eval_file, MANIFEST};
 use crate::experiment::plan::{self, hms, RUNS};
@@ -54,7 +55,8 @@ pub struct ReproduceArgs {
     /// (final tables only; README, "Splits").
     #[arg(long, default_value = "validation")]
     pub split: Split,
-    /// Only these of the preset's scenarios (comma-separated, e.g. `k4n100`); default all. The
+    /// Only these of the preset's scenarios (comma-separated, e.g. `k4n100`), or the zoned ones
+    /// (`k4n100-wall`, `k4n100-blocks`, run with the preset's settings); default all. The
     /// Fig. 3 single-environment run belongs to the first of them.
     #[arg(long, value_delimiter = ',')]
     pub scenarios: Vec<String>,
@@ -151,10 +153,16 @@ pub fn run(args: &ReproduceArgs) -> Result<(), CliError> {
     let mut spec = preset.spec();
     if !args.scenarios.is_empty() {
         let wanted = args.scenarios.iter().map(|s| parse_scenario(s)).collect::<Result<Vec<_>, _>>()?;
-        if let Some(w) = wanted.iter().find(|w| !spec.scenarios.contains(w)) {
+        // The zoned scenarios belong to no preset's list: any preset runs them with its settings.
+        if let Some(w) = wanted.iter().find(|w| !spec.scenarios.contains(w) && !Preset::ZONED.contains(w)) {
             return Err(ExpError::Usage(format!("preset {} has no scenario {}", preset.name(), w.name())).into());
         }
         spec.scenarios.retain(|s| wanted.contains(s));
+        for w in wanted {
+            if Preset::ZONED.contains(&w) && !spec.scenarios.contains(&w) {
+                spec.scenarios.push(w);
+            }
+        }
     }
     let dir = match (&args.out, &args.plan) {
         (Some(d), None) | (None, Some(d)) => d.clone(),

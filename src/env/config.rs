@@ -379,7 +379,8 @@ impl Default for ScenarioConfig {
     }
 }
 
-/// The paper's evaluated scenarios (Tables III and IV); all other constants are the defaults.
+/// The paper's evaluated scenarios (Tables III and IV; all other constants are the defaults) and
+/// two of ours with no-fly zones, built from k4n100 (docs/scenarios/).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
     /// K = 3 UAVs, N = 100 users (Table III).
@@ -390,11 +391,24 @@ pub enum Preset {
     K5N100,
     /// K = 4 UAVs, N = 150 users (Table IV).
     K4N150,
+    /// k4n100 with a wall across the area at x = 480-520 m, open only at y = 450-550 m: the
+    /// stations of the left half and of the right half are one gap apart. Not in the paper.
+    K4N100Wall,
+    /// k4n100 with nine scattered blocks (five rectangles, four discs) over 17% of the area,
+    /// each at least 100 m from a station. Not in the paper.
+    K4N100Blocks,
 }
 
 impl Preset {
-    /// Every preset, in table order.
+    /// The paper's four scenarios, in table order.
     pub const ALL: [Preset; 4] = [Preset::K3N100, Preset::K4N100, Preset::K5N100, Preset::K4N150];
+    /// Our scenarios with no-fly zones (not in the paper).
+    pub const ZONED: [Preset; 2] = [Preset::K4N100Wall, Preset::K4N100Blocks];
+
+    /// Every scenario preset: the paper's, then the zoned ones.
+    pub fn every() -> impl Iterator<Item = Preset> {
+        Self::ALL.into_iter().chain(Self::ZONED)
+    }
 
     /// A short name such as `k4n100`.
     pub fn name(self) -> &'static str {
@@ -403,6 +417,8 @@ impl Preset {
             Preset::K4N100 => "k4n100",
             Preset::K5N100 => "k5n100",
             Preset::K4N150 => "k4n150",
+            Preset::K4N100Wall => "k4n100-wall",
+            Preset::K4N100Blocks => "k4n100-blocks",
         }
     }
 
@@ -410,11 +426,28 @@ impl Preset {
     pub fn config(self) -> ScenarioConfig {
         let (k, n) = match self {
             Preset::K3N100 => (3, 100),
-            Preset::K4N100 => (4, 100),
+            Preset::K4N100 | Preset::K4N100Wall | Preset::K4N100Blocks => (4, 100),
             Preset::K5N100 => (5, 100),
             Preset::K4N150 => (4, 150),
         };
-        ScenarioConfig { num_uavs: k, num_users: n, ..ScenarioConfig::default() }
+        let rect = |min: [f64; 2], max: [f64; 2]| Zone::Rect { min, max };
+        let disc = |centre: [f64; 2], radius: f64| Zone::Circle { centre, radius };
+        let no_fly_zones = match self {
+            Preset::K4N100Wall => vec![rect([480.0, 0.0], [520.0, 450.0]), rect([480.0, 550.0], [520.0, 1000.0])],
+            Preset::K4N100Blocks => vec![
+                rect([400.0, 380.0], [600.0, 620.0]),
+                rect([80.0, 420.0], [180.0, 580.0]),
+                rect([820.0, 420.0], [920.0, 580.0]),
+                rect([420.0, 60.0], [580.0, 160.0]),
+                rect([420.0, 840.0], [580.0, 940.0]),
+                disc([120.0, 120.0], 70.0),
+                disc([880.0, 120.0], 70.0),
+                disc([120.0, 880.0], 70.0),
+                disc([880.0, 880.0], 70.0),
+            ],
+            _ => Vec::new(),
+        };
+        ScenarioConfig { num_uavs: k, num_users: n, no_fly_zones, ..ScenarioConfig::default() }
     }
 }
 
@@ -731,10 +764,33 @@ mod tests {
     #[test]
     fn defaults_and_presets_are_valid() {
         assert!(ScenarioConfig::default().validate().is_ok());
-        for p in Preset::ALL {
+        for p in Preset::every() {
             assert!(p.config().validate().is_ok(), "{}", p.name());
         }
         assert_eq!(Preset::K4N100.config(), ScenarioConfig::default());
+    }
+
+    #[test]
+    fn the_zone_scenarios_are_k4n100_with_their_zones_and_as_docs_scenarios_writes_them() {
+        use super::super::zones::free_fraction;
+        let wall = Preset::K4N100Wall.config();
+        assert_eq!(ScenarioConfig { no_fly_zones: Vec::new(), ..wall.clone() }, ScenarioConfig::default());
+        // The gap: a straight crossing at y = 500 is free, at y = 300 it is blocked.
+        let cross = |y: f64| super::super::zones::blocked_move(&wall.no_fly_zones, [300.0, y], [700.0, y]).1;
+        assert!(!cross(500.0) && cross(300.0) && cross(800.0));
+        let blocks = Preset::K4N100Blocks.config();
+        let covered = 1.0 - free_fraction(&blocks.no_fly_zones, blocks.area_side_m);
+        assert!((0.15..=0.25).contains(&covered), "blocks cover {covered}");
+        for s in &blocks.stations {
+            let clear = blocks.no_fly_zones.iter().all(|z| z.push_out(*s, 100.0) == *s);
+            assert!(clear, "a block lies within 100 m of station {s:?}");
+        }
+        // docs/scenarios/ holds each one as a file `trace --config` and `eval --config` read.
+        for p in Preset::ZONED {
+            let path = format!("{}/docs/scenarios/{}.json", env!("CARGO_MANIFEST_DIR"), p.name());
+            let from_file = ScenarioConfig::from_file(&path).unwrap();
+            assert_eq!(from_file, p.config(), "{path}");
+        }
     }
 
     #[test]

@@ -190,8 +190,8 @@ impl Scores {
         let diffs: Vec<f64> = seeds.iter().map(|s| sa[s][k] - sb[s][k]).collect();
         let base = seeds.iter().map(|s| sb[s][k]).sum::<f64>() / seeds.len() as f64;
         let diff = Summary::of(&diffs);
-        let &(_, uavs, users) = self.scenarios.iter().find(|(l, _, _)| l == scenario)?;
-        let paper_relative_pct = match (paper::lookup(uavs, users, a), paper::lookup(uavs, users, b)) {
+        self.scenarios.iter().find(|(l, _, _)| l == scenario)?;
+        let paper_relative_pct = match (paper::lookup(short(scenario), a), paper::lookup(short(scenario), b)) {
             (Some(pa), Some(pb)) => Some(100.0 * (kpi.paper(pa) - kpi.paper(pb)) / kpi.paper(pb)),
             _ => None,
         };
@@ -393,11 +393,9 @@ pub fn claims(scores: &Scores, fig3: Option<&Fig3>) -> Vec<Claim> {
     }
 
     // 5. The paper's ranking, scenario by scenario.
-    for (s, uavs, users) in &scores.scenarios {
-        let mut order: Vec<&paper::PaperRow> = paper::PAPER_ROWS
-            .iter()
-            .filter(|r| r.num_uavs == *uavs && r.num_users == *users && scores.has(s, r.method))
-            .collect();
+    for (s, _, _) in &scores.scenarios {
+        let mut order: Vec<&paper::PaperRow> =
+            paper::PAPER_ROWS.iter().filter(|r| r.scenario() == short(s) && scores.has(s, r.method)).collect();
         if order.len() < 2 {
             continue;
         }
@@ -442,11 +440,10 @@ pub fn claims(scores: &Scores, fig3: Option<&Fig3>) -> Vec<Claim> {
 
     // 7. Fairness and efficiency in the paper's direction.
     let mut cells = Vec::new();
-    for (s, uavs, users) in &scores.scenarios {
+    for (s, _, _) in &scores.scenarios {
         for b in ["degat-ppo", "cnn-ppo", "gcn-ppo", "greedy"] {
             for kpi in [Kpi::Fairness, Kpi::Efficiency] {
-                let (Some(pa), Some(pb)) = (paper::lookup(*uavs, *users, "mm-degat"), paper::lookup(*uavs, *users, b))
-                else {
+                let (Some(pa), Some(pb)) = (paper::lookup(short(s), "mm-degat"), paper::lookup(short(s), b)) else {
                     continue;
                 };
                 let Some(x) = c(s, "mm-degat", b, kpi) else { continue };

@@ -96,6 +96,14 @@ pub struct PaperRow {
     pub table: &'static str,
 }
 
+impl PaperRow {
+    /// The scenario's name, `k{K}n{N}`, as [`super::presets::scenario_name`] spells a zone-free
+    /// scenario of this size (a scenario with no-fly zones has another name and no paper row).
+    pub fn scenario(&self) -> String {
+        format!("k{}n{}", self.num_uavs, self.num_users)
+    }
+}
+
 const fn row(
     table: &'static str,
     k: usize,
@@ -133,8 +141,8 @@ pub const PAPER_ROWS: [PaperRow; 20] = [
 ];
 
 /// The paper's row for `method` with K UAVs and N users, if it reports one.
-pub fn lookup(num_uavs: usize, num_users: usize, method: &str) -> Option<&'static PaperRow> {
-    PAPER_ROWS.iter().find(|r| r.num_uavs == num_uavs && r.num_users == num_users && r.method == method)
+pub fn lookup(scenario: &str, method: &str) -> Option<&'static PaperRow> {
+    PAPER_ROWS.iter().find(|r| r.scenario() == scenario && r.method == method)
 }
 
 #[cfg(test)]

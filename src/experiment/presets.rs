@@ -112,19 +112,33 @@ pub fn parse_model(s: &str) -> Result<ModelKind, ExpError> {
     })
 }
 
-/// Parses a scenario preset name (`k3n100`, `k4n100`, `k5n100`, `k4n150`).
+/// Parses a scenario preset name (`k3n100`, `k4n100`, `k5n100`, `k4n150`, `k4n100-wall`,
+/// `k4n100-blocks`).
 pub fn parse_scenario(s: &str) -> Result<Preset, ExpError> {
-    Preset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
+    Preset::every().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
         what: "scenario",
         name: s.into(),
-        expected: Preset::ALL.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "),
+        expected: Preset::every().map(|p| p.name()).collect::<Vec<_>>().join(", "),
     })
 }
 
-/// The name of a scenario by its size, `k{K}n{N}` (the preset names for the paper's four).
-/// Scenarios of one size can differ in any other field; [`scenario_hash`] tells them apart.
+/// The name of a scenario: by its size, `k{K}n{N}` (the preset names for the paper's four),
+/// when it has no no-fly zones; with zones, the name of the zoned preset of that size and those
+/// zones (`k4n100-wall`), else `k{K}n{N}-zones`. So a scenario with zones never takes a paper
+/// scenario's name, nor its row of the paper's tables. Scenarios of one name can differ in any
+/// other field; [`scenario_hash`] tells them apart.
 pub fn scenario_name(config: &ScenarioConfig) -> String {
-    format!("k{}n{}", config.num_uavs, config.num_users)
+    let size = format!("k{}n{}", config.num_uavs, config.num_users);
+    if config.no_fly_zones.is_empty() {
+        return size;
+    }
+    Preset::ZONED
+        .into_iter()
+        .find(|p| {
+            let c = p.config();
+            (c.num_uavs, c.num_users, &c.no_fly_zones) == (config.num_uavs, config.num_users, &config.no_fly_zones)
+        })
+        .map_or_else(|| format!("{size}-zones"), |p| p.name().to_owned())
 }
 
 /// The canonical JSON of a scenario: compact, keys sorted (serde_json's `Value` keeps its object

@@ -645,7 +645,7 @@ fn table_rows(evals: &[FoundEval]) -> Vec<Row> {
             efficiency: of(|e| e.summary.efficiency.mean),
             composite: of(|e| e.summary.composite.mean),
             sampled,
-            paper: paper::lookup(e.num_uavs, e.num_users, &e.method).map(|p| [p.fairness, p.efficiency, p.composite]),
+            paper: paper::lookup(&id.name, &e.method).map(|p| [p.fairness, p.efficiency, p.composite]),
         });
     }
     rows
@@ -953,7 +953,7 @@ fn markdown(
         let r = &table_rows[0];
         let table = paper::PAPER_ROWS
             .iter()
-            .find(|p| p.num_uavs == r.num_uavs && p.num_users == r.num_users)
+            .find(|p| p.scenario() == r.scenario)
             .map_or_else(|| "not in the paper".to_owned(), |p| format!("paper Table {}", p.table));
         let _ = writeln!(
             md,
