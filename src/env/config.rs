@@ -220,6 +220,11 @@ pub struct ScenarioConfig {
     /// left out of the JSON, so every config written before zones existed keeps its bytes.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub no_fly_zones: Vec<Zone>,
+    /// Whether the graph also gets one node per no-fly zone, with edges to the UAVs near it (see
+    /// [`super::observation`]). The paper's graph is blind to zones (false, the default, left out
+    /// of the JSON); the flag lets an experiment tell the information from the architecture.
+    #[serde(skip_serializing_if = "is_false")]
+    pub zone_graph: bool,
     /// UAV flight altitude h (all UAVs), m. docs/PARAMETERS.md: 100 m.
     pub uav_altitude_m: f64,
     /// Coverage range R_cov, 3-D UAV-user distance of eq. (7), m. Paper, Table I: 350 m.
@@ -331,6 +336,7 @@ impl Default for ScenarioConfig {
             num_users: 100,
             stations: vec![[250.0, 250.0], [750.0, 250.0], [250.0, 750.0], [750.0, 750.0]],
             no_fly_zones: Vec::new(),
+            zone_graph: false,
             uav_altitude_m: 100.0,
             coverage_radius_m: 350.0,
             max_speed_mps: 20.0,

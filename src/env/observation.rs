@@ -29,8 +29,22 @@
 //! association range of eq. 7), then both directions for each station within R_cg (horizontal, the
 //! charging range). Edge features, eq. (22) scaled by L: `[(x_dst - x_src)/L, (y_dst - y_src)/L,
 //! d/L]`, d the horizontal distance; zeros on self-loops.
+//!
+//! With `zone_graph` (not in the paper, whose graph is blind to zones) the no-fly zones follow as
+//! nodes `K+N+M..K+N+M+Z`, features `[0, 0, 0, cx/L, cy/L, half_w/L, half_h/L, is_disc]` (a disc's
+//! half extents are its radius; zeros for the velocity features), each with its self-loop, and
+//! per UAV, after its station edges, both directions to each zone whose nearest point lies within
+//! [`zone_edge_range_m`]; such an edge's features take the zone's nearest point to the UAV as the
+//! zone's position, so they point at the wall, not at its centre.
 
 use super::config::ScenarioConfig;
+use super::zones::Zone;
+
+/// The range of a UAV-zone edge of the `zone_graph`, m: two moves at full speed,
+/// `2 V_max dt_m` (400 m by default), the zones a UAV could reach within two slots.
+pub fn zone_edge_range_m(config: &ScenarioConfig) -> f64 {
+    2.0 * config.max_speed_mps * config.movement_duration_s
+}
 
 /// Number of features per graph node in the paper's observation.
 pub const NODE_FEATURES: usize = 8;
@@ -79,6 +93,8 @@ pub struct Graph {
     pub num_users: usize,
     /// Number of station nodes M (nodes `K+N..K+N+M`).
     pub num_stations: usize,
+    /// Number of zone nodes Z (nodes `K+N+M..K+N+M+Z`): the no-fly zones with `zone_graph`, else 0.
+    pub num_zones: usize,
     /// Features per node ([`node_features`] of the scenario).
     pub node_dim: usize,
     /// The node feature rows, `node_dim` values per node, node after node.
@@ -92,9 +108,9 @@ pub struct Graph {
 }
 
 impl Graph {
-    /// Total number of nodes K + N + M.
+    /// Total number of nodes K + N + M + Z.
     pub fn num_nodes(&self) -> usize {
-        self.num_uavs + self.num_users + self.num_stations
+        self.num_uavs + self.num_users + self.num_stations + self.num_zones
     }
 
     /// The feature row of node `i`.
@@ -148,6 +164,10 @@ pub struct ObservationBuilder {
     velocity: bool,
     users: Vec<[f64; 2]>,
     stations: Vec<[f64; 2]>,
+    /// The zones the graph sees: the no-fly zones with `zone_graph`, else none.
+    graph_zones: Vec<Zone>,
+    /// Squared range of a UAV-zone edge, m^2 ([`zone_edge_range_m`]).
+    zone_range_sq: f64,
     /// Window width (cells) of the per-user Gaussian stamps.
     window: usize,
     /// Per user: first column, number of columns, first row, number of rows of its stamp.
@@ -238,6 +258,8 @@ impl ObservationBuilder {
             velocity: config.uav_velocity_features,
             users: users.to_vec(),
             stations: config.stations.clone(),
+            graph_zones: if config.zone_graph { config.no_fly_zones.clone() } else { Vec::new() },
+            zone_range_sq: zone_edge_range_m(config).powi(2),
             window,
             stamp_span,
             stamp_weights,
@@ -288,11 +310,12 @@ impl ObservationBuilder {
 
     /// Builds the graph of `state` into `graph`, reusing its buffers.
     pub fn build_graph(&self, state: &ObsState<'_>, graph: &mut Graph) {
-        let (k, n, m) = (state.uavs.len(), self.users.len(), self.stations.len());
+        let (k, n, m, z) = (state.uavs.len(), self.users.len(), self.stations.len(), self.graph_zones.len());
         let l = self.side_m;
         graph.num_uavs = k;
         graph.num_users = n;
         graph.num_stations = m;
+        graph.num_zones = z;
         graph.node_dim = self.node_dim;
         graph.node_features.clear();
         graph.src.clear();
@@ -330,8 +353,12 @@ impl ObservationBuilder {
         for s in &self.stations {
             push([0.0, 0.0, 1.0, (s[0] / l) as f32, (s[1] / l) as f32, 0.0, 0.0, 0.0], [0.0; 2]);
         }
+        for zone in &self.graph_zones {
+            let f = zone.features(l).map(|v| v as f32);
+            push([0.0, 0.0, 0.0, f[0], f[1], f[2], f[3], f[4]], [0.0; 2]);
+        }
 
-        for i in 0..k + n + m {
+        for i in 0..k + n + m + z {
             graph.src.push(i);
             graph.dst.push(i);
             graph.edge_features.push([0.0; EDGE_FEATURES]);
@@ -342,6 +369,9 @@ impl ObservationBuilder {
             }
             for (c, s) in self.stations.iter().enumerate() {
                 self.push_pair(graph, a, k + n + c, *q, *s, self.charging_sq);
+            }
+            for (i, zone) in self.graph_zones.iter().enumerate() {
+                self.push_pair(graph, a, k + n + m + i, *q, zone.nearest_point(*q), self.zone_range_sq);
             }
         }
     }

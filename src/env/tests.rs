@@ -492,3 +492,68 @@ fn a_zone_config_reads_as_the_issue_spells_it_and_bad_zones_name_their_index() {
     let err = c.validate().unwrap_err().to_string();
     assert!(err.contains("no_fly_zones[1]") && err.contains("radius"), "{err}");
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn the_zone_graph_has_one_node_per_zone_and_edges_to_the_uavs_near_it(
+        config in zone_config(),
+        seed in any::<u64>(),
+        velocity in any::<bool>(),
+    ) {
+        use super::observation::zone_edge_range_m;
+        let config = ScenarioConfig { zone_graph: true, uav_velocity_features: velocity, ..config };
+        let blind = ScenarioConfig { zone_graph: false, ..config.clone() };
+        let mut env = Env::new(config.clone()).unwrap();
+        let mut blind_env = Env::new(blind).unwrap();
+        let g = env.reset(seed).graph;
+        let b = blind_env.reset(seed).graph;
+        let (k, base, z) = (config.num_uavs, b.num_nodes(), config.no_fly_zones.len());
+        prop_assert_eq!((g.num_zones, g.num_nodes()), (z, base + z));
+        // The blind graph's nodes come first, unchanged.
+        prop_assert_eq!(&g.node_features[..base * g.node_dim], &b.node_features[..]);
+        let l = config.area_side_m;
+        for (i, zone) in config.no_fly_zones.iter().enumerate() {
+            let row = g.node(base + i);
+            let f = zone.features(l);
+            prop_assert_eq!(&row[..3], &[0.0f32, 0.0, 0.0][..]);
+            for (got, want) in row[3..8].iter().zip(f) {
+                prop_assert_eq!(*got, want as f32);
+            }
+            prop_assert!(row[8..].iter().all(|&v| v == 0.0));
+        }
+        // Every edge of the blind graph, in order, then exactly the UAV-zone pairs in range, both
+        // ways, with the zone's nearest point as its position.
+        let edges = |g: &super::observation::Graph| -> Vec<(usize, usize, [f32; 3])> {
+            (0..g.num_edges()).map(|e| (g.src[e], g.dst[e], g.edge_features[e])).collect()
+        };
+        let (all, blind_edges) = (edges(&g), edges(&b));
+        let loops = base + z;
+        prop_assert!(all[..loops].iter().enumerate().all(|(i, e)| e.0 == i && e.1 == i));
+        let not_zone = |e: &&(usize, usize, [f32; 3])| e.0 < base && e.1 < base;
+        let kept: Vec<_> = all[loops..].iter().filter(not_zone).collect();
+        let blind_rest: Vec<_> = blind_edges[base..].iter().collect();
+        prop_assert_eq!(kept, blind_rest);
+        let range = zone_edge_range_m(&config);
+        for a in 0..k {
+            let q = env.uav_positions()[a];
+            for (i, zone) in config.no_fly_zones.iter().enumerate() {
+                let p = zone.nearest_point(q);
+                let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+                let out: Vec<_> = all.iter().filter(|e| e.0 == a && e.1 == base + i).collect();
+                let back: Vec<_> = all.iter().filter(|e| e.0 == base + i && e.1 == a).collect();
+                if d <= range * (1.0 - 1e-12) {
+                    prop_assert_eq!((out.len(), back.len()), (1, 1));
+                    let want = [((p[0] - q[0]) / l) as f32, ((p[1] - q[1]) / l) as f32, (d / l) as f32];
+                    prop_assert_eq!(out[0].2, want);
+                    prop_assert_eq!(back[0].2, [-want[0], -want[1], want[2]]);
+                } else if d > range * (1.0 + 1e-12) {
+                    prop_assert_eq!((out.len(), back.len()), (0, 0));
+                }
+            }
+        }
+        // Zone nodes touch nothing but UAVs and themselves.
+        prop_assert!(all.iter().all(|e| (e.0 < base && e.1 < base) || e.0 == e.1 || e.0 < k || e.1 < k));
+    }
+}

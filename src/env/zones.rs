@@ -119,6 +119,39 @@ impl Zone {
         (lo < hi).then_some(lo)
     }
 
+    /// The point of the zone's closure nearest to `p` (`p` itself when inside): the clamp of `p`
+    /// into a rectangle, the point of a disc's rim towards `p`.
+    pub fn nearest_point(&self, p: [f64; 2]) -> [f64; 2] {
+        match *self {
+            Zone::Rect { min, max } => [p[0].clamp(min[0], max[0]), p[1].clamp(min[1], max[1])],
+            Zone::Circle { centre, radius } => {
+                let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);
+                let dist = dx.hypot(dy);
+                if dist <= radius {
+                    p
+                } else {
+                    [centre[0] + dx * radius / dist, centre[1] + dy * radius / dist]
+                }
+            }
+        }
+    }
+
+    /// The zone's graph-node features after the node type (see [`super::observation`]): its
+    /// centre and half extents over the area side `side`, and whether it is a disc,
+    /// `[cx/L, cy/L, half_w/L, half_h/L, is_disc]`.
+    pub fn features(&self, side: f64) -> [f64; 5] {
+        match *self {
+            Zone::Rect { min, max } => [
+                (min[0] + max[0]) / 2.0 / side,
+                (min[1] + max[1]) / 2.0 / side,
+                (max[0] - min[0]) / 2.0 / side,
+                (max[1] - min[1]) / 2.0 / side,
+                0.0,
+            ],
+            Zone::Circle { centre, radius } => [centre[0] / side, centre[1] / side, radius / side, radius / side, 1.0],
+        }
+    }
+
     /// The nearest point to `p` that is outside the zone by at least `margin` m, when `p` is
     /// inside it or closer than `margin` to its interior along the way out; `p` itself otherwise.
     /// For a rectangle: out through the nearest side; for a disc: out along the radius (from the
