@@ -98,6 +98,9 @@ pub struct Plan {
     pub estimate_s: f64,
 }
 
+/// The variant name of DEGAT-PPO trained on the zone-aware graph in a scenario with no-fly zones.
+pub const ZONE_GRAPH_VARIANT: &str = "zone-graph";
+
 /// Builds the grid of `spec` with `threads` threads per job, its evaluations on `split`.
 pub fn build(spec: &PresetSpec, threads: usize, split: Split) -> Plan {
     // Validation lines carry no flag (the default), so plans written before splits existed
@@ -129,6 +132,15 @@ pub fn build(spec: &PresetSpec, threads: usize, split: Split) -> Plan {
                     let label = format!("mm-degat-{}", c.variant.as_deref().unwrap_or_default());
                     runs.push((label, c, true));
                 }
+            }
+            // A scenario with no-fly zones also trains DEGAT-PPO on the zone-aware graph
+            // (`scenario.zone_graph`): the same layouts and physics, the graph told where the zones
+            // are, so the report can tell the information from the architecture.
+            if !spec.ablation && !spec.scenario(scenario).no_fly_zones.is_empty() {
+                let mut c = spec.train_config(ModelKind::DegatPpo, scenario, seed, spec.actors);
+                c.scenario.zone_graph = true;
+                c.variant = Some(ZONE_GRAPH_VARIANT.into());
+                runs.push((format!("degat-ppo-{ZONE_GRAPH_VARIANT}"), c, true));
             }
             if i == 0 && spec.single_env_comparison {
                 runs.push(("mm-degat-single".into(), spec.train_config(ModelKind::MmDegat, scenario, seed, 1), false));
@@ -282,6 +294,31 @@ pub fn write(plan: &Plan, dir: &Path, force: bool) -> Result<()> {
 mod tests {
     use super::*;
     use crate::experiment::presets::ReproPreset;
+
+    #[test]
+    fn a_zone_scenario_adds_degat_ppo_on_the_zone_graph_and_a_zone_free_one_does_not() {
+        let mut spec = ReproPreset::Study.spec();
+        let free = build(&spec, 1, Split::Test);
+        assert!(free.train_configs.iter().all(|(_, c)| c.variant.is_none() && !c.scenario.zone_graph));
+        spec.scenarios = vec![crate::env::Preset::K4N100Wall];
+        let zoned = build(&spec, 1, Split::Test);
+        let graph: Vec<&TrainConfig> =
+            zoned.train_configs.iter().map(|(_, c)| c).filter(|c| c.scenario.zone_graph).collect();
+        assert_eq!(graph.len(), spec.seeds.len());
+        for c in graph {
+            assert_eq!((c.model.kind, c.method_label().as_str()), (ModelKind::DegatPpo, "degat-ppo/zone-graph"));
+            // The same scenario as the blind runs of its seed but for the flag, so one table.
+            let blind = zoned
+                .train_configs
+                .iter()
+                .find(|(_, b)| b.seed == c.seed && b.model.kind == ModelKind::DegatPpo && b.variant.is_none())
+                .unwrap();
+            assert_eq!(crate::env::ScenarioConfig { zone_graph: false, ..c.scenario.clone() }, blind.1.scenario);
+            let hash = crate::experiment::presets::scenario_hash;
+            assert_eq!(hash(&c.scenario).unwrap(), hash(&blind.1.scenario).unwrap());
+        }
+        assert!(zoned.train.iter().any(|l| l.contains("runs/k4n100-wall/degat-ppo-zone-graph/seed1 ")));
+    }
 
     #[test]
     fn the_ablation_plan_trains_mm_degat_and_each_departure_undone() {

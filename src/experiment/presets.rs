@@ -144,8 +144,16 @@ pub fn scenario_name(config: &ScenarioConfig) -> String {
 /// The canonical JSON of a scenario: compact, keys sorted (serde_json's `Value` keeps its object
 /// keys in a sorted map), so it depends on the values alone, not on the order of the fields in
 /// the struct or in the file it was read from.
+///
+/// `zone_graph` is left out: it changes what the graph shows, not the physics or the layouts, so
+/// DEGAT-PPO on the zone-aware graph meets the same layouts as the blind methods and sits in
+/// their table (as `degat-ppo/zone-graph`). Zone-free configs never carry the field.
 pub fn canonical_json(config: &ScenarioConfig) -> Result<String, ExpError> {
-    serde_json::to_value(config).map(|v| v.to_string()).map_err(|e| ExpError::Serialise(format!("scenario: {e}")))
+    let mut value = serde_json::to_value(config).map_err(|e| ExpError::Serialise(format!("scenario: {e}")))?;
+    if let Some(map) = value.as_object_mut() {
+        map.remove("zone_graph");
+    }
+    Ok(value.to_string())
 }
 
 /// A short stable name of the full scenario config: the first 8 hex digits of the SHA-256 of
