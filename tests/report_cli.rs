@@ -178,6 +178,11 @@ fn a_checkpoint_is_evaluated_per_scenario_and_refused_on_another_k() {
     let err = fails_with_one_line(&["eval", "--checkpoint", &ckpt, "--config", &three, "--out", &out]);
     assert!(err.contains("checkpoint was trained for K=2 UAVs, scenario has K=3"), "{err}");
     assert!(err.contains(&ckpt), "{err}");
+    // A scenario of other images: refused, saying which image size the network reads.
+    let big = dir.join("big.json");
+    std::fs::write(&big, r#"{"num_uavs": 2, "num_users": 10, "episode_slots": 6, "image_cells": 32}"#).unwrap();
+    let err = fails_with_one_line(&["eval", "--checkpoint", &ckpt, "--config", big.to_str().unwrap(), "--out", &out]);
+    assert!(err.contains("16x16 images") && err.contains(r#""image_cells": 16"#), "{err}");
     assert!(snapshot(&run) == before, "a refused eval changed the run directory");
 
     // The report finds both evaluations, as two scenarios; verify re-runs both.

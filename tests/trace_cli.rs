@@ -90,6 +90,14 @@ fn bad_input_is_a_one_line_error() {
     fails_with_one_line(&["trace", "--out", "/nonexistent/dir/t.jsonl"]);
     fails_with_one_line(&["trace", "--svg", "/nonexistent/dir/t.svg"]);
     fails_with_one_line(&["trace"]);
+    // clap's own errors keep their tip and the pointer to --help, on the one line.
+    let err = fails_with_one_line(&["trace", "--polcy", "greedy", "--out", out]);
+    assert!(err.contains("tip: a similar argument exists: '--policy'") && err.contains("--help"), "{err}");
+    let err = fails_with_one_line(&["trian"]);
+    assert!(err.contains("'train'") && err.contains("--help"), "{err}");
+    let err = fails_with_one_line(&["trace", "--scenario", "k9n1", "--out", out]);
+    assert!(err.contains("k4n100-wall"), "the known scenarios are listed: {err}");
+    fails_with_one_line(&["trace", "--scenario", "k4n100", "--config", bad_field.to_str().unwrap(), "--out", out]);
 }
 
 #[test]
@@ -142,6 +150,19 @@ fn a_checkpoint_is_traced_with_its_mean_or_sampled_actions_on_its_own_scenario()
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("2 UAVs") && err.lines().count() == 1, "{err}");
     assert!(!dir.join("x.jsonl").exists());
+    // Images of another size are refused, saying how to give ones the network reads.
+    let big = dir.join("big.json");
+    std::fs::write(&big, r#"{"num_uavs": 2, "num_users": 10}"#).unwrap();
+    let err = fails_with_one_line(&[
+        "trace",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--config",
+        big.to_str().unwrap(),
+        "--out",
+        dir.join("x.jsonl").to_str().unwrap(),
+    ]);
+    assert!(err.contains(r#""image_cells": 16"#), "{err}");
 }
 
 /// The JSON the HTML page embeds in its `trace-data` element.
@@ -265,6 +286,12 @@ fn a_zone_scenario_is_traced_with_its_zones_counted_and_drawn() {
         (read(&out), read(&svg), read(&page))
     };
     let (zoned, zoned_svg, zoned_page) = draw("zoned", Some(&config));
+    // The built-in zone scenario by name.
+    let wall = scratch("wall.jsonl");
+    run_ok(&["trace", "--scenario", "k4n100-wall", "--steps", "2", "--force", "--out", wall.to_str().unwrap()]);
+    let header: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&wall).unwrap().lines().next().unwrap()).unwrap();
+    assert_eq!(header["config"]["no_fly_zones"].as_array().map(Vec::len), Some(2));
     let (free, free_svg, free_page) = draw("free", None);
     let lines: Vec<serde_json::Value> = zoned.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let zones = &lines[0]["config"]["no_fly_zones"];

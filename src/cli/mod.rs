@@ -99,10 +99,20 @@ fn thread_count(s: &str) -> Result<usize, String> {
     }
 }
 
-/// The first line of a clap message, without its `error: ` prefix.
+/// A clap message on one line: its first line without the `error: ` prefix, then its tips (`a
+/// similar argument exists: '--policy'`) and its pointer to `--help`, joined by `; `.
 fn one_line(message: &str) -> String {
-    let first = message.lines().next().unwrap_or_default();
-    first.strip_prefix("error: ").unwrap_or(first).to_owned()
+    let mut lines = message.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or_default();
+    let mut parts = vec![first.strip_prefix("error: ").unwrap_or(first).to_owned()];
+    for line in lines {
+        if line.starts_with("tip:") {
+            parts.push(line.to_owned());
+        } else if let Some(rest) = line.strip_prefix("For more information, ") {
+            parts.push(rest.trim_end_matches('.').to_owned());
+        }
+    }
+    parts.join("; ")
 }
 
 /// `mmdegat`: reproduce the MM-DEGAT paper on an ordinary machine.
@@ -121,7 +131,8 @@ pub enum Command {
     Info,
     /// Check every autodiff op's gradient against central finite differences (f64).
     Gradcheck(gradcheck::Args),
-    /// Run one episode with a rule-based policy; write it as JSON lines and/or an SVG picture.
+    /// Run one episode with a rule-based policy or a checkpoint; write it as JSON lines, an SVG
+    /// picture and/or an HTML page that plays it back.
     Trace(trace::TraceArgs),
     /// Time a network's forward pass and train step on the reference workload (one JSON line).
     Bench(bench::Args),

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use crate::env::policy::{Greedy, Patrol, Policy, RandomPolicy};
 use crate::env::trace::{record_episode, Trace};
 use crate::env::ScenarioConfig;
+use crate::experiment::presets::parse_scenario;
 use crate::experiment::run::load_checkpoint;
 use crate::rl::ActionMode;
 
@@ -32,6 +33,10 @@ pub struct TraceArgs {
     /// The episode seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// A scenario preset (`k4n100`, `k4n150`, `k4n100-wall`, ...) instead of `--config`
+    /// (default: the checkpoint's scenario, or k4n100).
+    #[arg(long, conflicts_with = "config")]
+    pub scenario: Option<String>,
     /// A JSON scenario config (missing fields take the defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -101,20 +106,24 @@ pub fn run(args: &TraceArgs) -> Result<(), CliError> {
         None if args.sampled => return Err(CliError::Usage("--sampled goes with --checkpoint".into())),
         None => (make_policy(&args.policy, args.seed)?, None),
     };
-    let mut config = match (&args.config, &trained_on) {
-        (Some(path), _) => ScenarioConfig::from_file(path)?,
-        (None, Some(scenario)) => scenario.clone(),
-        (None, None) => ScenarioConfig::default(),
+    let mut config = match (&args.scenario, &args.config, &trained_on) {
+        (Some(name), _, _) => parse_scenario(name)?.config(),
+        (None, Some(path), _) => ScenarioConfig::from_file(path)?,
+        (None, None, Some(scenario)) => scenario.clone(),
+        (None, None, None) => ScenarioConfig::default(),
     };
     if let Some(t) = &trained_on {
-        // Which node features the observation carries belongs to the network, not the layout.
+        // Which node features and nodes the observation carries belongs to the network, not the
+        // layout.
         config.uav_velocity_features = t.uav_velocity_features;
+        config.zone_graph = t.zone_graph;
     }
     if let Some(t) = &trained_on {
         if (t.num_uavs, t.image_cells) != (config.num_uavs, config.image_cells) {
             return Err(CliError::Usage(format!(
-                "the checkpoint drives {} UAVs on {}-cell images; the scenario has {} UAVs and {}-cell images",
-                t.num_uavs, t.image_cells, config.num_uavs, config.image_cells
+                "the checkpoint drives {} UAVs on {}-cell images; the scenario has {} UAVs and {}-cell images \
+                 (a --config with \"image_cells\": {} gives it images it can read; the UAV count is fixed)",
+                t.num_uavs, t.image_cells, config.num_uavs, config.image_cells, t.image_cells
             )));
         }
     }

@@ -172,15 +172,24 @@ pub struct EvalJob {
 /// has K outputs) or, for the models with an image, another image size. Without this the
 /// network's first forward pass fails with a low-level batch error.
 fn check_fits(path: &Path, model: &crate::nn::ModelConfig, scenario: &ScenarioConfig) -> Result<()> {
-    let refuse =
-        |trained: String, given: String| ExpError::ScenarioShape { path: path.display().to_string(), trained, given };
+    let refuse = |trained: String, given: String, hint: String| ExpError::ScenarioShape {
+        path: path.display().to_string(),
+        trained,
+        given,
+        hint,
+    };
     if model.num_uavs != scenario.num_uavs {
-        return Err(refuse(format!("K={} UAVs", model.num_uavs), format!("K={}", scenario.num_uavs)));
+        // A network's actor has one output pair per UAV: no config changes that.
+        return Err(refuse(format!("K={} UAVs", model.num_uavs), format!("K={}", scenario.num_uavs), String::new()));
     }
     if model.kind.uses_image() && model.cnn.image_size != scenario.image_cells {
         return Err(refuse(
             format!("{0}x{0} images", model.cnn.image_size),
             format!("image_cells={}", scenario.image_cells),
+            format!(
+                "; to evaluate it on this scenario, give --config with the scenario's fields and \"image_cells\": {}",
+                model.cnn.image_size
+            ),
         ));
     }
     Ok(())
@@ -276,8 +285,10 @@ pub fn eval(job: &EvalJob) -> Result<EvalResult> {
         (None, None) => ScenarioConfig::default(),
     };
     if let Some(c) = &train_config {
-        // Which node features the observation carries belongs to the network, not the layout.
+        // Which node features and nodes the observation carries belongs to the network, not the
+        // layout.
         scenario.uav_velocity_features = c.scenario.uav_velocity_features;
+        scenario.zone_graph = c.scenario.zone_graph;
     }
     scenario.validate()?;
     if let (PolicyChoice::Checkpoint(path), Some(c)) = (&job.policy, &train_config) {

@@ -111,7 +111,7 @@ pub enum ExpError {
         what: String,
     },
     /// A checkpoint's network cannot read the evaluated scenario's observations.
-    #[error("{path}: checkpoint was trained for {trained}, scenario has {given}")]
+    #[error("{path}: checkpoint was trained for {trained}, scenario has {given}{hint}")]
     ScenarioShape {
         /// The checkpoint.
         path: String,
@@ -119,6 +119,9 @@ pub enum ExpError {
         trained: String,
         /// What the scenario has (`K=3`).
         given: String,
+        /// How to give a scenario the network can read, when there is a way (`; give --config
+        /// with "image_cells": 16`), else empty.
+        hint: String,
     },
     /// Two result files give different results for what must be one entry of a report.
     #[error("{first} and {second} both hold {what}, with different results; report them with separate `mmdegat report` calls or remove one")]
