@@ -126,6 +126,17 @@ impl Verdict {
         }
     }
 
+    /// The plain reading of a verdict on "A > B": A is **above** B, **below** it, or the two are
+    /// not apart (the CI spans 0, or there are too few seeds for one).
+    pub fn plain(self, seeds: usize) -> &'static str {
+        match self {
+            Verdict::Reproduced => "**above**",
+            Verdict::Contradicted => "**below**",
+            Verdict::Inconclusive if seeds < MIN_SEEDS_FOR_CI => "too few seeds",
+            Verdict::Inconclusive => "not apart (CI spans 0)",
+        }
+    }
+
     /// The verdict of "a > b" from the contrast `a - b`: only with at least
     /// [`MIN_SEEDS_FOR_CI`] seeds.
     pub fn of(c: &Contrast) -> Verdict {
@@ -491,8 +502,9 @@ pub fn markdown(scores: &Scores, fig3: Option<&Fig3>) -> String {
     let table = scores.table();
     md.push_str(
         "\n## Paired contrasts (composite)\n\nMean over seeds of the per-seed difference, with its 95% CI (Student t), \
-         and the relative difference mean(A - B) / mean(B) beside the paper's (A - B) / B.\n\n\
-         | scenario | A - B | seeds | difference | relative | paper's relative | verdict A > B |\n|---|---|---|---|---|---|---|\n",
+         and the relative difference mean(A - B) / mean(B) beside the paper's (A - B) / B. The last column says \
+         in plain words whether A scored above B (the CI lies above 0), below it, or neither.\n\n\
+         | scenario | A - B | seeds | difference | relative | paper's relative | A against B |\n|---|---|---|---|---|---|---|\n",
     );
     for x in &table {
         let _ = writeln!(
@@ -505,7 +517,7 @@ pub fn markdown(scores: &Scores, fig3: Option<&Fig3>) -> String {
             signed(x),
             x.relative_pct,
             x.paper_relative_pct.map_or("—".to_owned(), |p| format!("{p:+.1} %")),
-            Verdict::of(x).name()
+            Verdict::of(x).plain(x.diff.n)
         );
     }
     let mut pairs: Vec<(String, String)> = Vec::new();
@@ -623,6 +635,15 @@ mod tests {
         let z = two.contrast(s, "mm-degat", "degat-ppo", Kpi::Composite).unwrap();
         assert_eq!(Verdict::of(&z), Verdict::Inconclusive);
         assert!(scores.contrast(s, "mm-degat", "cnn-ppo", Kpi::Composite).is_none());
+        // The contrast table says it in plain words.
+        assert_eq!(Verdict::of(&x).plain(x.diff.n), "**above**");
+        assert_eq!(Verdict::of(&y).plain(y.diff.n), "**below**");
+        assert_eq!(Verdict::of(&z).plain(z.diff.n), "too few seeds");
+        // A scenario with no-fly zones has the size of k4n100 but none of the paper's numbers.
+        let wall = "k4n100-wall (00000000)";
+        let zoned: Vec<SeedScore> = rows.iter().map(|r| SeedScore { scenario: wall.into(), ..r.clone() }).collect();
+        let w = Scores::new(&zoned).contrast(wall, "mm-degat", "degat-ppo", Kpi::Composite).unwrap();
+        assert_eq!((w.diff.mean, w.paper_relative_pct), (x.diff.mean, None));
     }
 
     #[test]

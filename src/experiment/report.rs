@@ -1315,8 +1315,8 @@ fn differences(rows: &[Row]) -> String {
         } else if few > 0 {
             let _ = writeln!(
                 out,
-                "  - No CI comparison with the paper: every row the paper reports has fewer than \
-                 {MIN_SEEDS_FOR_CI} seeds, too few for a 95% CI to mean much."
+                "  - No CI comparison with the paper: each of our rows that the paper also reports has \
+                 fewer than {MIN_SEEDS_FOR_CI} seeds, too few for our 95% CI to mean much."
             );
         }
         if best_ours.is_none() && !references.is_empty() {
