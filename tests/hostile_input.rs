@@ -448,7 +448,7 @@ fn a_failed_resume_changes_no_file_of_the_run() {
     let ckpt = run.join("checkpoint.json");
     let good: Value = serde_json::from_slice(&original["checkpoint.json"]).unwrap();
     type Breaker = fn(&mut Value);
-    let cases: [(&str, Breaker); 11] = [
+    let cases: [(&str, Breaker); 12] = [
         ("has shape", |c| {
             c["network"]["params"][1]["data"].as_array_mut().unwrap().pop();
         }),
@@ -461,6 +461,14 @@ fn a_failed_resume_changes_no_file_of_the_run() {
             c["network"]["params"][0]["data"][0] = Value::Null
         }),
         ("value 0 is inf, it must be finite", |c| c["network"]["params"][0]["data"][0] = json!(1e39)),
+        // Every weight finite, the forward pass not: refused before the run's files are touched.
+        ("the forward pass overflows", |c| {
+            for p in c["network"]["params"].as_array_mut().unwrap() {
+                for v in p["data"].as_array_mut().unwrap() {
+                    *v = json!(3e38);
+                }
+            }
+        }),
         ("adam.v: value 0 is -1.0, it must be finite and >= 0", |c| {
             c["network"]["adam"]["v"][0]["data"][0] = json!(-1.0)
         }),

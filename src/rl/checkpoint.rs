@@ -132,6 +132,33 @@ impl Trainer {
         t.update = state.update;
         t.env_steps = state.env_steps;
         t.obs_norm = state.obs_norm;
+        t.check_outputs()?;
         Ok(t)
+    }
+
+    /// Checks that the network's outputs (means, log-std, values) on every actor's current
+    /// observation are finite. Weights that are each finite can still be so large that the
+    /// forward pass overflows; such a checkpoint is refused here, before a resume touches any
+    /// file of the run, rather than as a NaN action mid-update. Reads the state, changes nothing.
+    fn check_outputs(&self) -> Result<(), TrainError> {
+        let mut tape = crate::autodiff::Tape::inference();
+        let bound = self.model.bind(&mut tape);
+        for (i, a) in self.actors.iter().enumerate() {
+            let mut obs = a.obs.clone();
+            if let Some(stats) = &self.obs_norm {
+                stats.normalize(&mut obs.graph.node_features, 10.0);
+            }
+            tape.truncate(bound.len());
+            let out = self.model.forward(&mut tape, &bound, &super::obs::batch(&[&obs])?)?;
+            for (name, var) in [("action mean", out.mean), ("log-std", out.log_std), ("value", out.value)] {
+                if tape.value(var).iter().any(|v| !v.is_finite()) {
+                    return Err(TrainError::Checkpoint(format!(
+                        "the network's {name} on actor {i}'s observation is not finite: its weights are finite \
+                         but so large that the forward pass overflows"
+                    )));
+                }
+            }
+        }
+        Ok(())
     }
 }
