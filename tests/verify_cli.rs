@@ -199,7 +199,15 @@ fn a_reproduction_verifies_and_every_change_is_named_with_both_hashes() {
     // One byte of an evaluation's results: the re-run evaluation differs from it.
     {
         let greedy = out.join("runs/k3n100/greedy/seed1");
-        let eval = Changed::new(greedy.join("eval.json"), |b| bump_digit(b, |n| n / 2));
+        // A digit of the results (the summary), not of the inputs the file also records: a bumped
+        // digit of its manifest's scenario (a station coordinate, say) would be re-run as given
+        // and agree, wherever the middle of the file falls (it moves with the manifest's length,
+        // which has no git commit outside a checkout).
+        let eval = Changed::new(greedy.join("eval.json"), |b| {
+            let summary = b.windows(10).position(|w| w == b"\"summary\":").unwrap();
+            let digit = summary + b[summary..].iter().position(u8::is_ascii_digit).unwrap();
+            b[digit] = if b[digit] == b'9' { b'0' } else { b[digit] + 1 };
+        });
         let differs = verify_fails(&[&greedy.display().to_string()]);
         assert_eq!(differs.len(), 1);
         let prefix = format!("DIFFERS {}: eval.json recorded {} got ", greedy.display(), sha(&eval.bytes()));
