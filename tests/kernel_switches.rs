@@ -31,7 +31,8 @@ fn train(out: &Path, switch: Option<&str>) {
 
 #[test]
 fn the_kernel_switches_change_no_bit_of_a_training() {
-    let dir = std::env::temp_dir().join(format!("mmdegat-kernel-switches-{}", std::process::id()));
+    // Under cargo's CARGO_TARGET_TMPDIR, emptied first: nothing is left in the system temp dir.
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("mmdegat-kernel-switches");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let mut isas = Vec::new();

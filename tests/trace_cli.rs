@@ -6,10 +6,11 @@ use common::{bin, fails_with_one_line, run_ok};
 use std::path::PathBuf;
 use std::process::Command;
 
+/// The path of file `name` in this suite's scratch directory (under cargo's
+/// `CARGO_TARGET_TMPDIR`), which the first call of the process empties.
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mmdegat-trace-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| common::scratch("trace-test", "files")).join(name)
 }
 
 #[test]

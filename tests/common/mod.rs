@@ -11,9 +11,12 @@ pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mmdegat"))
 }
 
-/// A fresh, empty scratch directory for test `name` of suite `suite`, unique to this process.
+/// A fresh, empty scratch directory for test `name` of suite `suite`, under cargo's
+/// `CARGO_TARGET_TMPDIR` (inside `target/`, which `cargo clean` empties), so a test run leaves
+/// nothing in the system temp directory. The path is the same in every run and is emptied
+/// first, so runs do not pile up (two `cargo test` runs of one suite at once would share it).
 pub fn scratch(suite: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mmdegat-{suite}-{}-{name}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mmdegat-{suite}-{name}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
