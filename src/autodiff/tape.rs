@@ -16,8 +16,9 @@
 //! Every backward *accumulates* (`+=`) into its inputs' gradients, so a value used twice
 //! receives both contributions. With profiling on, the loop times that one call.
 //!
-//! Each op is one unit in its own file of [`super::ops`]: the struct, its `Backward` impl and its
-//! forward method on [`Tape`] side by side (the module docs there say how to add one).
+//! The ops live in the files of [`super::ops`], grouped by kind (`matmul.rs` holds one family,
+//! `binary.rs` and `unary.rs` several): for each, its forward method on [`Tape`] and its
+//! backward (the module docs there say how to add one).
 //!
 //! Two modes:
 //! - [`Tape::new`] records ops for backward.

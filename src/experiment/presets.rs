@@ -1,11 +1,14 @@
-//! The reproduction presets (`quick`, `study`, `paper`), the five compared methods, and how one
-//! run's [`TrainConfig`] is built from a preset, a method, a scenario and a seed.
+//! The reproduction presets (`quick`, `study`, `paper`, `ablation`, `smoke`), the five compared
+//! methods, and how one run's [`TrainConfig`] is built from a preset, a method, a scenario and a
+//! seed.
 //!
-//! `paper` is Table II as written. `quick` and `study` shrink the work to fit 2 CPU cores and use
-//! PPO settings that optimise within that budget ([`learning_ppo`]: lr 3e-4, 10 epochs,
-//! minibatches of 16, gradient-norm clip 0.5, no entropy bonus, observation and reward
-//! normalisation, 50-step rollout segments, a log-std decayed from 0 to -1), in the style of
-//! CleanRL's continuous-action PPO; `study` also gives each UAV node its last move
+//! `paper` has Table II's PPO settings and budget. `quick` and `study` shrink the work to fit 2
+//! CPU cores and use PPO settings that optimise within that budget, in the style of CleanRL's
+//! continuous-action PPO: `quick` [`learning_ppo`] (lr 3e-4, 10 epochs, minibatches of 16,
+//! gradient-norm clip 0.5, no entropy bonus, observation and reward normalisation, 50-step
+//! rollout segments, a log-std decayed from 0 to -1), `study` [`study_ppo`] (the same but whole
+//! 500-slot episodes per update, minibatches of 64, the log-std decayed to -1.5 and the learning
+//! rate annealed to 0); `study` also gives each UAV node its last move
 //! ([`PresetSpec::velocity_features`]), each UAV its own credit, a difference reward (with the
 //! association re-solved without the UAV, [`PresetSpec::difference_reward`]) with a
 //! per-UAV critic ([`PresetSpec::critic_head`]), and starts MM-DEGAT's fusion gate on the graph
