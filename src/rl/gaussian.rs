@@ -1,14 +1,12 @@
-//! The diagonal Gaussian policy's sampling and log-density outside the tape (rollouts).
-//!
+//! The diagonal Gaussian policy's sampling outside the tape (rollouts and evaluation):
 //! `a = mu + sigma * eps`, `eps ~ N(0, I)` drawn by the Box-Muller transform from a seeded
-//! ChaCha stream (portable and stable: the same bits on every platform and crate version), and
-//! `log pi(a) = sum_i [ -(a_i - mu_i)^2 / (2 sigma_i^2) - log sigma_i - log(2 pi) / 2 ]`.
-//! The differentiable version used in the PPO loss is computed on the tape from the same formula.
+//! ChaCha stream (portable and stable: the same bits on every platform and crate version).
+//!
+//! The log-density `log pi(a) = sum_i [ -(a_i - mu_i)^2 / (2 sigma_i^2) - log sigma_i -
+//! log(2 pi) / 2 ]` is written once, on the tape ([`crate::nn::heads::gaussian_log_prob`]): the
+//! rollouts and the PPO loss both take it from there.
 
 use rand::Rng;
-
-/// `log(2 pi) / 2`.
-pub const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_8;
 
 /// One standard normal draw (Box-Muller; uses two uniforms, discards the second normal so each
 /// draw consumes a fixed amount of the stream).
@@ -21,17 +19,6 @@ pub fn standard_normal(rng: &mut impl Rng) -> f64 {
 /// Samples an action from `N(mu, exp(log_std)^2)`.
 pub fn sample(mu: &[f32], log_std: &[f32], rng: &mut impl Rng) -> Vec<f32> {
     mu.iter().zip(log_std).map(|(&m, &ls)| (m as f64 + (ls as f64).exp() * standard_normal(rng)) as f32).collect()
-}
-
-/// `log N(a; mu, exp(log_std)^2)`, summed over action dimensions, in f64.
-pub fn log_prob(a: &[f32], mu: &[f32], log_std: &[f32]) -> f64 {
-    a.iter()
-        .zip(mu.iter().zip(log_std))
-        .map(|(&a, (&m, &ls))| {
-            let (z, ls) = ((a as f64 - m as f64) / (ls as f64).exp(), ls as f64);
-            -0.5 * z * z - ls - HALF_LOG_2PI
-        })
-        .sum()
 }
 
 #[cfg(test)]
@@ -55,15 +42,6 @@ mod tests {
             assert!((mean - mu[d] as f64).abs() < 5.0 * want_sd / (n as f64).sqrt(), "mean {mean}");
             assert!((sd - want_sd).abs() < 5.0 * want_sd / (2.0 * n as f64).sqrt(), "sd {sd}");
         }
-    }
-
-    #[test]
-    fn log_prob_is_the_normal_density() {
-        // N(0, 1) at 0: -log(2 pi)/2; at 1: that minus 1/2. sigma = e: minus 1 more per dim.
-        assert!((log_prob(&[0.0], &[0.0], &[0.0]) + HALF_LOG_2PI).abs() < 1e-12);
-        assert!((log_prob(&[1.0, 0.0], &[0.0, 0.0], &[0.0, 0.0]) + 2.0 * HALF_LOG_2PI + 0.5).abs() < 1e-12);
-        let e = std::f64::consts::E as f32;
-        assert!((log_prob(&[e], &[0.0], &[1.0]) - (-0.5 - 1.0 - HALF_LOG_2PI)).abs() < 1e-6);
     }
 
     #[test]
