@@ -308,4 +308,18 @@ fn a_zone_scenario_is_traced_with_its_zones_counted_and_drawn() {
     assert_eq!(count(&zoned_svg, "<polygon") - count(&free_svg, "<polygon"), 1);
     assert_eq!(&embedded_data(&zoned_page)["no_fly_zones"], zones);
     assert!(embedded_data(&free_page).get("no_fly_zones").is_none());
+
+    // An evaluation counts each episode's blocked moves, and says nothing of zones without them.
+    let eval = |scenario: &str| {
+        let out = scratch(&format!("eval-{scenario}"));
+        let _ = std::fs::remove_dir_all(&out);
+        let o = out.to_str().unwrap();
+        run_ok(&["eval", "--policy", "patrol", "--scenario", scenario, "--episodes", "2", "--out", o]);
+        std::fs::read_to_string(out.join("eval.json")).unwrap()
+    };
+    let walled: serde_json::Value = serde_json::from_str(&eval("k4n100-wall")).unwrap();
+    let blocked: u64 =
+        walled["episodes"].as_array().unwrap().iter().filter_map(|e| e["zone_blocked_moves"].as_u64()).sum();
+    assert!(blocked > 0, "{walled}");
+    assert!(!eval("k4n100").contains("zone"));
 }

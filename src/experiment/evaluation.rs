@@ -75,6 +75,15 @@ pub struct EvalEpisode {
     pub reward: f64,
     /// The episode's KPIs at its end.
     pub kpis: Kpis,
+    /// UAV moves a no-fly zone stopped during the episode (summed over UAVs and slots); left out
+    /// of the JSON when 0, so zone-free evaluations keep their bytes.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub zone_blocked_moves: usize,
+}
+
+/// Serde's test for leaving a zero count out of the JSON.
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The summaries of an evaluation.
@@ -225,14 +234,15 @@ pub fn episode_seeds(split: Split, given: Option<&[u64]>, seed: u64, episodes: u
 pub fn run_episode(env: &mut Env, policy: &mut dyn Policy, seed: u64) -> Result<EvalEpisode> {
     let mut obs = env.reset(seed);
     policy.reset(env);
-    let mut reward = 0.0;
+    let (mut reward, mut zone_blocked_moves) = (0.0, 0);
     loop {
         let action = policy.act(env, &obs);
         let step = env.step(&action)?;
         reward += step.reward;
+        zone_blocked_moves += step.info.violations.zone;
         obs = step.obs;
         if step.done {
-            return Ok(EvalEpisode { seed, reward, kpis: env.kpis() });
+            return Ok(EvalEpisode { seed, reward, kpis: env.kpis(), zone_blocked_moves });
         }
     }
 }

@@ -1384,7 +1384,10 @@ mod tests {
     fn per_seed_rows_have_a_cell_under_every_column_with_or_without_sampled_actions() {
         let scenario = ScenarioId::of(&ScenarioConfig::default()).unwrap();
         let kpis = Kpis { efficiency_bit_per_j: 900.0, efficiency_norm: 0.5, fairness: 0.75, composite: 0.625 };
-        let episodes = vec![EvalEpisode { seed: 1, reward: -2.0, kpis }, EvalEpisode { seed: 2, reward: -4.0, kpis }];
+        let episodes = vec![
+            EvalEpisode { seed: 1, reward: -2.0, kpis, zone_blocked_moves: 0 },
+            EvalEpisode { seed: 2, reward: -4.0, kpis, zone_blocked_moves: 0 },
+        ];
         let summary = EvalSummary::of(&episodes);
         let rule = EvalResult {
             method: "greedy".into(),
