@@ -57,8 +57,8 @@ pub struct Violations {
     pub zone: usize,
 }
 
-/// Serde's test for leaving a zero count out of the JSON.
-fn is_zero(n: &usize) -> bool {
+/// Serde's test for leaving a zero count out of the JSON (also used by the evaluation records).
+pub(crate) fn is_zero(n: &usize) -> bool {
     *n == 0
 }
 

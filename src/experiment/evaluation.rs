@@ -77,13 +77,8 @@ pub struct EvalEpisode {
     pub kpis: Kpis,
     /// UAV moves a no-fly zone stopped during the episode (summed over UAVs and slots); left out
     /// of the JSON when 0, so zone-free evaluations keep their bytes.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::env::sim::is_zero")]
     pub zone_blocked_moves: usize,
-}
-
-/// Serde's test for leaving a zero count out of the JSON.
-fn is_zero(n: &usize) -> bool {
-    *n == 0
 }
 
 /// The summaries of an evaluation.
