@@ -323,3 +323,50 @@ fn a_zone_scenario_is_traced_with_its_zones_counted_and_drawn() {
     assert!(blocked > 0, "{walled}");
     assert!(!eval("k4n100").contains("zone"));
 }
+
+/// The slot lines of a JSON-lines trace (the header, which names the policy, left out).
+fn slot_lines(path: &PathBuf) -> Vec<String> {
+    std::fs::read_to_string(path).unwrap().lines().skip(1).map(str::to_owned).collect()
+}
+
+#[test]
+fn replayed_actions_give_the_recorded_episode_bit_for_bit() {
+    use mmdegat::env::{Env, Policy, RandomPolicy, ScenarioConfig};
+    // The random policy's own draws for seed 3, computed here and written out as a recording.
+    let env = Env::new(ScenarioConfig::default()).unwrap();
+    let obs = env.observation();
+    let mut random = RandomPolicy::new(3);
+    let rows: Vec<Vec<f64>> = (0..25).map(|_| random.act(&env, &obs)).collect();
+    let flat = scratch("actions_flat.json");
+    std::fs::write(&flat, serde_json::to_string(&rows).unwrap()).unwrap();
+    let pairs: Vec<Vec<[f64; 2]>> = rows.iter().map(|r| r.chunks(2).map(|p| [p[0], p[1]]).collect()).collect();
+    let paired = scratch("actions_pairs.json");
+    std::fs::write(&paired, serde_json::to_string(&pairs).unwrap()).unwrap();
+
+    let (original, replayed, replayed_pairs) = (scratch("r.jsonl"), scratch("rep.jsonl"), scratch("rep2.jsonl"));
+    run_ok(&["trace", "--policy", "random", "--seed", "3", "--steps", "25", "--out", original.to_str().unwrap()]);
+    let out =
+        run_ok(&["trace", "--actions", flat.to_str().unwrap(), "--seed", "3", "--out", replayed.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("replay seed 3: 25 slots"));
+    run_ok(&["trace", "--actions", paired.to_str().unwrap(), "--seed", "3", "--out", replayed_pairs.to_str().unwrap()]);
+    assert_eq!(slot_lines(&original), slot_lines(&replayed));
+    assert_eq!(slot_lines(&original), slot_lines(&replayed_pairs));
+
+    // Bad recordings are one-line errors naming what is wrong.
+    let out = scratch("bad_replay.jsonl");
+    let out = out.to_str().unwrap();
+    let short_row = scratch("short_row.json");
+    std::fs::write(&short_row, "[[0.1, 0.2, 0.3]]").unwrap();
+    let err = fails_with_one_line(&["trace", "--actions", short_row.to_str().unwrap(), "--out", out]);
+    assert!(err.contains("row 0 has 3 numbers") && err.contains("need 8"), "{err}");
+    let too_long = scratch("too_long.json");
+    std::fs::write(&too_long, serde_json::to_string(&vec![vec![0.0; 8]; 501]).unwrap()).unwrap();
+    let err = fails_with_one_line(&["trace", "--actions", too_long.to_str().unwrap(), "--out", out]);
+    assert!(err.contains("501 rows"), "{err}");
+    let not_numbers = scratch("not_numbers.json");
+    std::fs::write(&not_numbers, r#"[[0, 0, 0, 0, 0, 0, 0, 0], ["a"]]"#).unwrap();
+    fails_with_one_line(&["trace", "--actions", not_numbers.to_str().unwrap(), "--out", out]);
+    let err = fails_with_one_line(&["trace", "--actions", flat.to_str().unwrap(), "--steps", "26", "--out", out]);
+    assert!(err.contains("25 rows"), "{err}");
+    fails_with_one_line(&["trace", "--actions", flat.to_str().unwrap(), "--policy", "greedy", "--out", out]);
+}

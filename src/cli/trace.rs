@@ -1,12 +1,12 @@
-//! `mmdegat trace`: run one episode with a rule-based policy or a trained checkpoint and write it
-//! as JSON lines (first line the scenario, then one line per slot), draw it as an SVG picture,
+//! `mmdegat trace`: run one episode with a rule-based policy, a trained checkpoint or recorded
+//! actions (`--actions`, e.g. from the Python environment) and write it as JSON lines (first line the scenario, then one line per slot), draw it as an SVG picture,
 //! and/or write an HTML page that plays it back ([`super::viewer`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::env::policy::{Greedy, Patrol, Policy, RandomPolicy};
+use crate::env::policy::{Greedy, Patrol, Policy, RandomPolicy, Replay};
 use crate::env::trace::{record_episode, Trace};
 use crate::env::ScenarioConfig;
 use crate::experiment::presets::parse_scenario;
@@ -27,6 +27,11 @@ pub struct TraceArgs {
     /// A training checkpoint to trace instead of `--policy` (its scenario, unless `--config`).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
+    /// A JSON file of actions to play back instead of `--policy`: an array with one row per slot,
+    /// each row either 2K numbers (UAV k's x and y velocity at 2k and 2k+1) or K pairs. The
+    /// episode runs for as many slots as there are rows (or `--steps`, if fewer).
+    #[arg(long, conflicts_with_all = ["checkpoint", "policy"])]
+    pub actions: Option<PathBuf>,
     /// With `--checkpoint`: act with sampled actions, as in training, instead of the mean.
     #[arg(long)]
     pub sampled: bool,
@@ -66,6 +71,58 @@ fn make_policy(name: &str, seed: u64) -> Result<Box<dyn Policy>, CliError> {
         "patrol" => Ok(Box::new(Patrol::new())),
         other => Err(CliError::UnknownPolicy(other.to_owned())),
     }
+}
+
+/// One recorded slot of `--actions`: flat or as pairs.
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum ActionRow {
+    Flat(Vec<f64>),
+    Pairs(Vec<[f64; 2]>),
+}
+
+/// Reads `--actions` and checks every row against the scenario's K UAVs and T_max slots.
+fn read_actions(path: &Path, config: &ScenarioConfig) -> Result<Replay, CliError> {
+    let text = std::fs::read_to_string(path).map_err(io_error(path))?;
+    let mut de = serde_json::Deserializer::from_str(&text);
+    let rows: Vec<ActionRow> = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        CliError::Invalid(format!(
+            "{}: at {}: expected an array of rows, each 2K numbers or K [x, y] pairs ({})",
+            path.display(),
+            e.path(),
+            e.inner()
+        ))
+    })?;
+    let expected = 2 * config.num_uavs;
+    if rows.len() > config.episode_slots {
+        return Err(CliError::Invalid(format!(
+            "{}: {} rows of actions, but an episode has {} slots",
+            path.display(),
+            rows.len(),
+            config.episode_slots
+        )));
+    }
+    let actions = rows
+        .into_iter()
+        .enumerate()
+        .map(|(t, row)| {
+            let flat = match row {
+                ActionRow::Flat(v) => v,
+                ActionRow::Pairs(p) => p.into_iter().flatten().collect(),
+            };
+            if flat.len() == expected {
+                Ok(flat)
+            } else {
+                Err(CliError::Invalid(format!(
+                    "{}: row {t} has {} numbers; the scenario's {} UAVs need {expected}",
+                    path.display(),
+                    flat.len(),
+                    config.num_uavs
+                )))
+            }
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Replay::new(actions))
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
@@ -127,7 +184,25 @@ pub fn run(args: &TraceArgs) -> Result<(), CliError> {
             )));
         }
     }
-    let steps = args.steps.unwrap_or(config.episode_slots);
+    let steps = match &args.actions {
+        Some(path) => {
+            let replay = read_actions(path, &config)?;
+            let steps = match args.steps {
+                Some(s) if s > replay.len() => {
+                    return Err(CliError::Usage(format!(
+                        "--steps {s} but {} holds {} rows of actions",
+                        path.display(),
+                        replay.len()
+                    )))
+                }
+                Some(s) => s,
+                None => replay.len(),
+            };
+            policy = Box::new(replay);
+            steps
+        }
+        None => args.steps.unwrap_or(config.episode_slots),
+    };
     let trace = record_episode(config, policy.as_mut(), args.seed, steps)?;
     if let Some(path) = &args.out {
         write_jsonl(&trace, path)?;

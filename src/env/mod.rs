@@ -19,7 +19,7 @@
 //!
 //! Modules, one per concept: [`config`] (every constant), [`scenario`] (seeded layout),
 //! [`channel`], [`association`], [`energy`] (propulsion and charging), [`kpi`] (efficiency, Jain,
-//! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random, Patrol)
+//! reward), [`observation`] (image and graph), [`sim`] (the [`Env`]), [`policy`] (Greedy, random, Patrol, replay)
 //! [`trace`] (episode records) and [`zones`] (no-fly zones, not in the paper). Physics is f64 throughout; observations are f32. Everything
 //! random is drawn from ChaCha8 streams derived from the episode seed, so the same seed and actions
 //! give the same bits.
@@ -41,6 +41,6 @@ mod tests;
 
 pub use config::{ConfigError, DifferenceReward, FairnessReward, Preset, ScenarioConfig};
 pub use observation::{Graph, Image, Observation};
-pub use policy::{Greedy, Patrol, Policy, RandomPolicy};
+pub use policy::{Greedy, Patrol, Policy, RandomPolicy, Replay};
 pub use sim::{Env, EnvError, StepInfo, StepResult};
 pub use zones::Zone;

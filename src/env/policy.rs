@@ -1,5 +1,6 @@
 //! Policies that drive the environment: the rule-based [`Greedy`] baseline of the paper (Section V),
-//! a seeded [`RandomPolicy`] and the hand-written [`Patrol`] reference (not in the paper). Learned
+//! a seeded [`RandomPolicy`], the hand-written [`Patrol`] reference (not in the paper) and
+//! [`Replay`], which plays back actions taken elsewhere (e.g. by a Python policy). Learned
 //! policies implement the same [`Policy`] trait, so one evaluation path serves all of them.
 
 use rand::{Rng, SeedableRng};
@@ -44,6 +45,44 @@ impl Policy for RandomPolicy {
 
     fn act(&mut self, env: &Env, _obs: &Observation) -> Vec<f64> {
         (0..2 * env.config().num_uavs).map(|_| self.rng.random_range(-1.0..=1.0)).collect()
+    }
+}
+
+/// Plays back recorded actions, row `t` in slot `t`: an episode flown elsewhere (by a Python
+/// policy, say) can then be traced, drawn and compared bit for bit. A slot without a row gets an
+/// empty action, which [`Env::step`] refuses, so a short recording ends the episode with an error
+/// rather than with made-up moves.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    actions: Vec<Vec<f64>>,
+}
+
+impl Replay {
+    /// A policy that acts `actions[t]` in slot `t`.
+    pub fn new(actions: Vec<Vec<f64>>) -> Self {
+        Self { actions }
+    }
+
+    /// Number of recorded slots.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Whether no slot was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+}
+
+impl Policy for Replay {
+    fn name(&self) -> &str {
+        "replay"
+    }
+
+    fn reset(&mut self, _env: &Env) {}
+
+    fn act(&mut self, env: &Env, _obs: &Observation) -> Vec<f64> {
+        self.actions.get(env.slot()).cloned().unwrap_or_default()
     }
 }
 
