@@ -451,6 +451,11 @@ impl Env {
         &self.throughput_bits
     }
 
+    /// The last slot's associations, in assignment order (empty after a reset).
+    pub fn links(&self) -> &[Link] {
+        &self.links
+    }
+
     /// The efficiency normalisation eps_max of eq. (19), bit/J.
     pub fn eps_max(&self) -> f64 {
         self.eps_max
