@@ -116,13 +116,13 @@ fn rowgemm_vs_matrixmultiply(c: &mut Criterion) {
         let b = f32s(g.uniform(&[k, n], -1.0, 1.0)).into_raw_vec_and_offset().0;
         let mut out = vec![0.0f32; m * n];
         group.bench_function(format!("{m}x{k}x{n} rowgemm"), |bch| {
-            bch.iter(|| mmdegat::autodiff::rowgemm::gemm_rows(&a, &b, &mut out, m, k, n))
+            bch.iter(|| mmdegat::autodiff::kernels::rowgemm::gemm_rows(&a, &b, &mut out, m, k, n))
         });
         let (av, bv) = (ArrayView2::from_shape((m, k), &a).unwrap(), ArrayView2::from_shape((k, n), &b).unwrap());
         let mut cv = Array2::<f32>::zeros((m, n));
         // The engine's previous path: matrixmultiply, split over the same threads.
         group.bench_function(format!("{m}x{k}x{n} matrixmultiply"), |bch| {
-            bch.iter(|| mmdegat::autodiff::gemm::gemm(av, bv, 0.0, cv.view_mut()))
+            bch.iter(|| mmdegat::autodiff::kernels::gemm::gemm(av, bv, 0.0, cv.view_mut()))
         });
     }
     group.finish();

@@ -11,13 +11,10 @@
 //! - [`pool`]: the buffers a tape recycles between steps (an allocation cache only).
 //! - [`ops`]: every op, one unit per op: its forward, its backward and its name side by side.
 //! - [`profile`]: an op-level profiler (time per op and input shapes, forward and backward).
-//! - [`rowgemm`]: the engine's own matrix kernel for the forward products (each output element an
-//!   in-order FMA chain, so a row's bits never depend on how many rows the product has).
-//! - [`kernels`]: the elementwise loops, also compiled for AVX-512 and picked at run time.
-//! - [`isa`]: which instruction-set copy of those kernels runs (the CPU's best, or lower when
-//!   `MMDEGAT_NO_AVX512` or `MMDEGAT_PORTABLE` is set), decided once per process.
-//! - [`gemm`]: the general strided matrix product (over `matrixmultiply`) for the backward products
-//!   the row kernel does not take.
+//! - [`kernels`]: all the speed code, and the only code that looks at the instruction set: the
+//!   elementwise loops (also compiled for AVX-512 and picked at run time), the engine's own row
+//!   kernel for the forward products, the strided GEMM for the backward ones, the convolution's
+//!   and the edge attention's fast paths.
 //! - [`gradcheck`]: the finite-difference checker every op is tested with, and [`checks`]: the
 //!   suite of named op checks run by the tests and by `mmdegat gradcheck`.
 //!
@@ -37,14 +34,11 @@
 
 pub mod checks;
 pub mod error;
-pub mod gemm;
 pub mod gradcheck;
-pub mod isa;
 pub mod kernels;
 pub mod ops;
 pub mod pool;
 pub mod profile;
-pub mod rowgemm;
 pub mod scalar;
 pub mod tape;
 

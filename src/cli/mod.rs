@@ -173,13 +173,13 @@ pub fn run() -> Result<(), CliError> {
                  Multi-UAV Communication Coverage\" (MM-DEGAT)",
                 env!("CARGO_PKG_VERSION")
             );
-            let isa = crate::autodiff::isa::Isa::current();
+            let isa = crate::autodiff::kernels::isa::Isa::current();
             println!(
                 "kernels: {} (this CPU's best: {}; {}=1 or {}=1 lower it, results do not change)",
                 isa.name(),
-                crate::autodiff::isa::Isa::detect().name(),
-                crate::autodiff::isa::NO_AVX512_VAR,
-                crate::autodiff::isa::PORTABLE_VAR
+                crate::autodiff::kernels::isa::Isa::detect().name(),
+                crate::autodiff::kernels::isa::NO_AVX512_VAR,
+                crate::autodiff::kernels::isa::PORTABLE_VAR
             );
             Ok(())
         }

@@ -27,7 +27,7 @@ pub struct Manifest {
     /// The commit of the checkout the binary was built in, when there is one.
     pub git_commit: Option<String>,
     /// The instruction-set copy of the kernels that ran (`avx512`, `avx2` or `portable`, see
-    /// [`crate::autodiff::isa`]); absent from manifests written before it was recorded.
+    /// [`crate::autodiff::kernels::isa`]); absent from manifests written before it was recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub isa: Option<String>,
     /// Rayon threads (results do not depend on it).
@@ -57,7 +57,7 @@ impl Manifest {
             command: command.into(),
             crate_version: env!("CARGO_PKG_VERSION").into(),
             git_commit: git_commit(),
-            isa: Some(crate::autodiff::isa::Isa::current().name().into()),
+            isa: Some(crate::autodiff::kernels::isa::Isa::current().name().into()),
             threads,
             seed,
             episode_seeds: Vec::new(),

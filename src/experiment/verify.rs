@@ -207,7 +207,7 @@ fn walk(dir: &Path, search: &mut Search) -> Result<()> {
 pub fn notes(targets: &[Target]) -> Vec<String> {
     let version = env!("CARGO_PKG_VERSION");
     let commit = manifest::git_commit();
-    let isa = crate::autodiff::isa::Isa::current().name();
+    let isa = crate::autodiff::kernels::isa::Isa::current().name();
     let commit_name = |c: &Option<String>| c.clone().unwrap_or_else(|| "an unknown commit".into());
     let mut counts: std::collections::BTreeMap<String, usize> = std::collections::BTreeMap::new();
     for t in targets {

@@ -25,8 +25,8 @@
 
 use rayon::prelude::*;
 
+use super::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::ops::conv::ConvGeom;
-use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_acc, transpose};
 use crate::autodiff::scalar::Real;
 
 /// Images per group for the batch-parallel weight gradient. Fixed (not derived from the thread

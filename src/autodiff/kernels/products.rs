@@ -11,8 +11,8 @@
 
 use ndarray::{ArrayView2, ArrayViewMut2};
 
-use crate::autodiff::gemm::gemm as par_gemm;
-use crate::autodiff::rowgemm::{gemm_rows, gemm_rows_at, transpose};
+use super::gemm::gemm as par_gemm;
+use super::rowgemm::{gemm_rows, gemm_rows_at, transpose};
 use crate::autodiff::scalar::Real;
 
 /// Output columns from which a weight gradient runs on the row kernel (one full tile).

@@ -1,6 +1,6 @@
 //! Matrix products, the engine's main arithmetic. `C = A B` gives `dA += G B^T` and
 //! `dB += A^T G`. The forward product runs on the engine's row kernel
-//! ([`crate::autodiff::rowgemm`]); the two gradient products go through
+//! ([`crate::autodiff::kernels::rowgemm`]); the two gradient products go through
 //! [`crate::autodiff::kernels::products`], which picks a kernel for each by its shape.
 //!
 //! The same backward written the plain way, one `dot` per product, is
@@ -32,7 +32,7 @@ use ndarray::{Axis, Ix2};
 
 use crate::autodiff::error::{AutodiffError, Result};
 use crate::autodiff::kernels::products;
-use crate::autodiff::rowgemm::gemm_rows;
+use crate::autodiff::kernels::rowgemm::gemm_rows;
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{Backward, Flat, GradSlots, Tape, Tensor, Var};
 

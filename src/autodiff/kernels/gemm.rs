@@ -15,7 +15,7 @@
 use ndarray::linalg::general_mat_mul;
 use ndarray::{ArrayView2, ArrayViewMut2, Axis};
 
-use super::scalar::Real;
+use crate::autodiff::scalar::Real;
 
 /// Below this many multiply-adds a product runs on the calling thread: a split would cost
 /// more in packing and scheduling than it saves.

@@ -8,7 +8,7 @@
 //! ```
 //!
 //! Every copy computes the same operations in the same order, so results do not depend on the
-//! choice (see [`super::rowgemm`] and [`super::kernels`]); the switches exist so that this can be
+//! choice (see [`super::rowgemm`] and [`super::wide`]); the switches exist so that this can be
 //! checked on any machine: `MMDEGAT_NO_AVX512=1` takes the AVX2 + FMA copy on an AVX-512 CPU,
 //! `MMDEGAT_PORTABLE=1` the portable Rust copy everywhere. A variable counts as set when it is
 //! neither empty nor `0`. The backward products that go through `matrixmultiply`

@@ -29,7 +29,7 @@
 //! slow on an x86 CPU without FMA (from before about 2013).
 
 use super::isa::Isa;
-use super::scalar::Real;
+use crate::autodiff::scalar::Real;
 
 /// Columns of a register tile.
 const NR: usize = 32;
