@@ -16,9 +16,10 @@
 //! Every backward *accumulates* (`+=`) into its inputs' gradients, so a value used twice
 //! receives both contributions. With profiling on, the loop times that one call.
 //!
-//! The ops live in the files of [`super::ops`], grouped by kind (`matmul.rs` holds one family,
-//! `binary.rs` and `unary.rs` several): for each, its forward method on [`Tape`] and its
-//! backward (the module docs there say how to add one).
+//! The ops live in the files of [`super::ops`], one file per family: for each op, its forward
+//! method on [`Tape`] and its backward side by side. In `unary.rs` and `binary.rs` every
+//! elementwise function is one type (its name, definition and fast forms together) that one
+//! generic recorded op applies; the module docs there say how to add one.
 //!
 //! Two modes:
 //! - [`Tape::new`] records ops for backward.

@@ -5,6 +5,10 @@
 //! over every axis it was stretched along ([`reduce_to_shape`]), since each stretched element fed
 //! every output position it was copied to.
 //!
+//! Each function is one unit, a type implementing [`BinaryOp`]: its name, its definition `f(a, b)`
+//! with the partial derivatives `df/da` and `df/db`, and the fast forms of `g df/da` and `g df/db`
+//! the backward loops compute, with what each reads. One recorded op (`Binary`) runs any unit.
+//!
 //! The backward written the plain way, every operand broadcast to the output's shape, multiplied
 //! by its partial derivative and summed back down with `sum_axis`, is
 //! [`binary_backward_reference`]: read it first. The recorded op computes the same numbers on
@@ -35,33 +39,219 @@ use crate::autodiff::kernels::{map1, map2, map2_cycle, map2_middle, map2_stretch
 use crate::autodiff::scalar::Real;
 use crate::autodiff::tape::{row_major, Backward, Flat, GradSlots, Tape, Tensor, Var};
 
-/// An elementwise function of two inputs.
+/// What one partial's fast form reads besides the output gradient `g`: the backward passes only
+/// those values through its loop, and expands a broadcast operand to the output's size only when
+/// the loop reads it elementwise with the other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BinaryKind {
-    /// `a + b`: `da = g`, `db = g`.
-    Add,
-    /// `a - b`: `da = g`, `db = -g`.
-    Sub,
-    /// `a b`: `da = g b`, `db = g a`.
-    Mul,
-    /// `a / b`: `da = g / b`, `db = -g a / b^2`.
-    Div,
-    /// `min(a, b)`: the gradient goes to the smaller one (to `a` on ties).
-    Minimum,
-    /// `max(a, b)`: the gradient goes to the larger one (to `a` on ties).
-    Maximum,
+pub enum Partial {
+    /// Exactly `g` (`a + b`): a broadcast operand's gradient is `g` summed down, read in place.
+    Pass,
+    /// A function of `g` alone (`-g` for the `b` of `a - b`).
+    G,
+    /// A function of `g` and the other operand (`g b` for the `a` of `a b`), which is read
+    /// through its broadcast pattern rather than expanded.
+    Other,
+    /// A function of `g` and both operands.
+    Both,
 }
 
-impl BinaryKind {
-    /// The op's name, as errors and the profiler show it.
-    pub(crate) fn name(self) -> &'static str {
-        match self {
-            BinaryKind::Add => "add",
-            BinaryKind::Sub => "sub",
-            BinaryKind::Mul => "mul",
-            BinaryKind::Div => "div",
-            BinaryKind::Minimum => "minimum",
-            BinaryKind::Maximum => "maximum",
+/// One elementwise function of two inputs, kept as a unit: its name, its definition and the
+/// fast forms of its gradients.
+///
+/// ```
+/// use mmdegat::autodiff::ops::binary::{BinaryOp, Div};
+/// assert_eq!(Div.f(3.0f64, 2.0), 1.5);
+/// assert_eq!(Div.dfdb(3.0f64, 2.0), -0.75); // -a / b^2
+/// ```
+pub trait BinaryOp<T: Real>: Copy + Send + Sync + 'static {
+    /// The op's name, as errors, the profiler and the gradient checks show it.
+    const NAME: &'static str;
+    /// What [`BinaryOp::grad_a`] and [`BinaryOp::grad_b`] read.
+    const READS: [Partial; 2];
+    /// The definition, `f(a, b)` (also what the forward loop computes).
+    fn f(self, a: T, b: T) -> T;
+    /// The definition of `df/da`; at a tie of min or max, the side the forward chose.
+    fn dfda(self, a: T, b: T) -> T;
+    /// The definition of `df/db`.
+    fn dfdb(self, a: T, b: T) -> T;
+    /// `g df/da` as the backward loop computes it (values it does not read are passed as 0).
+    fn grad_a(self, a: T, b: T, g: T) -> T;
+    /// `g df/db` as the backward loop computes it.
+    fn grad_b(self, a: T, b: T, g: T) -> T;
+}
+
+/// `a + b`: `da = g`, `db = g`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Add;
+
+impl<T: Real> BinaryOp<T> for Add {
+    const NAME: &'static str = "add";
+    const READS: [Partial; 2] = [Partial::Pass, Partial::Pass];
+    fn f(self, a: T, b: T) -> T {
+        a + b
+    }
+    fn dfda(self, _a: T, _b: T) -> T {
+        T::one()
+    }
+    fn dfdb(self, _a: T, _b: T) -> T {
+        T::one()
+    }
+    fn grad_a(self, _a: T, _b: T, g: T) -> T {
+        g
+    }
+    fn grad_b(self, _a: T, _b: T, g: T) -> T {
+        g
+    }
+}
+
+/// `a - b`: `da = g`, `db = -g`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sub;
+
+impl<T: Real> BinaryOp<T> for Sub {
+    const NAME: &'static str = "sub";
+    const READS: [Partial; 2] = [Partial::Pass, Partial::G];
+    fn f(self, a: T, b: T) -> T {
+        a - b
+    }
+    fn dfda(self, _a: T, _b: T) -> T {
+        T::one()
+    }
+    fn dfdb(self, _a: T, _b: T) -> T {
+        -T::one()
+    }
+    fn grad_a(self, _a: T, _b: T, g: T) -> T {
+        g
+    }
+    fn grad_b(self, _a: T, _b: T, g: T) -> T {
+        -g
+    }
+}
+
+/// `a b`: `da = g b`, `db = g a`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Mul;
+
+impl<T: Real> BinaryOp<T> for Mul {
+    const NAME: &'static str = "mul";
+    const READS: [Partial; 2] = [Partial::Other, Partial::Other];
+    fn f(self, a: T, b: T) -> T {
+        a * b
+    }
+    fn dfda(self, _a: T, b: T) -> T {
+        b
+    }
+    fn dfdb(self, a: T, _b: T) -> T {
+        a
+    }
+    fn grad_a(self, _a: T, b: T, g: T) -> T {
+        g * b
+    }
+    fn grad_b(self, a: T, _b: T, g: T) -> T {
+        g * a
+    }
+}
+
+/// `a / b`: `da = g / b`, `db = -g a / b^2`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Div;
+
+impl<T: Real> BinaryOp<T> for Div {
+    const NAME: &'static str = "div";
+    const READS: [Partial; 2] = [Partial::Other, Partial::Both];
+    fn f(self, a: T, b: T) -> T {
+        a / b
+    }
+    fn dfda(self, _a: T, b: T) -> T {
+        T::one() / b
+    }
+    fn dfdb(self, a: T, b: T) -> T {
+        -a / (b * b)
+    }
+    fn grad_a(self, _a: T, b: T, g: T) -> T {
+        g / b
+    }
+    fn grad_b(self, a: T, b: T, g: T) -> T {
+        -g * a / (b * b)
+    }
+}
+
+/// `min(a, b)`: the gradient goes to the smaller one (to `a` on ties).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Minimum;
+
+impl<T: Real> BinaryOp<T> for Minimum {
+    const NAME: &'static str = "minimum";
+    const READS: [Partial; 2] = [Partial::Both, Partial::Both];
+    fn f(self, a: T, b: T) -> T {
+        if a <= b {
+            a
+        } else {
+            b
+        }
+    }
+    fn dfda(self, a: T, b: T) -> T {
+        if a <= b {
+            T::one()
+        } else {
+            T::zero()
+        }
+    }
+    fn dfdb(self, a: T, b: T) -> T {
+        T::one() - self.dfda(a, b)
+    }
+    fn grad_a(self, a: T, b: T, g: T) -> T {
+        if a <= b {
+            g
+        } else {
+            T::zero()
+        }
+    }
+    fn grad_b(self, a: T, b: T, g: T) -> T {
+        if a <= b {
+            T::zero()
+        } else {
+            g
+        }
+    }
+}
+
+/// `max(a, b)`: the gradient goes to the larger one (to `a` on ties).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Maximum;
+
+impl<T: Real> BinaryOp<T> for Maximum {
+    const NAME: &'static str = "maximum";
+    const READS: [Partial; 2] = [Partial::Both, Partial::Both];
+    fn f(self, a: T, b: T) -> T {
+        if a >= b {
+            a
+        } else {
+            b
+        }
+    }
+    fn dfda(self, a: T, b: T) -> T {
+        if a >= b {
+            T::one()
+        } else {
+            T::zero()
+        }
+    }
+    fn dfdb(self, a: T, b: T) -> T {
+        T::one() - self.dfda(a, b)
+    }
+    fn grad_a(self, a: T, b: T, g: T) -> T {
+        if a >= b {
+            g
+        } else {
+            T::zero()
+        }
+    }
+    fn grad_b(self, a: T, b: T, g: T) -> T {
+        if a >= b {
+            T::zero()
+        } else {
+            g
         }
     }
 }
@@ -222,47 +412,35 @@ fn reduce_flat<T: Real>(gs: &[T], out: &[usize], shape: &[usize]) -> Option<Tens
     Some(Tensor::from_shape_vec(shape.to_vec(), reduced).expect("n elements"))
 }
 
-/// The backward of `kind` in plain tensor form: with `A` and `B` the operands broadcast to the
-/// output's shape, `dA = sum_to_shape(G * d(a op b)/da)` and likewise for `dB`, where summing a
+/// The backward of `op` in plain tensor form: with `A` and `B` the operands broadcast to the
+/// output's shape, `dA = sum_to_shape(G * df/da(A, B))` and likewise for `dB`, where summing a
 /// broadcast axis away (`sum_axis`) is the adjoint of stretching it. Returns `(dA, dB)`.
 ///
-/// It is the definition the recorded op's backward is tested against; that one takes the same
-/// products and sums on flat loops, so the two agree to rounding (the sums may run in another
-/// order).
+/// It is the definition the recorded op's backward is tested against; that one computes the
+/// op's fast gradient forms on flat loops, so the two agree to rounding (the sums may run in
+/// another order).
 ///
 /// ```
-/// use mmdegat::autodiff::ops::binary::{binary_backward_reference, BinaryKind};
+/// use mmdegat::autodiff::ops::binary::{binary_backward_reference, Mul};
 /// use mmdegat::autodiff::Tensor;
 /// let x = Tensor::from_shape_vec(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]).unwrap();
 /// let w = Tensor::from_shape_vec(vec![2], vec![10.0, 100.0]).unwrap(); // stretched over the rows
-/// let (dx, dw) = binary_backward_reference(BinaryKind::Mul, &x, &w, &Tensor::ones(vec![2, 2])).unwrap();
+/// let (dx, dw) = binary_backward_reference(Mul, &x, &w, &Tensor::ones(vec![2, 2])).unwrap();
 /// assert_eq!(dx.as_slice().unwrap(), &[10.0, 100.0, 10.0, 100.0]); // w at every position
 /// assert_eq!(dw.as_slice().unwrap(), &[4.0, 6.0]); // x summed over the rows w was copied to
 /// ```
-pub fn binary_backward_reference<T: Real>(
-    kind: BinaryKind,
+pub fn binary_backward_reference<T: Real, O: BinaryOp<T>>(
+    op: O,
     a: &Tensor<T>,
     b: &Tensor<T>,
     g: &Tensor<T>,
 ) -> Result<(Tensor<T>, Tensor<T>)> {
-    let out = broadcast_shape(kind.name(), a.shape(), b.shape())?;
+    let out = broadcast_shape(O::NAME, a.shape(), b.shape())?;
     super::check_output_grad("binary_backward_reference", &out, g.shape())?;
-    let ea = a.broadcast(IxDyn(&out)).expect("broadcast shape checked").to_owned();
-    let eb = b.broadcast(IxDyn(&out)).expect("broadcast shape checked").to_owned();
-    let (zero, one) = (T::zero(), T::one());
-    // Where the gradient goes for min and max: to `a` on ties, as in the forward's choice.
-    let pick = |a_wins: &dyn Fn(T, T) -> bool| {
-        let mask = Zip::from(&ea).and(&eb).map_collect(|&p, &q| if a_wins(p, q) { one } else { zero });
-        (g * &mask, g * &mask.mapv(|m| one - m))
-    };
-    let (da, db) = match kind {
-        BinaryKind::Add => (g.clone(), g.clone()),
-        BinaryKind::Sub => (g.clone(), g.mapv(|v| -v)),
-        BinaryKind::Mul => (g * &eb, g * &ea),
-        BinaryKind::Div => (g / &eb, Zip::from(g).and(&ea).and(&eb).map_collect(|&gv, &p, &q| -gv * p / (q * q))),
-        BinaryKind::Minimum => pick(&|p, q| p <= q),
-        BinaryKind::Maximum => pick(&|p, q| p >= q),
-    };
+    let ea = a.broadcast(IxDyn(&out)).expect("broadcast shape checked");
+    let eb = b.broadcast(IxDyn(&out)).expect("broadcast shape checked");
+    let da = Zip::from(g).and(&ea).and(&eb).map_collect(|&gv, &p, &q| gv * op.dfda(p, q));
+    let db = Zip::from(g).and(&ea).and(&eb).map_collect(|&gv, &p, &q| gv * op.dfdb(p, q));
     Ok((sum_to_shape(da, a.shape()), sum_to_shape(db, b.shape())))
 }
 
@@ -281,145 +459,118 @@ fn sum_to_shape<T: Real>(g: Tensor<T>, shape: &[usize]) -> Tensor<T> {
     r.as_standard_layout().into_owned()
 }
 
-/// Writes one operand's gradient contribution from the expanded operands `(a, b)`.
-type GradKernel<'k, T> = dyn Fn(&[T], &[T], &mut [T]) + 'k;
-
 /// A recorded elementwise function of two inputs: backward reads the inputs' values.
-pub(crate) struct Binary {
+pub(crate) struct Binary<O> {
     a: Var,
     b: Var,
-    kind: BinaryKind,
+    op: O,
 }
 
-impl<T: Real> Backward<T> for Binary {
+impl<T: Real, O: BinaryOp<T>> Backward<T> for Binary<O> {
     fn name(&self) -> &'static str {
-        self.kind.name()
+        O::NAME
     }
 
     fn inputs(&self) -> Vec<Var> {
         vec![self.a, self.b]
     }
 
+    /// `da += g df/da`, then `db += g df/db` (in this order: `a` and `b` may be one variable).
     fn backward(&self, acc: &mut GradSlots<'_, T>, _y: &Tensor<T>, g: &Tensor<T>) {
-        let Binary { a, b, kind } = *self;
-        let out = g.shape().to_vec();
-        let gs = g.flat();
-        let (sa, sb) = (acc.value(a).shape().to_vec(), acc.value(b).shape().to_vec());
-        let (zero, one) = (T::zero(), T::one());
-        // d(a op b)/da as a function of (a, b, g), and likewise for b.
-        // `uses` says which operands the kernel reads: only those are expanded to the output's size
-        // (a broadcast operand it does not read would be copied for nothing).
-        let grad = |acc: &mut GradSlots<'_, T>, v: Var, shape: &[usize], uses: (bool, bool), f: &GradKernel<'_, T>| {
-            if acc.wants(v) {
-                let mut d = acc.overwritten(&out);
-                let (mut ba, mut bb) = (Vec::new(), Vec::new());
-                let ea: &[T] = if uses.0 { expanded(acc.value(a), &out, &mut ba) } else { &[] };
-                let eb: &[T] = if uses.1 { expanded(acc.value(b), &out, &mut bb) } else { &[] };
-                f(ea, eb, d.flat_mut());
-                let d = reduce_to_shape(d, shape);
-                acc.add(v, d);
-            }
-        };
-        match kind {
-            BinaryKind::Add | BinaryKind::Sub => {
-                // Constant derivatives: no operand values needed.
-                let sign = if kind == BinaryKind::Add { one } else { -one };
-                for (v, shape, s) in [(a, &sa, one), (b, &sb, sign)] {
-                    if acc.wants(v) {
-                        // With the sign +1 a broadcast operand's gradient is `g` summed down to
-                        // its shape, read in place (`g * 1` would be a copy of the same bits).
-                        if s == one && shape[..] != out[..] {
-                            if let Some(r) = reduce_flat(gs, &out, shape) {
-                                acc.add(v, r);
-                                continue;
-                            }
-                        }
-                        let mut d = acc.overwritten(&out);
-                        map1(gs, d.flat_mut(), move |gv| gv * s);
-                        acc.add(v, reduce_to_shape(d, shape));
-                    }
-                }
-            }
-            BinaryKind::Mul => {
-                // `g` times the other operand, read through its broadcast pattern instead of
-                // expanded to the output's size first.
-                let times = |acc: &mut GradSlots<'_, T>, v: Var, other: Var, shape: &[usize]| {
-                    if acc.wants(v) {
-                        let mut d = acc.overwritten(&out);
-                        forward_kernel(g, acc.value(other), &mut d, |gv, q| gv * q);
-                        acc.add(v, reduce_to_shape(d, shape));
-                    }
-                };
-                times(acc, a, b, &sa);
-                times(acc, b, a, &sb);
-            }
-            BinaryKind::Div => {
-                if acc.wants(a) {
-                    let mut d = acc.overwritten(&out);
-                    forward_kernel(g, acc.value(b), &mut d, |gv, q| gv / q);
-                    acc.add(a, reduce_to_shape(d, &sa));
-                }
-                grad(acc, b, &sb, (true, true), &|ea, eb, d| map3(ea, eb, gs, d, |p, q, gv| -gv * p / (q * q)));
-            }
-            BinaryKind::Minimum => {
-                grad(acc, a, &sa, (true, true), &|ea, eb, d| {
-                    map3(ea, eb, gs, d, move |p, q, gv| if p <= q { gv } else { zero })
-                });
-                grad(acc, b, &sb, (true, true), &|ea, eb, d| {
-                    map3(ea, eb, gs, d, move |p, q, gv| if p <= q { zero } else { gv })
-                });
-            }
-            BinaryKind::Maximum => {
-                grad(acc, a, &sa, (true, true), &|ea, eb, d| {
-                    map3(ea, eb, gs, d, move |p, q, gv| if p >= q { gv } else { zero })
-                });
-                grad(acc, b, &sb, (true, true), &|ea, eb, d| {
-                    map3(ea, eb, gs, d, move |p, q, gv| if p >= q { zero } else { gv })
-                });
-            }
+        let Binary { a, b, op } = *self;
+        if acc.wants(a) {
+            let da = operand_grad(acc, (a, b), true, g, O::READS[0], move |p, q, gv| op.grad_a(p, q, gv));
+            acc.add(a, da);
+        }
+        if acc.wants(b) {
+            let db = operand_grad(acc, (a, b), false, g, O::READS[1], move |p, q, gv| op.grad_b(p, q, gv));
+            acc.add(b, db);
         }
     }
 }
 
-impl<T: Real> Tape<T> {
-    fn binary(&mut self, a: Var, b: Var, kind: BinaryKind) -> Result<Var> {
-        let shape = broadcast_shape(kind.name(), self.shape(a), self.shape(b))?;
-        let mut y = self.overwritten(&shape);
-        let (av, bv) = (self.value(a), self.value(b));
-        match kind {
-            BinaryKind::Add => forward_kernel(av, bv, &mut y, |p, q| p + q),
-            BinaryKind::Sub => forward_kernel(av, bv, &mut y, |p, q| p - q),
-            BinaryKind::Mul => forward_kernel(av, bv, &mut y, |p, q| p * q),
-            BinaryKind::Div => forward_kernel(av, bv, &mut y, |p, q| p / q),
-            BinaryKind::Minimum => forward_kernel(av, bv, &mut y, |p, q| if p <= q { p } else { q }),
-            BinaryKind::Maximum => forward_kernel(av, bv, &mut y, |p, q| if p >= q { p } else { q }),
+/// One operand's gradient, `grad(a, b, g)` at every output position summed down to the operand's
+/// shape; `of_a` says which operand, `reads` what `grad` reads.
+fn operand_grad<T: Real>(
+    acc: &mut GradSlots<'_, T>,
+    (a, b): (Var, Var),
+    of_a: bool,
+    g: &Tensor<T>,
+    reads: Partial,
+    grad: impl Fn(T, T, T) -> T + Sync,
+) -> Tensor<T> {
+    let (v, other) = if of_a { (a, b) } else { (b, a) };
+    let (out, shape) = (g.shape().to_vec(), acc.value(v).shape().to_vec());
+    let (gs, zero) = (g.flat(), T::zero());
+    let d = match reads {
+        Partial::Pass | Partial::G => {
+            // A broadcast operand whose gradient is `g` itself is `g` summed down to its shape,
+            // read in place (a copy of `g` first would hold the same bits).
+            if reads == Partial::Pass && shape != out {
+                if let Some(r) = reduce_flat(gs, &out, &shape) {
+                    return r;
+                }
+            }
+            let mut d = acc.overwritten(&out);
+            map1(gs, d.flat_mut(), move |gv| grad(zero, zero, gv));
+            d
         }
-        Ok(self.push(y, &[a, b], Binary { a, b, kind }))
+        Partial::Other => {
+            // `g` with the other operand, read through its broadcast pattern instead of expanded
+            // to the output's size first.
+            let mut d = acc.overwritten(&out);
+            if of_a {
+                forward_kernel(g, acc.value(other), &mut d, move |gv, q| grad(zero, q, gv));
+            } else {
+                forward_kernel(g, acc.value(other), &mut d, move |gv, p| grad(p, zero, gv));
+            }
+            d
+        }
+        Partial::Both => {
+            let mut d = acc.overwritten(&out);
+            let (mut ba, mut bb) = (Vec::new(), Vec::new());
+            let ea = expanded(acc.value(a), &out, &mut ba);
+            let eb = expanded(acc.value(b), &out, &mut bb);
+            map3(ea, eb, gs, d.flat_mut(), grad);
+            d
+        }
+    };
+    reduce_to_shape(d, &shape)
+}
+
+impl<T: Real> Tape<T> {
+    /// `op` applied elementwise to `a` and `b` (broadcasting): the one recorded op behind every
+    /// method below, and open to a caller's own [`BinaryOp`].
+    pub fn binary<O: BinaryOp<T>>(&mut self, a: Var, b: Var, op: O) -> Result<Var> {
+        let shape = broadcast_shape(O::NAME, self.shape(a), self.shape(b))?;
+        let mut y = self.overwritten(&shape);
+        forward_kernel(self.value(a), self.value(b), &mut y, move |p, q| op.f(p, q));
+        Ok(self.push(y, &[a, b], Binary { a, b, op }))
     }
 
     /// `a + b` (broadcasting).
     pub fn add(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryKind::Add)
+        self.binary(a, b, Add)
     }
     /// `a - b` (broadcasting).
     pub fn sub(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryKind::Sub)
+        self.binary(a, b, Sub)
     }
     /// `a * b` elementwise (broadcasting).
     pub fn mul(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryKind::Mul)
+        self.binary(a, b, Mul)
     }
     /// `a / b` elementwise (broadcasting).
     pub fn div(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryKind::Div)
+        self.binary(a, b, Div)
     }
     /// Elementwise minimum (broadcasting), as in PPO's `min(r A, clip(r) A)`.
     pub fn minimum(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryKind::Minimum)
+        self.binary(a, b, Minimum)
     }
     /// Elementwise maximum (broadcasting).
     pub fn maximum(&mut self, a: Var, b: Var) -> Result<Var> {
-        self.binary(a, b, BinaryKind::Maximum)
+        self.binary(a, b, Maximum)
     }
 }
 
@@ -456,6 +607,20 @@ mod tests {
         assert_eq!(tape.value(m), &want);
     }
 
+    /// The recorded op's gradients against [`binary_backward_reference`] for one op.
+    fn assert_matches_reference<O: BinaryOp<f64>>(op: O, a: &Tensor<f64>, b: &Tensor<f64>, g: &Tensor<f64>) {
+        let mut tape = Tape::new();
+        let (ai, bi) = (tape.param(a.clone()), tape.param(b.clone()));
+        let y = tape.binary(ai, bi, op).unwrap();
+        tape.backward_with(y, g.clone()).unwrap();
+        let (ra, rb) = binary_backward_reference(op, a, b, g).unwrap();
+        for (fast, reference, name) in [(tape.grad(ai).unwrap(), &ra, "a"), (tape.grad(bi).unwrap(), &rb, "b")] {
+            assert_eq!(fast.shape(), reference.shape());
+            let diff = fast.iter().zip(reference).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            assert!(diff < 1e-12, "{} {:?} {:?} d{name}: {diff}", O::NAME, a.shape(), b.shape());
+        }
+    }
+
     #[test]
     fn backward_matches_the_plain_reference_on_every_broadcast_pattern() {
         let mut gen = Gen::new(21);
@@ -469,14 +634,6 @@ mod tests {
             (&[3, 1, 4], &[5, 1]),
             (&[2, 3, 4, 5], &[2, 1, 1, 5]),
         ];
-        let kinds = [
-            BinaryKind::Add,
-            BinaryKind::Sub,
-            BinaryKind::Mul,
-            BinaryKind::Div,
-            BinaryKind::Minimum,
-            BinaryKind::Maximum,
-        ];
         for (sa, sb) in cases.iter().flat_map(|&(p, q)| [(p, q), (q, p)]) {
             // Positive operands keep `div` away from 0; ties for min/max come from rounding to
             // a coarse grid.
@@ -484,22 +641,15 @@ mod tests {
             let (a, b) = (round(gen.uniform(sa, 0.5, 2.0)), round(gen.uniform(sb, 0.5, 2.0)));
             let out = broadcast_shape("t", sa, sb).unwrap();
             let g = gen.uniform(&out, -1.0, 1.0);
-            for kind in kinds {
-                let mut tape = Tape::new();
-                let (ai, bi) = (tape.param(a.clone()), tape.param(b.clone()));
-                let y = tape.binary(ai, bi, kind).unwrap();
-                tape.backward_with(y, g.clone()).unwrap();
-                let (ra, rb) = binary_backward_reference(kind, &a, &b, &g).unwrap();
-                for (fast, reference, name) in [(tape.grad(ai).unwrap(), &ra, "a"), (tape.grad(bi).unwrap(), &rb, "b")]
-                {
-                    assert_eq!(fast.shape(), reference.shape());
-                    let diff = fast.iter().zip(reference).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
-                    assert!(diff < 1e-12, "{kind:?} {sa:?} {sb:?} d{name}: {diff}");
-                }
-            }
+            assert_matches_reference(Add, &a, &b, &g);
+            assert_matches_reference(Sub, &a, &b, &g);
+            assert_matches_reference(Mul, &a, &b, &g);
+            assert_matches_reference(Div, &a, &b, &g);
+            assert_matches_reference(Minimum, &a, &b, &g);
+            assert_matches_reference(Maximum, &a, &b, &g);
         }
         let (a, b) = (Tensor::<f64>::zeros(vec![2, 3]), Tensor::zeros(vec![3]));
-        assert!(binary_backward_reference(BinaryKind::Add, &a, &b, &Tensor::zeros(vec![3])).is_err());
+        assert!(binary_backward_reference(Add, &a, &b, &Tensor::zeros(vec![3])).is_err());
     }
 
     #[test]

@@ -15,6 +15,11 @@
 //!    on a recording tape where an input wants a gradient, so an inference tape records nothing.
 //! 3. Its gradient check in [`super::checks`]: a named case in `suite` and the method's name in
 //!    `OPS` (a test fails if an op has no check).
+//!
+//! An elementwise function needs less: its unit (a type implementing
+//! [`unary::UnaryOp`] or [`binary::BinaryOp`], with its name, definition and fast forms), a
+//! one-line tape method calling `unary` or `binary`, and its gradient check; the recorded op, the
+//! loops and the broadcasting are shared.
 
 pub mod binary;
 pub mod conv;
