@@ -10,6 +10,7 @@
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use mmdegat::autodiff::ops::edge_attention::EdgeGraph;
 use ndarray::{Array2, ArrayView2};
 
 use mmdegat::autodiff::checks::Gen;
@@ -152,7 +153,7 @@ fn edge_attention(c: &mut Criterion) {
     group.bench_function("forward", |bch| {
         bch.iter(|| {
             tape.truncate(5);
-            tape.edge_attention(v[0], v[1], v[2], v[3], v[4], &src, &dst, nodes, 0.2).unwrap()
+            tape.edge_attention([v[0], v[1], v[2], v[3], v[4]], EdgeGraph::new(&src, &dst, nodes), 0.2).unwrap()
         })
     });
     let mut tape = Tape::<f32>::new();
@@ -160,7 +161,8 @@ fn edge_attention(c: &mut Criterion) {
     group.bench_function("forward+backward", |bch| {
         bch.iter(|| {
             tape.truncate(5);
-            let (agg, _) = tape.edge_attention(v[0], v[1], v[2], v[3], v[4], &src, &dst, nodes, 0.2).unwrap();
+            let (agg, _) =
+                tape.edge_attention([v[0], v[1], v[2], v[3], v[4]], EdgeGraph::new(&src, &dst, nodes), 0.2).unwrap();
             let s = tape.sum_all(agg);
             tape.backward(s).unwrap();
         })

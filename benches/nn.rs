@@ -9,7 +9,7 @@ use std::time::Duration;
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use mmdegat::autodiff::{Tape, Var};
-use mmdegat::nn::attention::CrossAttention;
+use mmdegat::nn::attention::{AttentionConfig, CrossAttention};
 use mmdegat::nn::conv::{CnnConfig, CnnEncoder};
 use mmdegat::nn::degat::{DegatLayer, Edges};
 use mmdegat::nn::fusion::{GateInit, GatedFusion};
@@ -86,7 +86,7 @@ fn layers(c: &mut Criterion) {
         [("cross-attention 64 image tokens x32", 64, 32), ("cross-attention 108 nodes x64", 108, 64)]
     {
         let mut s = ParamStore::new();
-        let att = CrossAttention::new(&mut s, init, "x", 256, kdim, kdim, 256, 4).expect("attention");
+        let att = CrossAttention::new(&mut s, init, "x", AttentionConfig::new(256, kdim, 256, 4)).expect("attention");
         let tok = mmdegat::autodiff::Tensor::from_elem(vec![64, t_len, kdim], 0.1f32);
         fwd_bwd(c, name, &s, |t, p| {
             let (q, k) = (t.param(f.clone()), t.param(tok.clone()));

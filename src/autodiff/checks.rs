@@ -12,6 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::error::Result;
+use super::ops::edge_attention::EdgeGraph;
 use super::tape::{Indices, Tape, Tensor, Var};
 
 /// A function of the inputs recorded on a tape.
@@ -362,7 +363,9 @@ fn edge_attention_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
             format!("edge_attention {heads} heads x {dh}, De {de}, repeated+empty"),
             "edge_attention",
             inputs,
-            Box::new(move |tp, v| Ok(tp.edge_attention(v[0], v[1], v[2], v[3], v[4], &s, &t, n, slope)?.0)),
+            Box::new(move |tp, v| {
+                Ok(tp.edge_attention([v[0], v[1], v[2], v[3], v[4]], EdgeGraph::new(&s, &t, n), slope)?.0)
+            }),
         ));
     }
     // One input as both zi and zj: the two gradients accumulate in one slot. Column signs are
@@ -376,7 +379,7 @@ fn edge_attention_checks(g: &mut Gen, out: &mut Vec<OpCheck>) {
         "edge_attention zi = zj (one input twice)",
         "edge_attention",
         inputs,
-        Box::new(move |tp, v| Ok(tp.edge_attention(v[0], v[0], v[1], v[2], v[3], &s, &t, n, 0.2)?.0)),
+        Box::new(move |tp, v| Ok(tp.edge_attention([v[0], v[0], v[1], v[2], v[3]], EdgeGraph::new(&s, &t, n), 0.2)?.0)),
     ));
 }
 

@@ -213,8 +213,7 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100],
                 // Two seeds of 50 000 steps fit 10 minutes; three fit only 30 000 steps, where the
-                // mean action had not learned yet (validation layouts: 30k 0.61, 50k 0.63, 100k
-                // 0.69; Random 0.63).
+                // mean action had not learned yet (docs/EXPERIMENTS.md).
                 seeds: vec![1, 2],
                 episodes: 250,
                 actors: 4,
@@ -233,11 +232,9 @@ impl ReproPreset {
                 preset: self,
                 scenarios: vec![Preset::K4N100, Preset::K3N100, Preset::K5N100, Preset::K4N150],
                 seeds: vec![1, 2, 3],
-                // 480 000 steps a run. At 120 000 the mean action had not learned to charge; at
-                // 240 000 (the previous size) MM-DEGAT scored 0.758 / 0.745 on the validation
-                // layouts (mean action, seeds 2 / 3), at 480 000 0.812 / 0.814, with the worst
-                // layout up from 0.718 / 0.614 to 0.772 / 0.744. One scenario (15 runs) takes
-                // about 40 minutes on 2 cores (README, "Presets and what they cost").
+                // 480 000 steps a run: with fewer the mean action had not learned to charge, or
+                // its worst layouts lagged (docs/EXPERIMENTS.md); one scenario's 15 runs take
+                // about 40 minutes on 2 cores.
                 episodes: 240,
                 actors: 4,
                 episode_slots: None,
@@ -326,38 +323,27 @@ pub struct PresetSpec {
     /// Use the small network ([`tiny_model`]) on a 16x16 image instead of the spec's sizes.
     pub tiny: bool,
     /// Give each UAV node its last move (`uav_velocity_features` of the scenario; not in the
-    /// paper). Measured with the study preset on k4n100's validation layouts (composite with the
-    /// mean / sampled action; Random 0.706): DEGAT-PPO seed 2, 0.657 / 0.766 without and 0.756 /
-    /// 0.826 with; seed 3, 0.618 / 0.769 and 0.751 / 0.807; MM-DEGAT seed 2, 0.672 / 0.798 and
-    /// 0.610 / 0.721 (README, "Interpretations"). `quick` does not set it yet: it was not
-    /// measured with 50-slot episodes.
+    /// paper): on in `study`, where it lifted DEGAT-PPO on the validation layouts. `quick` does
+    /// not set it: it was not measured with 50-slot episodes (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
     pub velocity_features: bool,
     /// The critic (`model.critic_head`): `per-uav` in `study`, where each UAV learns from its own
-    /// difference reward (not in the paper). Measured with the study preset on k4n100's
-    /// validation layouts (MM-DEGAT, composite with the mean / sampled action; Random 0.706):
-    /// seed 2 0.736 / 0.745 against the team critic's 0.612 / 0.750, seed 3 0.678 / 0.715
-    /// against 0.591 / 0.778; the mean action flies (14-20 m/s against 0.2-3.9) and charges, and
-    /// no UAV grounds on layouts 9 000 001-003 (`docs/EXPERIMENTS.md`). The
-    /// other presets keep the paper's team critic: `quick` was not measured with it.
+    /// difference reward (not in the paper): with the team critic the mean action barely moved
+    /// and did not charge. The other presets keep the paper's team critic: `quick` was not
+    /// measured with it (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
     pub critic_head: CriticHeadKind,
     /// What "without UAV k" means in each UAV's difference reward (`scenario.difference_reward`,
     /// read by the per-UAV critic): `reassociate` in `study`, where the users k served go to
     /// the other UAVs in range when k is taken out, so a UAV that only duplicates another's
     /// service earns nothing. With the links kept, UAVs over the same users each earned credit for
-    /// their share, and MM-DEGAT's UAVs stayed together (45-52 m from the nearest other UAV).
-    /// Measured with the study preset on k4n100's validation layouts (MM-DEGAT, composite with
-    /// the mean / sampled action; Random 0.706): seed 2 0.758 / 0.778 against 0.711 / 0.745 with
-    /// the links kept, seed 3 0.745 / 0.780 against 0.709 / 0.730 (README, "Interpretations").
+    /// their share, and MM-DEGAT's UAVs stayed together (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
     /// The other presets use the team critic, which does not read it.
     pub difference_reward: DifferenceReward,
     /// Where MM-DEGAT's fusion gate starts (`model.gate_init`; the baselines have no gate):
     /// `graph` in `study`, graph weight 0.953 in every state (not in the paper, which does not
     /// say). With the orthogonal draw (`random`) the starting gate depended on the seed, and on the
     /// two seeds where it started near one half Adam shut the graph out and the UAVs flew at full
-    /// speed. Measured with the study preset on k4n100's validation layouts (composite with the
-    /// mean / sampled action; Random 0.706): seed 1 0.762 / 0.781 against `random`'s 0.677 /
-    /// 0.721, seed 3 0.709 / 0.730 against 0.678 / 0.715 (README, "Interpretations"). The other
-    /// presets keep `random`: they were not measured with it.
+    /// speed (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting"). The other presets keep `random`: they were not measured
+    /// with it.
     pub gate_init: GateInit,
     /// PPO settings (`actors` is set per run): Table II for `paper`, [`learning_ppo`] for the
     /// presets that must learn within a 2-core budget.
@@ -438,9 +424,10 @@ pub fn ablation_variants(base: &TrainConfig) -> Vec<TrainConfig> {
 
 /// PPO settings that optimise within the `quick` and `study` budgets (50k-480k environment
 /// steps), in the style of CleanRL's `ppo_continuous_action.py`. Each departs from Table II for a
-/// measured reason (README, "Interpretations"): with Table II's 64-sample minibatches, 3 epochs and
-/// whole 500-slot episodes an update takes 3 Adam steps, too few to learn in this budget; the
-/// gradient clip of 250 never binds; reward normalisation puts the value targets on unit scale.
+/// measured reason (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting"): with Table II's 64-sample
+/// minibatches, 3 epochs and whole 500-slot episodes an update takes 3 Adam steps, too few to
+/// learn in this budget; the gradient clip of 250 never binds; reward normalisation puts the value
+/// targets on unit scale.
 pub fn learning_ppo() -> PpoConfig {
     PpoConfig {
         learning_rate: 3e-4,
@@ -453,7 +440,7 @@ pub fn learning_ppo() -> PpoConfig {
         normalize_reward: true,
         // sigma 1 -> 0.37 over the run, not learned: the report's main column acts with the
         // mean, and a policy trained at sigma near 1 throughout relies on its noise to spread
-        // and to find the stations (README, "What the learned policies do").
+        // and to find the stations.
         final_log_std: Some(-1.0),
         ..PpoConfig::default()
     }
@@ -461,25 +448,14 @@ pub fn learning_ppo() -> PpoConfig {
 
 /// [`learning_ppo`] for 500-slot episodes (the `study` preset): an update per whole episode (4
 /// actors x 500 slots = 2 000 samples, near CleanRL's 2 048) in minibatches of 64, and sigma
-/// falling to e^-1.5 = 0.22. Measured on the validation layouts (MM-DEGAT, seed 2, k4n100,
-/// composite with the mean / sampled action; Random 0.706): 50-slot segments in minibatches of 16,
-/// sigma to 0.37, 0.655 / 0.663, their training composite falling from 0.70 to 0.65 with KL up to
-/// 0.1 per update; whole episodes, minibatches of 64, 0.644 / 0.784, rising from 0.70 to 0.78;
-/// with sigma to 0.22, 0.672 / 0.798; to 0.14, 0.629 / 0.673 (README, "Interpretations").
+/// falling to e^-1.5 = 0.22; 50-slot segments made the training composite fall with large KLs.
 ///
 /// The learning rate falls linearly to 0 over the run (`anneal_lr`, CleanRL's default): as sigma
 /// shrinks, the same step moves the policy further, and without annealing MM-DEGAT's last updates
-/// reached a KL of 0.02 and a clip fraction of 0.25 while its training composite fell. With it
-/// (velocity features on, validation layouts, mean / sampled action): seed 2 0.612 / 0.750
-/// against 0.610 / 0.721 without, seed 3 0.591 / 0.778 against 0.506 / 0.650, the last updates'
-/// KL 0.003-0.004; seed 1, measured after the study, 0.671 / 0.747 against 0.723 / 0.793.
+/// took large steps (KL 0.02, clip fraction 0.25) while its training composite fell.
 ///
-/// The log-std decays over the whole run. Ending the decay at 0.6 of the run and holding it
-/// there (`log_std_decay_fraction = 0.6`) lifted MM-DEGAT on the validation layouts (mean /
-/// sampled action, seed 2 0.732 / 0.755 against 0.711 / 0.745, seed 3 0.732 / 0.746 against
-/// 0.709 / 0.730) but not on the study's evaluation (0.722 ± 0.089 against 0.725 ± 0.061), and
-/// CNN-PPO's seed-1 training reward then fell over its run, so the preset keeps the whole-run
-/// decay (README, "Interpretations").
+/// The log-std decays over the whole run: holding it after 0.6 of the run helped on one split and
+/// not on the other, and CNN-PPO's training reward then fell (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
 pub fn study_ppo() -> PpoConfig {
     PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), anneal_lr: true, ..learning_ppo() }
 }

@@ -52,11 +52,13 @@ pub struct AttentionOutput {
 ///
 /// ```
 /// use mmdegat::autodiff::{Tape, Tensor};
-/// use mmdegat::nn::{attention::CrossAttention, init::Init, ParamStore};
+/// use mmdegat::nn::attention::{AttentionConfig, CrossAttention};
+/// use mmdegat::nn::{init::Init, ParamStore};
 ///
 /// let mut store = ParamStore::<f64>::new();
 /// // d_query 5, kdim = vdim = 3, width d = 4, 2 heads.
-/// let att = CrossAttention::new(&mut store, &mut Init::new(0), "x", 5, 3, 3, 4, 2).unwrap();
+/// let config = AttentionConfig { d_query: 5, kdim: 3, vdim: 3, d: 4, heads: 2 };
+/// let att = CrossAttention::new(&mut store, &mut Init::new(0), "x", config).unwrap();
 /// let mut tape = Tape::inference();
 /// let p = store.bind(&mut tape);
 /// let q = tape.constant(Tensor::from_shape_vec(vec![2, 5], (0..10).map(|i| i as f64 / 10.0).collect()).unwrap());
@@ -84,19 +86,38 @@ pub struct CrossAttention {
     pub heads: usize,
 }
 
+/// The sizes of a [`CrossAttention`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AttentionConfig {
+    /// Width of the query.
+    pub d_query: usize,
+    /// Width of the keys' input.
+    pub kdim: usize,
+    /// Width of the values' input.
+    pub vdim: usize,
+    /// Width of the attention (and of the output); a multiple of `heads`.
+    pub d: usize,
+    /// Heads.
+    pub heads: usize,
+}
+
+impl AttentionConfig {
+    /// Queries of width `d_query` over tokens of width `tokens` (keys and values alike), `d`
+    /// wide with `heads` heads.
+    pub fn new(d_query: usize, tokens: usize, d: usize, heads: usize) -> Self {
+        AttentionConfig { d_query, kdim: tokens, vdim: tokens, d, heads }
+    }
+}
+
 impl CrossAttention {
     /// Registers `{name}.q`, `.k`, `.v`, `.o`. `d` must be a multiple of `heads`.
-    #[allow(clippy::too_many_arguments)]
     pub fn new<T: Real>(
         store: &mut ParamStore<T>,
         init: &mut Init,
         name: &str,
-        d_query: usize,
-        kdim: usize,
-        vdim: usize,
-        d: usize,
-        heads: usize,
+        config: AttentionConfig,
     ) -> Result<Self> {
+        let AttentionConfig { d_query, kdim, vdim, d, heads } = config;
         if heads == 0 || !d.is_multiple_of(heads) {
             return Err(NnError::Param {
                 name: name.into(),
@@ -151,7 +172,7 @@ mod tests {
     use crate::nn::testing::gradcheck;
 
     fn small(store: &mut ParamStore<f64>) -> CrossAttention {
-        CrossAttention::new(store, &mut Init::new(3), "x", 5, 3, 3, 4, 2).unwrap()
+        CrossAttention::new(store, &mut Init::new(3), "x", AttentionConfig::new(5, 3, 4, 2)).unwrap()
     }
 
     #[test]

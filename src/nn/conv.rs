@@ -41,21 +41,28 @@ pub struct Conv2d {
     pub pad: usize,
 }
 
+/// The geometry of a [`Conv2d`] and the gain of its orthogonal initialisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Conv2dConfig {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel size.
+    pub k: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding.
+    pub pad: usize,
+    /// Gain of the weight's orthogonal initialisation.
+    pub gain: f64,
+}
+
 impl Conv2d {
     /// Registers `{name}.w` (orthogonal on the `[c_out, c_in k k]` matrix, with `gain`) and
     /// `{name}.b` (zeros).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new<T: Real>(
-        store: &mut ParamStore<T>,
-        init: &mut Init,
-        name: &str,
-        c_in: usize,
-        c_out: usize,
-        k: usize,
-        stride: usize,
-        pad: usize,
-        gain: f64,
-    ) -> Result<Self> {
+    pub fn new<T: Real>(store: &mut ParamStore<T>, init: &mut Init, name: &str, config: Conv2dConfig) -> Result<Self> {
+        let Conv2dConfig { c_in, c_out, k, stride, pad, gain } = config;
         let w = init.orthogonal(c_out, c_in * k * k, gain);
         let w = store.add(format!("{name}.w"), tensor(&[c_out, c_in, k, k], &w))?;
         let b = store.add(format!("{name}.b"), tensor(&[c_out], &vec![0.0; c_out]))?;
@@ -217,10 +224,14 @@ impl CnnEncoder {
     pub fn new<T: Real>(store: &mut ParamStore<T>, init: &mut Init, name: &str, config: CnnConfig) -> Result<Self> {
         config.validate()?;
         let [a, b, c] = config.channels;
-        let [(k1, s1, p1), (k2, s2, p2), (k3, s3, p3)] = LAYERS;
-        let c1 = Conv2d::new(store, init, &format!("{name}.c1"), config.in_channels, a, k1, s1, p1, GAIN_HIDDEN)?;
-        let c2 = Conv2d::new(store, init, &format!("{name}.c2"), a, b, k2, s2, p2, GAIN_HIDDEN)?;
-        let c3 = Conv2d::new(store, init, &format!("{name}.c3"), b, c, k3, s3, p3, GAIN_HIDDEN)?;
+        let mut conv = |i: usize, c_in: usize, c_out: usize| {
+            let (k, stride, pad) = LAYERS[i];
+            let config = Conv2dConfig { c_in, c_out, k, stride, pad, gain: GAIN_HIDDEN };
+            Conv2d::new(store, init, &format!("{name}.c{}", i + 1), config)
+        };
+        let c1 = conv(0, config.in_channels, a)?;
+        let c2 = conv(1, a, b)?;
+        let c3 = conv(2, b, c)?;
         let map_size = c3.out_size(c2.out_size(c1.out_size(config.image_size)));
         let flat = c * map_size * map_size;
         let fc = Linear::new(store, init, &format!("{name}.fc"), flat, config.out_dim, GAIN_HIDDEN, true)?;

@@ -25,6 +25,7 @@
 //! not matrices, so orthogonality means nothing for them, and small values start attention
 //! near uniform.
 
+use crate::autodiff::ops::edge_attention::EdgeGraph;
 use crate::autodiff::{Indices, Real, Tape, Var};
 
 use super::error::Result;
@@ -134,7 +135,8 @@ impl DegatLayer {
         let zi = tape.matmul(h, w_i)?;
         let zi = tape.add(zi, p.var(self.b))?;
         let zj = tape.matmul(h, w_j)?;
-        let (agg, alpha) = tape.edge_attention(zi, zj, e, w_e, p.var(self.a), g.src, g.dst, g.num_nodes, T::c(0.2))?;
+        let (agg, alpha) =
+            tape.edge_attention([zi, zj, e, w_e, p.var(self.a)], EdgeGraph::new(g.src, g.dst, g.num_nodes), T::c(0.2))?;
         Ok(DegatOutput { h: tape.elu(agg, T::one()), alpha })
     }
 }

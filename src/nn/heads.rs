@@ -129,14 +129,18 @@ pub fn per_uav_input<T: Real>(tape: &mut Tape<T>, fused: Var, uavs: Var, k: usiz
 ///
 /// ```
 /// use mmdegat::autodiff::{Tape, Tensor};
-/// use mmdegat::nn::heads::{ActorHead, CriticHead, CriticHeadKind};
+/// use mmdegat::nn::heads::{ActorHead, ActorHeadConfig, CriticHead, CriticHeadConfig, CriticHeadKind};
 /// use mmdegat::nn::{init::Init, ActorHeadKind, ParamStore};
 ///
 /// let mut store = ParamStore::<f64>::new();
 /// let mut init = Init::new(0);
-/// // Fused width 4, UAV embedding width 3, hidden 8, K = 2, bounded, no UAV index.
-/// let actor = ActorHead::new(&mut store, &mut init, "actor", ActorHeadKind::PerUav, 4, 3, 8, 2, true, false).unwrap();
-/// let critic = CriticHead::new(&mut store, &mut init, "critic", CriticHeadKind::Team, 4, 3, 8, 2, false).unwrap();
+/// let (d_in, d_uav, d_hidden, num_uavs) = (4, 3, 8, 2);
+/// let kind = ActorHeadKind::PerUav;
+/// let actor_config = ActorHeadConfig { kind, d_in, d_uav, d_hidden, num_uavs, bounded: true, identity: false };
+/// let actor = ActorHead::new(&mut store, &mut init, "actor", actor_config).unwrap();
+/// let kind = CriticHeadKind::Team;
+/// let critic_config = CriticHeadConfig { kind, d_in, d_uav, d_hidden, num_uavs, identity: false };
+/// let critic = CriticHead::new(&mut store, &mut init, "critic", critic_config).unwrap();
 /// let mut tape = Tape::inference();
 /// let p = store.bind(&mut tape);
 /// let fused = tape.constant(Tensor::from_shape_vec(vec![3, 4], (0..12).map(|i| i as f64 - 6.0).collect()).unwrap());
@@ -165,23 +169,34 @@ pub struct ActorHead {
     pub identity: bool,
 }
 
+/// The shape of an [`ActorHead`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActorHeadConfig {
+    /// Per-UAV or joint.
+    pub kind: ActorHeadKind,
+    /// Width of the fused features.
+    pub d_in: usize,
+    /// Width of a UAV's own embedding (read by the per-UAV head only).
+    pub d_uav: usize,
+    /// Hidden width of the MLP.
+    pub d_hidden: usize,
+    /// K.
+    pub num_uavs: usize,
+    /// Squash the mean with tanh into `(-1, 1)`.
+    pub bounded: bool,
+    /// Append UAV k's one-hot index (K wide) to its input (per-UAV head only).
+    pub identity: bool,
+}
+
 impl ActorHead {
-    /// Registers `{name}.l1`, `{name}.l2` (gain 0.01) and `{name}.log_std` (zeros). `d_uav` is
-    /// the width of a UAV's own embedding and `identity` appends UAV k's one-hot index (K wide)
-    /// to its input (both read by the per-UAV head only).
-    #[allow(clippy::too_many_arguments)]
+    /// Registers `{name}.l1`, `{name}.l2` (gain 0.01) and `{name}.log_std` (zeros).
     pub fn new<T: Real>(
         store: &mut ParamStore<T>,
         init: &mut Init,
         name: &str,
-        kind: ActorHeadKind,
-        d_in: usize,
-        d_uav: usize,
-        d_hidden: usize,
-        num_uavs: usize,
-        bounded: bool,
-        identity: bool,
+        config: ActorHeadConfig,
     ) -> Result<Self> {
+        let ActorHeadConfig { kind, d_in, d_uav, d_hidden, num_uavs, bounded, identity } = config;
         let action_dim = 2 * num_uavs;
         let d_id = if identity { num_uavs } else { 0 };
         let mlp = match kind {
@@ -224,21 +239,33 @@ pub struct CriticHead {
     pub identity: bool,
 }
 
+/// The shape of a [`CriticHead`]; `d_uav`, `num_uavs` and `identity` are read by the per-UAV
+/// critic only, as in [`ActorHeadConfig`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CriticHeadConfig {
+    /// Team or per-UAV.
+    pub kind: CriticHeadKind,
+    /// Width of the fused features.
+    pub d_in: usize,
+    /// Width of a UAV's own embedding.
+    pub d_uav: usize,
+    /// Hidden width of the MLP.
+    pub d_hidden: usize,
+    /// K.
+    pub num_uavs: usize,
+    /// Append UAV k's one-hot index to its input.
+    pub identity: bool,
+}
+
 impl CriticHead {
-    /// Registers `{name}.l1`, `{name}.l2` (gain 1). `d_uav`, `num_uavs` and `identity` are read
-    /// by the per-UAV critic only, as in [`ActorHead::new`].
-    #[allow(clippy::too_many_arguments)]
+    /// Registers `{name}.l1`, `{name}.l2` (gain 1).
     pub fn new<T: Real>(
         store: &mut ParamStore<T>,
         init: &mut Init,
         name: &str,
-        kind: CriticHeadKind,
-        d_in: usize,
-        d_uav: usize,
-        d_hidden: usize,
-        num_uavs: usize,
-        identity: bool,
+        config: CriticHeadConfig,
     ) -> Result<Self> {
+        let CriticHeadConfig { kind, d_in, d_uav, d_hidden, num_uavs, identity } = config;
         let identity = identity && kind == CriticHeadKind::PerUav;
         let d = match kind {
             CriticHeadKind::Team => d_in,
@@ -320,6 +347,15 @@ mod tests {
     use crate::autodiff::checks::Gen;
     use crate::nn::testing::gradcheck;
 
+    /// Heads on fused width 4, UAV embedding width 3, hidden 5, K = 3.
+    fn actor_config(kind: ActorHeadKind, bounded: bool, identity: bool) -> ActorHeadConfig {
+        ActorHeadConfig { kind, d_in: 4, d_uav: 3, d_hidden: 5, num_uavs: 3, bounded, identity }
+    }
+
+    fn critic_config(kind: CriticHeadKind, identity: bool) -> CriticHeadConfig {
+        CriticHeadConfig { kind, d_in: 4, d_uav: 3, d_hidden: 5, num_uavs: 3, identity }
+    }
+
     #[test]
     fn heads_gradients() {
         // Both actor kinds, with and without the tanh bound and the UAV index, on 2 states of 3 UAVs.
@@ -329,23 +365,12 @@ mod tests {
             (ActorHeadKind::Joint, true, false),
         ] {
             let mut store = ParamStore::<f64>::new();
-            let actor =
-                ActorHead::new(&mut store, &mut Init::new(1), "actor", kind, 4, 3, 5, 3, bounded, identity).unwrap();
-            let critic =
-                CriticHead::new(&mut store, &mut Init::new(2), "critic", CriticHeadKind::Team, 4, 3, 5, 3, false)
-                    .unwrap();
-            let uav_critic = CriticHead::new(
-                &mut store,
-                &mut Init::new(5),
-                "uav_critic",
-                CriticHeadKind::PerUav,
-                4,
-                3,
-                5,
-                3,
-                identity,
-            )
-            .unwrap();
+            let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", actor_config(kind, bounded, identity));
+            let actor = actor.unwrap();
+            let critic = critic_config(CriticHeadKind::Team, false);
+            let critic = CriticHead::new(&mut store, &mut Init::new(2), "critic", critic).unwrap();
+            let uav_critic = critic_config(CriticHeadKind::PerUav, identity);
+            let uav_critic = CriticHead::new(&mut store, &mut Init::new(5), "uav_critic", uav_critic).unwrap();
             let mut g = Gen::new(3);
             let mut inputs: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -1.0, 1.0)).collect();
             let n = inputs.len();
@@ -370,9 +395,8 @@ mod tests {
         scale: f64,
     ) -> impl Fn(&crate::autodiff::Tensor<f64>) -> crate::autodiff::Tensor<f64> {
         let mut store = ParamStore::<f64>::new();
-        let actor =
-            ActorHead::new(&mut store, &mut Init::new(1), "actor", ActorHeadKind::PerUav, 4, 3, 5, 3, true, identity)
-                .unwrap();
+        let config = actor_config(ActorHeadKind::PerUav, true, identity);
+        let actor = ActorHead::new(&mut store, &mut Init::new(1), "actor", config).unwrap();
         let mut g = Gen::new(7);
         let values: Vec<_> = store.values().iter().map(|v| g.uniform(v.shape(), -scale, scale)).collect();
         let fused = g.uniform(&[2, 4], -1.0, 1.0);

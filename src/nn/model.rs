@@ -28,14 +28,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::autodiff::{Indices, Real, Tape, Var};
 
-use super::attention::CrossAttention;
+use super::attention::{AttentionConfig, CrossAttention};
 use super::batch::{GraphBatch, ObsBatch};
 use super::conv::{CnnConfig, CnnEncoder};
 use super::degat::{DegatEncoder, Edges};
 use super::error::{in_range, NnError, Result};
 use super::fusion::{GateGradient, GateInit, GatedFusion};
 use super::gcn::GcnEncoder;
-use super::heads::{ActorHead, ActorHeadKind, CriticHead, CriticHeadKind};
+use super::heads::{ActorHead, ActorHeadConfig, ActorHeadKind, CriticHead, CriticHeadConfig, CriticHeadKind};
 use super::init::{Init, GAIN_HIDDEN};
 use super::linear::Linear;
 use super::params::{Bound, ParamStore};
@@ -410,8 +410,8 @@ impl Body {
                 let tok = c.cnn.channels[2];
                 let (d, h, gh) = (c.d_model, c.attn_heads, c.graph_hidden);
                 let fusion = Fusion {
-                    graph_from_img: CrossAttention::new(s, init, "xattn_g", d, tok, tok, d, h)?,
-                    img_from_graph: CrossAttention::new(s, init, "xattn_i", d, gh, gh, d, h)?,
+                    graph_from_img: CrossAttention::new(s, init, "xattn_g", AttentionConfig::new(d, tok, d, h))?,
+                    img_from_graph: CrossAttention::new(s, init, "xattn_i", AttentionConfig::new(d, gh, d, h))?,
                     gate: GatedFusion::new(s, init, "fusion", d, c.gate_init)?,
                 };
                 Body::MmDegat { cnn, graph, fusion }
@@ -489,29 +489,12 @@ impl<T: Real> ActorCritic<T> {
         let body = Body::new(s, init, &c)?;
         // A UAV's own embedding: its last graph-layer node embedding, or its raw node features.
         let d_uav = if c.kind.uses_graph() { c.graph_hidden } else { c.node_dim };
-        let actor = ActorHead::new(
-            s,
-            init,
-            "actor",
-            c.actor_head,
-            c.d_model,
-            d_uav,
-            c.head_hidden,
-            c.num_uavs,
-            c.bounded_mean,
-            c.uav_identity,
-        )?;
-        let critic = CriticHead::new(
-            s,
-            init,
-            "critic",
-            c.critic_head,
-            c.d_model,
-            d_uav,
-            c.head_hidden,
-            c.num_uavs,
-            c.uav_identity,
-        )?;
+        let (d_in, d_hidden, num_uavs, identity) = (c.d_model, c.head_hidden, c.num_uavs, c.uav_identity);
+        let kind = c.actor_head;
+        let actor_config = ActorHeadConfig { kind, d_in, d_uav, d_hidden, num_uavs, bounded: c.bounded_mean, identity };
+        let actor = ActorHead::new(s, init, "actor", actor_config)?;
+        let critic_config = CriticHeadConfig { kind: c.critic_head, d_in, d_uav, d_hidden, num_uavs, identity };
+        let critic = CriticHead::new(s, init, "critic", critic_config)?;
         Ok(ActorCritic { config, params: store, body, actor, critic })
     }
 

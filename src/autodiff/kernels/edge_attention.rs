@@ -323,6 +323,18 @@ fn forward_nodes<T: Real>(
     }
 }
 
+/// What the backward reads besides the inputs: the output `y` and its gradient `g` (both
+/// `[N, D]`), and the forward's weights `alpha` in CSR order (`[E, H]`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Upstream<'a, T> {
+    /// The forward's output.
+    pub y: &'a [T],
+    /// The output's gradient.
+    pub g: &'a [T],
+    /// The attention weights, in CSR order.
+    pub alpha: &'a [T],
+}
+
 /// Which inputs want a gradient.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Wants {
@@ -352,18 +364,16 @@ wide_fn! {
     /// Backward of the receiving nodes `lo..hi` (the equations of
     /// [`crate::autodiff::ops::edge_attention`]). Returns the chunk's partial sums of `dwe`
     /// (`[De, D]`) and `da` (`[D]`), each empty unless wanted.
-    #[allow(clippy::too_many_arguments)]
     fn backward_chunk<T: Real>(
         x: &Inputs<'_, T>,
         csr: &Csr,
-        alpha: &[T],
+        up: Upstream<'_, T>,
         want: Wants,
-        g: &[T],
-        y: &[T],
         lo: usize,
         hi: usize,
         out: ChunkOut<'_, T>,
     ) -> (Vec<T>, Vec<T>) {
+        let Upstream { y, g, alpha } = up;
         let Dims { d, de, heads, dh, .. } = x.dims;
         let slope = x.slope;
         let base = csr.offsets[lo];
@@ -462,17 +472,14 @@ pub(crate) struct Rows<'s, T> {
     pub de: &'s mut [T],
 }
 
-/// Backward over every receiving node, chunks in parallel, from the output gradient `g`, the
-/// output `y` and the saved CSR-ordered `alpha`: fills `rows` and returns each chunk's partial
-/// sums of `dwe` and `da`, in chunk order, for [`add_partials`].
-#[allow(clippy::too_many_arguments)]
+/// Backward over every receiving node, chunks in parallel, from the output, its gradient and
+/// the saved CSR-ordered weights (`up`): fills `rows` and returns each chunk's partial sums of
+/// `dwe` and `da`, in chunk order, for [`add_partials`].
 pub(crate) fn backward<T: Real>(
     x: &Inputs<'_, T>,
     by_dst: &Csr,
-    alpha: &[T],
+    up: Upstream<'_, T>,
     want: Wants,
-    g: &[T],
-    y: &[T],
     rows: Rows<'_, T>,
 ) -> (Vec<Vec<T>>, Vec<Vec<T>>) {
     let Dims { n, d, de, .. } = x.dims;
@@ -495,7 +502,7 @@ pub(crate) fn backward<T: Real>(
         .with_min_len(min_chunks_per_task(by_dst.order.len(), chunks))
         .map(|(c, ((dzi, dz), de))| {
             let (lo, hi) = chunk_nodes(c, n);
-            backward_chunk(x, by_dst, alpha, want, g, y, lo, hi, ChunkOut { dzi, dz, de })
+            backward_chunk(x, by_dst, up, want, lo, hi, ChunkOut { dzi, dz, de })
         })
         .unzip()
 }

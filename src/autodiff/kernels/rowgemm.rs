@@ -48,7 +48,7 @@ const MIN_PARALLEL_WORK: usize = 1 << 21;
 /// indexing; the tape's ops check shapes before they get here).
 pub fn gemm_rows<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
     assert!(a.len() == m * k, "gemm_rows: a must hold m x k elements");
-    run(a, (k, 1), b, c, m, k, n, false);
+    run(a, (k, 1), b, c, (m, k, n), false);
 }
 
 /// `c += a b`, shapes as in [`gemm_rows`]: each element's chain starts from its old value of `c`
@@ -58,7 +58,7 @@ pub fn gemm_rows<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: 
 /// As [`gemm_rows`].
 pub fn gemm_rows_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize) {
     assert!(a.len() == m * k, "gemm_rows_acc: a must hold m x k elements");
-    run(a, (k, 1), b, c, m, k, n, true);
+    run(a, (k, 1), b, c, (m, k, n), true);
 }
 
 /// `c = at^T b` (or `c += at^T b` when `accumulate`) with `at [k, m]` row-major: the product
@@ -66,10 +66,9 @@ pub fn gemm_rows_acc<T: Real>(a: &[T], b: &[T], c: &mut [T], m: usize, k: usize,
 ///
 /// # Panics
 /// As [`gemm_rows`].
-#[allow(clippy::too_many_arguments)]
 pub fn gemm_rows_at<T: Real>(at: &[T], b: &[T], c: &mut [T], m: usize, k: usize, n: usize, accumulate: bool) {
     assert!(at.len() == m * k, "gemm_rows_at: at must hold k x m elements");
-    run(at, (1, m), b, c, m, k, n, accumulate);
+    run(at, (1, m), b, c, (m, k, n), accumulate);
 }
 
 /// `dst [cols, rows] = src [rows, cols]^T`, in 16 x 16 blocks so both sides stay in cache.
@@ -91,15 +90,12 @@ pub fn transpose<T: Real>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
 }
 
 /// `a` is read at `a[i rs + p cs]` for row `i`, step `p`.
-#[allow(clippy::too_many_arguments)]
 fn run<T: Real>(
     a: &[T],
     (rs, cs): (usize, usize),
     b: &[T],
     c: &mut [T],
-    m: usize,
-    k: usize,
-    n: usize,
+    (m, k, n): (usize, usize, usize),
     accumulate: bool,
 ) {
     assert!(b.len() == k * n && c.len() == m * n, "gemm_rows: slice lengths do not match shapes");
@@ -112,16 +108,16 @@ fn run<T: Real>(
         }
         return;
     }
-    let job = Job { isa: Isa::current(), k, rs, cs, accumulate };
-    let out = Out { ptr: c.as_mut_ptr(), n };
     let threads = rayon::current_num_threads();
+    // One block per thread: tiles are uniform, and every extra block re-reads all of `b`
+    // (for a weight gradient, `b` is the whole batch's output gradient).
+    let leaf = (m * n * k).div_ceil(threads).max(MIN_PARALLEL_WORK);
+    let job = Job { isa: Isa::current(), k, rs, cs, accumulate, leaf };
+    let out = Out { ptr: c.as_mut_ptr(), n };
     if threads == 1 || m * n * k < MIN_PARALLEL_WORK {
         serial(job, a, b, out, m, 0, n);
     } else {
-        // One block per thread: tiles are uniform, and every extra block re-reads all of `b`
-        // (for a weight gradient, `b` is the whole batch's output gradient).
-        let leaf = (m * n * k).div_ceil(threads).max(MIN_PARALLEL_WORK);
-        split(job, a, b, out, m, 0, n, leaf);
+        split(job, a, b, out, m, 0, n);
     }
 }
 
@@ -137,6 +133,8 @@ struct Job {
     cs: usize,
     /// Whether chains start from `c` (`c += a b`) rather than zero.
     accumulate: bool,
+    /// Multiply-adds below which [`split`] stops halving a block.
+    leaf: usize,
 }
 
 /// The inner dimension is walked in blocks of this many steps, so the block of `b` that every
@@ -184,18 +182,17 @@ impl<T: Copy> Out<T> {
 
 /// Halves the block of rows (or, when there are few rows, of columns) of `c` until blocks are
 /// small, running the halves with `rayon::join`. Cuts fall on tile boundaries.
-#[allow(clippy::too_many_arguments)]
-fn split<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize, leaf: usize) {
+fn split<T: Real>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize, j0: usize, j1: usize) {
     let cols = j1 - j0;
-    if m * cols * job.k <= leaf || (m <= MR && cols <= NR) {
+    if m * cols * job.k <= job.leaf || (m <= MR && cols <= NR) {
         serial(job, a, b, c, m, j0, j1);
     } else if m > MR && (m >= cols || cols <= NR) {
         let mid = (m / 2).div_ceil(MR) * MR;
         let (a2, c2) = (&a[mid * job.rs..], c.rows_from(mid));
-        rayon::join(|| split(job, a, b, c, mid, j0, j1, leaf), || split(job, a2, b, c2, m - mid, j0, j1, leaf));
+        rayon::join(|| split(job, a, b, c, mid, j0, j1), || split(job, a2, b, c2, m - mid, j0, j1));
     } else {
         let mid = j0 + (cols / 2).div_ceil(NR) * NR;
-        rayon::join(|| split(job, a, b, c, m, j0, mid, leaf), || split(job, a, b, c, m, mid, j1, leaf));
+        rayon::join(|| split(job, a, b, c, m, j0, mid), || split(job, a, b, c, m, mid, j1));
     }
 }
 
@@ -282,12 +279,21 @@ impl<'a, T> Lhs<'a, T> {
     }
 }
 
-/// A register-tile kernel: one `R x W` block of `c` at columns `j..j + W`, over `kc` steps of
-/// the inner dimension, from the start of `a`; row `p` of `b` is `b[p n + j..p n + j + W]`
-/// (`n = c.n`). Chains start from zero, or from `c` when `load`.
+/// Where a tile lies in the walk over the product: `kc` steps of the inner dimension, at column
+/// `j` of `c`, its chains started from zero or, when `load`, from the partial sums in `c`.
+#[derive(Clone, Copy)]
+struct At {
+    kc: usize,
+    j: usize,
+    load: bool,
+}
+
+/// A register-tile kernel: one `R x W` block of `c` at columns `at.j..at.j + W`, over `at.kc`
+/// steps of the inner dimension, from the start of `a`; row `p` of `b` is
+/// `b[p n + j..p n + j + W]` (`n = c.n`). Chains start from zero, or from `c` when `at.load`.
 trait Tiles<T> {
     /// Computes and writes the tile.
-    fn tile<const R: usize, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, kc: usize, j: usize, load: bool);
+    fn tile<const R: usize, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, at: At);
 }
 
 /// The portable kernel: fixed-size arrays and `mul_add`, which the compiler vectorises for
@@ -296,8 +302,8 @@ struct Chain;
 
 impl<T: Real> Tiles<T> for Chain {
     #[inline(always)]
-    fn tile<const R: usize, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, kc: usize, j: usize, load: bool) {
-        let n = c.n;
+    fn tile<const R: usize, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, at: At) {
+        let (n, At { kc, j, load }) = (c.n, at);
         let mut acc = [[T::zero(); W]; R];
         if load {
             for (r, row) in acc.iter_mut().enumerate() {
@@ -324,7 +330,7 @@ impl<T: Real> Tiles<T> for Chain {
 /// speed. Same arithmetic, element by element (`_mm512_fmadd_ps` is a fused multiply-add).
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Lhs, Out, Tiles};
+    use super::{At, Lhs, Out, Tiles};
     use std::arch::x86_64::{
         __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
@@ -339,15 +345,8 @@ mod avx512 {
 
     impl Tiles<f32> for F32 {
         #[inline(always)]
-        fn tile<const R: usize, const W: usize>(
-            a: Lhs<'_, f32>,
-            b: &[f32],
-            c: Out<f32>,
-            kc: usize,
-            j: usize,
-            load: bool,
-        ) {
-            let (n, vs) = (c.n, W / L);
+        fn tile<const R: usize, const W: usize>(a: Lhs<'_, f32>, b: &[f32], c: Out<f32>, at: At) {
+            let (n, vs, At { kc, j, load }) = (c.n, W / L, at);
             assert!(
                 W.is_multiple_of(L)
                     && vs <= MAXV
@@ -399,7 +398,7 @@ mod avx512 {
 /// the bits are those of every other copy.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Lhs, Out, Tiles};
+    use super::{At, Lhs, Out, Tiles};
     use std::arch::x86_64::{
         __m256, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_setzero_ps, _mm256_storeu_ps,
     };
@@ -418,18 +417,15 @@ mod avx2 {
     /// The caller has bounded every read of `a` and `b` and owns those elements of `c`; the CPU
     /// has AVX2 and FMA.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     unsafe fn sub<const RS: usize, const VS: usize>(
         a: Lhs<'_, f32>,
         b: &[f32],
         c: Out<f32>,
-        kc: usize,
-        j: usize,
-        load: bool,
+        at: At,
         r0: usize,
         v0: usize,
     ) {
-        let n = c.n;
+        let (n, At { kc, j, load }) = (c.n, at);
         let col = j + v0 * L;
         let mut acc: [[__m256; VS]; RS] = [[_mm256_setzero_ps(); VS]; RS];
         if load {
@@ -465,34 +461,24 @@ mod avx2 {
     /// # Safety
     /// As [`sub`].
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     unsafe fn rows<const RS: usize, const VS: usize, const W: usize>(
         a: Lhs<'_, f32>,
         b: &[f32],
         c: Out<f32>,
-        kc: usize,
-        j: usize,
-        load: bool,
+        at: At,
         r0: usize,
     ) {
         let mut v0 = 0;
         while v0 < W / L {
-            sub::<RS, VS>(a, b, c, kc, j, load, r0, v0);
+            sub::<RS, VS>(a, b, c, at, r0, v0);
             v0 += VS;
         }
     }
 
     impl Tiles<f32> for F32 {
         #[inline(always)]
-        fn tile<const R: usize, const W: usize>(
-            a: Lhs<'_, f32>,
-            b: &[f32],
-            c: Out<f32>,
-            kc: usize,
-            j: usize,
-            load: bool,
-        ) {
-            let n = c.n;
+        fn tile<const R: usize, const W: usize>(a: Lhs<'_, f32>, b: &[f32], c: Out<f32>, at: At) {
+            let (n, At { kc, j, .. }) = (c.n, at);
             assert!(
                 W.is_multiple_of(2 * L)
                     && a.a.len() > (R - 1) * a.rs + (kc - 1) * a.cs
@@ -505,23 +491,23 @@ mod avx2 {
             unsafe {
                 match R {
                     // One row: up to 64 columns per sub-tile, so 8 chains hide the FMA latency.
-                    1 if W.is_multiple_of(ACC * L) => rows::<1, ACC, W>(a, b, c, kc, j, load, 0),
-                    1 if W.is_multiple_of(4 * L) => rows::<1, 4, W>(a, b, c, kc, j, load, 0),
-                    1 => rows::<1, 2, W>(a, b, c, kc, j, load, 0),
-                    2 if W.is_multiple_of(4 * L) => rows::<2, 4, W>(a, b, c, kc, j, load, 0),
-                    2 => rows::<2, 2, W>(a, b, c, kc, j, load, 0),
-                    3 => rows::<3, 2, W>(a, b, c, kc, j, load, 0),
+                    1 if W.is_multiple_of(ACC * L) => rows::<1, ACC, W>(a, b, c, at, 0),
+                    1 if W.is_multiple_of(4 * L) => rows::<1, 4, W>(a, b, c, at, 0),
+                    1 => rows::<1, 2, W>(a, b, c, at, 0),
+                    2 if W.is_multiple_of(4 * L) => rows::<2, 4, W>(a, b, c, at, 0),
+                    2 => rows::<2, 2, W>(a, b, c, at, 0),
+                    3 => rows::<3, 2, W>(a, b, c, at, 0),
                     _ => {
                         // Groups of 4 rows by 16 columns, then the 0-3 rows left.
                         let mut r0 = 0;
                         while R - r0 >= 4 {
-                            rows::<4, 2, W>(a, b, c, kc, j, load, r0);
+                            rows::<4, 2, W>(a, b, c, at, r0);
                             r0 += 4;
                         }
                         match R - r0 {
-                            3 => rows::<3, 2, W>(a, b, c, kc, j, load, r0),
-                            2 => rows::<2, 2, W>(a, b, c, kc, j, load, r0),
-                            1 => rows::<1, 2, W>(a, b, c, kc, j, load, r0),
+                            3 => rows::<3, 2, W>(a, b, c, at, r0),
+                            2 => rows::<2, 2, W>(a, b, c, at, r0),
+                            1 => rows::<1, 2, W>(a, b, c, at, r0),
                             _ => {}
                         }
                     }
@@ -549,32 +535,31 @@ fn blocks<T: Real, K: Tiles<T>>(job: Job, a: &[T], b: &[T], c: Out<T>, m: usize,
             // FMA latency, so they take four panels at a time.
             if m <= 2 && j1 - j >= WIDE {
                 for i in 0..m {
-                    K::tile::<1, WIDE>(lhs.from(i, kb), bk, c.rows_from(i), kc, j, load);
+                    K::tile::<1, WIDE>(lhs.from(i, kb), bk, c.rows_from(i), At { kc, j, load });
                 }
                 j += WIDE;
                 continue;
             }
-            column_panel::<T, K, NR>(lhs, bk, c, m, kb, kc, j, load);
+            column_panel::<T, K, NR>(lhs, bk, c, m, kb, At { kc, j, load });
             j += NR;
         }
         if j1 - j == NR / 2 {
             // Exactly a half panel left (a weight gradient with 16 output channels): its tiles
             // read `b` in place, without the padded copy below.
-            column_panel::<T, K, { NR / 2 }>(lhs, bk, c, m, kb, kc, j, load);
+            column_panel::<T, K, { NR / 2 }>(lhs, bk, c, m, kb, At { kc, j, load });
         } else if j < j1 {
             let (a0, w) = (lhs.from(0, kb), j1 - j);
             if w <= NR / 2 {
-                narrow::<T, K, { NR / 2 }>(a0, bk, c, m, kc, j, w, load);
+                narrow::<T, K, { NR / 2 }>(a0, bk, c, m, At { kc, j, load }, w);
             } else {
-                narrow::<T, K, NR>(a0, bk, c, m, kc, j, w, load);
+                narrow::<T, K, NR>(a0, bk, c, m, At { kc, j, load }, w);
             }
         }
         kb += kc;
     }
 }
 
-/// Every row tile of the `W` columns from column `j`, over the inner steps `kb..kb + kc`.
-#[allow(clippy::too_many_arguments)]
+/// Every row tile of the `W` columns from column `at.j`, over the inner steps `kb..kb + at.kc`.
 #[inline(always)]
 fn column_panel<T: Real, K: Tiles<T>, const W: usize>(
     lhs: Lhs<'_, T>,
@@ -582,61 +567,41 @@ fn column_panel<T: Real, K: Tiles<T>, const W: usize>(
     c: Out<T>,
     m: usize,
     kb: usize,
-    kc: usize,
-    j: usize,
-    load: bool,
+    at: At,
 ) {
     let mut i = 0;
     while i < m {
         let r = MR.min(m - i);
-        row_tile::<T, K, W>(r, lhs.from(i, kb), bk, c.rows_from(i), kc, j, load);
+        row_tile::<T, K, W>(r, lhs.from(i, kb), bk, c.rows_from(i), at);
         i += r;
     }
 }
 
 /// One tile of `r <= MR` rows and `W` columns: the run-time row count picks the compiled tile.
 #[inline(always)]
-fn row_tile<T: Real, K: Tiles<T>, const W: usize>(
-    r: usize,
-    a: Lhs<'_, T>,
-    b: &[T],
-    c: Out<T>,
-    kc: usize,
-    j: usize,
-    load: bool,
-) {
+fn row_tile<T: Real, K: Tiles<T>, const W: usize>(r: usize, a: Lhs<'_, T>, b: &[T], c: Out<T>, at: At) {
     match r {
-        8 => K::tile::<8, W>(a, b, c, kc, j, load),
-        7 => K::tile::<7, W>(a, b, c, kc, j, load),
-        6 => K::tile::<6, W>(a, b, c, kc, j, load),
-        5 => K::tile::<5, W>(a, b, c, kc, j, load),
-        4 => K::tile::<4, W>(a, b, c, kc, j, load),
-        3 => K::tile::<3, W>(a, b, c, kc, j, load),
-        2 => K::tile::<2, W>(a, b, c, kc, j, load),
-        _ => K::tile::<1, W>(a, b, c, kc, j, load),
+        8 => K::tile::<8, W>(a, b, c, at),
+        7 => K::tile::<7, W>(a, b, c, at),
+        6 => K::tile::<6, W>(a, b, c, at),
+        5 => K::tile::<5, W>(a, b, c, at),
+        4 => K::tile::<4, W>(a, b, c, at),
+        3 => K::tile::<3, W>(a, b, c, at),
+        2 => K::tile::<2, W>(a, b, c, at),
+        _ => K::tile::<1, W>(a, b, c, at),
     }
 }
 
 /// Columns of the one-row tile.
 const WIDE: usize = 4 * NR;
 
-/// The last `w < NR` columns, from column `j`: those columns of `b` are copied into a
+/// The last `w < NR` columns, from column `at.j`: those columns of `b` are copied into a
 /// zero-padded block `W` wide (one or two vectors), the ordinary tiles run on it into a small
 /// buffer, and the first `w` columns of each row are copied out. Padding adds lanes, not
 /// steps, so every element is still the same in-order chain.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn narrow<T: Real, K: Tiles<T>, const W: usize>(
-    a: Lhs<'_, T>,
-    b: &[T],
-    c: Out<T>,
-    m: usize,
-    kc: usize,
-    j: usize,
-    w: usize,
-    load: bool,
-) {
-    let n = c.n;
+fn narrow<T: Real, K: Tiles<T>, const W: usize>(a: Lhs<'_, T>, b: &[T], c: Out<T>, m: usize, at: At, w: usize) {
+    let (n, At { kc, j, load }) = (c.n, at);
     let mut bp = vec![T::zero(); kc * W];
     for (p, row) in bp.chunks_exact_mut(W).enumerate() {
         row[..w].copy_from_slice(&b[p * n + j..p * n + j + w]);
@@ -652,7 +617,7 @@ fn narrow<T: Real, K: Tiles<T>, const W: usize>(
             }
         }
         let t = Out { ptr: tmp.as_mut_ptr().cast::<T>(), n: W };
-        row_tile::<T, K, W>(r, a.from(i, 0), &bp, t, kc, 0, load);
+        row_tile::<T, K, W>(r, a.from(i, 0), &bp, t, At { j: 0, ..at });
         for (l, row) in tmp.iter().enumerate().take(r) {
             ci.write(l, j, &row[..w]);
         }
@@ -675,15 +640,10 @@ mod tests {
     fn run(isa: Isa, a: &[f32], b: &[f32], m: usize, k: usize, n: usize, threads: usize) -> Vec<f32> {
         let mut c = vec![f32::NAN; m * n];
         let out = Out { ptr: c.as_mut_ptr(), n };
-        let job = Job { isa, k, rs: k, cs: 1, accumulate: false };
+        // Small leaves, so that even these small products split across the threads.
+        let job = Job { isa, k, rs: k, cs: 1, accumulate: false, leaf: 1 << 12 };
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| {
-            if threads == 1 {
-                serial(job, a, b, out, m, 0, n)
-            } else {
-                split(job, a, b, out, m, 0, n, 1 << 12)
-            }
-        });
+        pool.install(|| if threads == 1 { serial(job, a, b, out, m, 0, n) } else { split(job, a, b, out, m, 0, n) });
         c
     }
 

@@ -41,6 +41,7 @@
 //! `z` with weight 1:
 //!
 //! ```
+//! use mmdegat::autodiff::ops::edge_attention::EdgeGraph;
 //! use mmdegat::autodiff::{Indices, Tape, Tensor};
 //! let mut t = Tape::<f64>::new();
 //! let m = |t: &mut Tape<f64>, shape: Vec<usize>, v: Vec<f64>| t.param(Tensor::from_shape_vec(shape, v).unwrap());
@@ -50,7 +51,7 @@
 //! let we = m(&mut t, vec![1, 2], vec![1.0, -1.0]); // e_k we = [e_k, -e_k]
 //! let a = m(&mut t, vec![1, 2], vec![0.0, 0.0]); // 1 head of width 2
 //! let (src, dst): (Indices, Indices) = (vec![0, 1, 0].into(), vec![1, 1, 0].into());
-//! let (y, alpha) = t.edge_attention(zi, zj, e, we, a, &src, &dst, 2, 0.2).unwrap();
+//! let (y, alpha) = t.edge_attention([zi, zj, e, we, a], EdgeGraph::new(&src, &dst, 2), 0.2).unwrap();
 //! // z_0 = zi[1] + zj[0] + [1, -1] = [12, 21], z_1 = [15, 22], z_2 = zi[0] + zj[0] + [3, -3] = [4, -1].
 //! let want = [4.0, -1.0, 13.5, 21.5];
 //! assert!(t.value(y).iter().zip(want).all(|(&v, w)| (v - w).abs() < 1e-12));
@@ -59,7 +60,7 @@
 //! ```
 
 use crate::autodiff::error::{AutodiffError, Result};
-use crate::autodiff::kernels::edge_attention::{self as kernel, Csr, Dims, Inputs, Rows, Wants};
+use crate::autodiff::kernels::edge_attention::{self as kernel, Csr, Dims, Inputs, Rows, Upstream, Wants};
 use crate::autodiff::ops::index::check_indices;
 use crate::autodiff::pool::BufferPool;
 use crate::autodiff::scalar::Real;
@@ -119,7 +120,8 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
         let (dwe_parts, da_parts) = {
             let dzi: &mut [T] = if want.zi { acc.slot(zi).flat_mut() } else { &mut [] };
             let rows = Rows { dzi, dz: &mut dz_buf, de: &mut de_buf };
-            kernel::backward(&x, &s.by_dst, &s.alpha, want, g.flat(), y.flat(), rows)
+            let up = Upstream { y: y.flat(), g: g.flat(), alpha: &s.alpha };
+            kernel::backward(&x, &s.by_dst, up, want, rows)
         };
         if want.zj {
             kernel::sum_by_sender(&x, &s.by_dst, &dz_buf, acc.slot(zj).flat_mut());
@@ -139,6 +141,25 @@ impl<T: Real> Backward<T> for EdgeAttention<T> {
             kernel::add_partials(acc.slot(a).flat_mut(), da_parts.into_iter(), &mut total);
             acc.recycle_vec(total);
         }
+    }
+}
+
+/// The graph an edge attention runs over: edge `k` carries a message from node `src[k]` to node
+/// `dst[k]`, among `num_nodes` nodes.
+#[derive(Debug, Clone, Copy)]
+pub struct EdgeGraph<'a> {
+    /// Sending node of each edge.
+    pub src: &'a Indices,
+    /// Receiving node of each edge.
+    pub dst: &'a Indices,
+    /// Nodes (rows of `zi` and `zj`).
+    pub num_nodes: usize,
+}
+
+impl<'a> EdgeGraph<'a> {
+    /// The edges `src[k] -> dst[k]` among `num_nodes` nodes.
+    pub fn new(src: &'a Indices, dst: &'a Indices, num_nodes: usize) -> Self {
+        EdgeGraph { src, dst, num_nodes }
     }
 }
 
@@ -194,19 +215,13 @@ impl<T: Real> Tape<T> {
     /// Returns `(agg [N, D], alpha [E, H])`. `agg` is differentiable with respect to all five
     /// inputs (a node without incoming edges gets a zero row). `alpha` is recorded as a
     /// constant: no gradient flows back through it.
-    #[allow(clippy::too_many_arguments)]
     pub fn edge_attention(
         &mut self,
-        zi: Var,
-        zj: Var,
-        e: Var,
-        we: Var,
-        a: Var,
-        src: &Indices,
-        dst: &Indices,
-        num_nodes: usize,
+        [zi, zj, e, we, a]: [Var; 5],
+        graph: EdgeGraph<'_>,
         slope: T,
     ) -> Result<(Var, Var)> {
+        let EdgeGraph { src, dst, num_nodes } = graph;
         let dims = self.edge_attention_dims([zi, zj, e, we, a], src, dst, num_nodes)?;
         let Dims { n, d, heads, .. } = dims;
         let num_edges = src.len();
@@ -246,6 +261,7 @@ impl<T: Real> Tape<T> {
     /// and all five gradients, to 1e-12. Unlike the fused op, its `alpha` is differentiable.
     ///
     /// ```
+    /// use mmdegat::autodiff::ops::edge_attention::EdgeGraph;
     /// use mmdegat::autodiff::{Indices, Tape, Tensor};
     /// let mut t = Tape::<f64>::new();
     /// let m = |t: &mut Tape<f64>, shape: Vec<usize>, v: Vec<f64>| t.param(Tensor::from_shape_vec(shape, v).unwrap());
@@ -255,23 +271,17 @@ impl<T: Real> Tape<T> {
     /// let we = m(&mut t, vec![1, 2], vec![1.0, -1.0]);
     /// let a = m(&mut t, vec![1, 2], vec![0.3, -0.1]);
     /// let (src, dst): (Indices, Indices) = (vec![0, 1, 0].into(), vec![1, 1, 0].into());
-    /// let (fast, _) = t.edge_attention(zi, zj, e, we, a, &src, &dst, 2, 0.2).unwrap();
-    /// let (plain, _) = t.edge_attention_reference(zi, zj, e, we, a, &src, &dst, 2, 0.2).unwrap();
+    /// let (fast, _) = t.edge_attention([zi, zj, e, we, a], EdgeGraph::new(&src, &dst, 2), 0.2).unwrap();
+    /// let (plain, _) = t.edge_attention_reference([zi, zj, e, we, a], EdgeGraph::new(&src, &dst, 2), 0.2).unwrap();
     /// assert!(t.value(fast).iter().zip(t.value(plain)).all(|(x, y)| (x - y).abs() < 1e-12));
     /// ```
-    #[allow(clippy::too_many_arguments)]
     pub fn edge_attention_reference(
         &mut self,
-        zi: Var,
-        zj: Var,
-        e: Var,
-        we: Var,
-        a: Var,
-        src: &Indices,
-        dst: &Indices,
-        num_nodes: usize,
+        [zi, zj, e, we, a]: [Var; 5],
+        graph: EdgeGraph<'_>,
         slope: T,
     ) -> Result<(Var, Var)> {
+        let EdgeGraph { src, dst, num_nodes } = graph;
         let dims = self.edge_attention_dims([zi, zj, e, we, a], src, dst, num_nodes)?;
         let Dims { d, heads, dh, .. } = dims;
         // z_k = zi[dst_k] + zj[src_k] + e_k we
@@ -331,11 +341,11 @@ mod tests {
     }
 
     fn composed<T: Real>(t: &mut Tape<T>, v: &[Var], src: &Indices, dst: &Indices, n: usize) -> Result<(Var, Var)> {
-        t.edge_attention_reference(v[0], v[1], v[2], v[3], v[4], src, dst, n, T::c(0.2))
+        t.edge_attention_reference([v[0], v[1], v[2], v[3], v[4]], EdgeGraph::new(src, dst, n), T::c(0.2))
     }
 
     fn fused<T: Real>(t: &mut Tape<T>, v: &[Var], src: &Indices, dst: &Indices, n: usize) -> Result<(Var, Var)> {
-        t.edge_attention(v[0], v[1], v[2], v[3], v[4], src, dst, n, T::c(0.2))
+        t.edge_attention([v[0], v[1], v[2], v[3], v[4]], EdgeGraph::new(src, dst, n), T::c(0.2))
     }
 
     type Run<T> = (Tensor<T>, Tensor<T>, Vec<Option<Tensor<T>>>);
@@ -417,7 +427,8 @@ mod tests {
     fn gradients_accumulate_into_an_input_used_twice() {
         // zi = zj: the two contributions land in one slot, as the composed ops' do.
         let c = case(6, 40, 120, 3, 2, 3, 2);
-        let same: Recipe<f64> = |t, v, src, dst, n| t.edge_attention(v[0], v[0], v[2], v[3], v[4], src, dst, n, 0.2);
+        let same: Recipe<f64> =
+            |t, v, src, dst, n| t.edge_attention([v[0], v[0], v[2], v[3], v[4]], EdgeGraph::new(src, dst, n), 0.2);
         let same_composed: Recipe<f64> = |t, v, src, dst, n| {
             let w = [v[0], v[0], v[2], v[3], v[4]];
             composed(t, &w, src, dst, n)
@@ -496,16 +507,28 @@ mod tests {
         let a_bad = t.constant(Tensor::zeros(vec![4, 2]));
         let idx = |v: Vec<usize>| -> Indices { Arc::from(v) };
         let (src, dst) = (idx(vec![0, 1, 2]), idx(vec![1, 1, 3]));
-        assert!(t.edge_attention(z, z, e, we, a, &src, &dst, 4, 0.2).is_ok());
+        assert!(t.edge_attention([z, z, e, we, a], EdgeGraph::new(&src, &dst, 4), 0.2).is_ok());
         let shape_err = |r: Result<(Var, Var)>| matches!(r, Err(AutodiffError::Shape { op: "edge_attention", .. }));
-        assert!(shape_err(t.edge_attention(z, z, e, we, a, &src, &dst, 5, 0.2)), "num_nodes != rows of zi");
-        assert!(shape_err(t.edge_attention(z, z5, e, we, a, &src, &dst, 4, 0.2)), "zj shape");
-        assert!(shape_err(t.edge_attention(z, z, e, we_bad, a, &src, &dst, 4, 0.2)), "we rows");
-        assert!(shape_err(t.edge_attention(z, z, e, we, a_bad, &src, &dst, 4, 0.2)), "H dh != D");
-        assert!(shape_err(t.edge_attention(z, z, e, we, a, &idx(vec![0, 1]), &idx(vec![0, 1]), 4, 0.2)), "E");
-        assert!(shape_err(t.edge_attention(z, z, e, we, a, &src, &idx(vec![0, 1]), 4, 0.2)), "dst length");
-        let err = t.edge_attention(z, z, e, we, a, &src, &idx(vec![1, 4, 0]), 4, 0.2).unwrap_err();
+        assert!(
+            shape_err(t.edge_attention([z, z, e, we, a], EdgeGraph::new(&src, &dst, 5), 0.2)),
+            "num_nodes != rows of zi"
+        );
+        assert!(shape_err(t.edge_attention([z, z5, e, we, a], EdgeGraph::new(&src, &dst, 4), 0.2)), "zj shape");
+        assert!(shape_err(t.edge_attention([z, z, e, we_bad, a], EdgeGraph::new(&src, &dst, 4), 0.2)), "we rows");
+        assert!(shape_err(t.edge_attention([z, z, e, we, a_bad], EdgeGraph::new(&src, &dst, 4), 0.2)), "H dh != D");
+        assert!(
+            shape_err(t.edge_attention([z, z, e, we, a], EdgeGraph::new(&idx(vec![0, 1]), &idx(vec![0, 1]), 4), 0.2)),
+            "E"
+        );
+        assert!(
+            shape_err(t.edge_attention([z, z, e, we, a], EdgeGraph::new(&src, &idx(vec![0, 1]), 4), 0.2)),
+            "dst length"
+        );
+        let err = t.edge_attention([z, z, e, we, a], EdgeGraph::new(&src, &idx(vec![1, 4, 0]), 4), 0.2).unwrap_err();
         assert_eq!(err, AutodiffError::Index { op: "edge_attention", index: 4, position: 1, bound: 4 });
-        assert!(t.edge_attention(z, z, e, we, a, &idx(vec![0, 9, 0]), &dst, 4, 0.2).is_err(), "src bound");
+        assert!(
+            t.edge_attention([z, z, e, we, a], EdgeGraph::new(&idx(vec![0, 9, 0]), &dst, 4), 0.2).is_err(),
+            "src bound"
+        );
     }
 }
