@@ -1,4 +1,4 @@
-"""Ours against PyTorch, cell by cell, alternating: the table of the README's "Performance" section.
+"""Ours against PyTorch, cell by cell, alternating: the table of the "Current figures" section of docs/PERFORMANCE.md.
 
 What it is: a driver for the two benchmarks this directory pairs. For every round and every cell
 (a model and a batch size) it runs `mmdegat bench` (src/cli/bench.rs) and then
@@ -9,7 +9,7 @@ JSON line, to the --raw file; at the end a Markdown table goes to stdout. `--sum
 prints the table of an earlier raw file without running anything.
 
 Why it alternates and what "quiet" means: on a shared virtual machine the speed changes by 2-4x
-from minute to minute (README, "Performance"), and not the same way for both programs. Running
+from minute to minute (docs/PERFORMANCE.md, "Current figures"), and not the same way for both programs. Running
 the two sides back to back keeps each ratio inside one state of the machine, and two measures of
 the machine itself say which state that was:
 - steal: each run's share of CPU time that the hypervisor gave to other guests

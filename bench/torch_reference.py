@@ -7,7 +7,7 @@ Rust `ModelConfig::reference`. The workload is a batch of random states built as
 UAV-user edges within 350 m and UAV-station edges within 80 m (both directions), a self-loop on
 every node, 2 x 64 x 64 uniform images. It needs plain PyTorch only (no torch_geometric: the graph
 layers are written with index_add_ and scatter_reduce); PyTorch >= 1.12 (for
-scatter_reduce(..., "amax")), CPU build is enough. The README's figures used PyTorch 2.15 CPU.
+scatter_reduce(..., "amax")), CPU build is enough. docs/PERFORMANCE.md's figures used PyTorch 2.15 CPU.
 
 Install:  pip install -r bench/requirements.txt   (torch >= 1.12, the CPU build)
 Run:      python bench/torch_reference.py [--model mm-degat] [--batch 64] [--threads 2] [--reps 30]
@@ -19,14 +19,14 @@ and of a train step (forward, a policy-gradient-shaped loss, backward, gradient-
 stole during the timed reps (cpu_steal_pct, as `mmdegat bench` reports it; n/a off Linux).
 With --floor it then prints the train step's GFLOP of products and convolutions (PyTorch's FLOP
 counter), the rate of a 2048^3 GEMM on the same threads, and their quotient: the "GEMM floor", the
-least time any implementation could take at this machine's dense rate (README, "Performance").
+least time any implementation could take at this machine's dense rate (docs/PERFORMANCE.md, "Current figures").
 It also prints the GEMM's rate on 1 thread: their ratio says whether the threads really had a
 core each (about 2x on 2 threads) or shared one with each other or with another guest.
 --gemm-only prints the two GEMM rates and nothing else (bench/compare.py's probe of the machine).
 
 `mmdegat bench --model M --batch B --threads T` (src/cli/bench.rs) times the same network on the
 same kind of workload in the Rust crate and prints one JSON line; run both with the same M, B and
-T on the same machine to compare (README, "Performance"). The random numbers differ between the
+T on the same machine to compare (docs/PERFORMANCE.md, "Current figures"). The random numbers differ between the
 two (torch's generator here, ChaCha8 there); the shapes and distributions are the same.
 """
 import argparse, time, statistics

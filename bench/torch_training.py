@@ -18,7 +18,7 @@ env_s), update_s, other_s (see "Timing"), params and impl (the torch version). O
 parameter count, edges per graph, and per update the losses, approximate KL, clip fraction and
 gradient norm (finite, or it stops) and the last episode's composite score. `--warmup` updates
 (default 1) run first and are not timed. Compare with `mmdegat bench --training --preset quick
---model M --actors 4 --updates U --threads T` on the same machine (README, "Performance").
+--model M --actors 4 --updates U --threads T` on the same machine (docs/PERFORMANCE.md, "Current figures").
 
 What each part mirrors (the quick preset: `experiment::presets::ReproPreset::Quick` in
 src/experiment/presets.rs, scenario k4n100 with `episode_slots` 50 and `image_cells` 16):

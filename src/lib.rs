@@ -34,7 +34,7 @@
 //! 5. `rl/update.rs`: one PPO update end to end (Alg. 1).
 //! 6. `env/sim.rs`: one slot of the simulator (Section III), what the policy acts on.
 //!
-//! The README's "From the paper to the code" table maps each equation of the paper to the
+//! The "From the paper to the code" table of docs/ARCHITECTURE.md maps each equation of the paper to the
 //! function that implements it.
 
 pub mod autodiff;

@@ -3,7 +3,7 @@
 //! On a virtual machine the host may run other guests on the physical cores this one's virtual
 //! CPUs were using. The guest kernel counts that time per CPU as *steal* in `/proc/stat`. When it
 //! is large, timings say more about the neighbours than about the code: on the 2-CPU cloud VM the
-//! README's figures come from, a batch-64 MM-DEGAT train step took 36 ms with no steal and
+//! figures of docs/PERFORMANCE.md come from, a batch-64 MM-DEGAT train step took 36 ms with no steal and
 //! 56 ms with a quarter of the CPUs' time stolen, a minute later. So `mmdegat bench` reports the
 //! share of CPU time stolen during its timed reps, and figures taken at a high share should be
 //! set aside.

@@ -34,7 +34,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
     /// Which layouts: validation (for every decision) or test (for final tables only; never
-    /// choose a setting by its numbers). README, "Splits".
+    /// choose a setting by its numbers). docs/USAGE.md, "Splits".
     #[arg(long, default_value = "validation")]
     pub split: Split,
     /// Explicit episode seeds, comma-separated (overrides --episodes); validation layouts, which

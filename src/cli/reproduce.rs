@@ -52,7 +52,7 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub force: bool,
     /// Which layouts the evaluations use: validation (the default, for every decision) or test
-    /// (final tables only; README, "Splits").
+    /// (final tables only; docs/USAGE.md, "Splits").
     #[arg(long, default_value = "validation")]
     pub split: Split,
     /// Only these of the preset's scenarios (comma-separated, e.g. `k4n100`), or the zoned ones

@@ -168,7 +168,7 @@ pub enum FairnessReward {
     /// `r_F(t) = T_max (J_t - J_{t-1})` with `J_0 = 0`: the slot's change of the index, scaled by
     /// the episode length. Its episode sum is `T_max J_T`, so the return tracks the reported
     /// fairness at the end of the episode (the KPI of Tables III-IV), on the same per-slot scale as
-    /// r_E. The default: with it the critic fits and the learned agents beat random (README).
+    /// r_E. The default: with it the critic fits and the learned agents beat random (docs/EXPERIMENTS.md).
     #[default]
     Increment,
     /// `r_F(t) = J_t`, the running index after slot t: the literal reading. Its sum rewards being
@@ -257,7 +257,7 @@ pub struct ScenarioConfig {
     /// start and for a grounded UAV), each component in [-1, 1]. Not in the paper, whose UAV
     /// features are `[x, y, h, E/E_max, C_k]` (false, the default); the `study` and `smoke`
     /// presets set it, because with it a deterministic (mean-action) policy can keep moving
-    /// instead of parking (README, "Interpretations"). Left out of the JSON when false, so a
+    /// instead of parking (docs/EXPERIMENTS.md, "Interpretations of the paper"). Left out of the JSON when false, so a
     /// config without it, written before the field existed, keeps its bytes and its hash.
     #[serde(skip_serializing_if = "is_false")]
     pub uav_velocity_features: bool,

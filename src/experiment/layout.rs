@@ -23,20 +23,24 @@
 //! mmdegat.lock     the lock of the one process writing the run (its pid while it runs)
 //! ```
 //!
-//! The CSVs' columns, and how their rows are written and read, are [`super::run_csv`]'s. Any
+//! A [`RunDir`] is the directory with these rules attached: the training driver
+//! ([`super::run`]) and the CSV writers ([`super::run_csv`]) reach every file of a run through
+//! it. The CSVs' columns, and how their rows are written and read, are [`super::run_csv`]'s. Any
 //! file of [`RUN_FILES`] or any `eval_*.json` in a directory means it holds a run
-//! ([`existing_run_file`]). A training run takes the directory's lock (`RunLock`, an OS lock on
-//! [`LOCK`]) before it writes anything, then claims the directory (`claim_dir`), clearing a
-//! previous run only when told to (`--force`).
+//! ([`existing_run_file`]). A training run takes the directory's lock ([`RunDir::lock`], an OS
+//! lock on [`LOCK`]) before it writes anything, then claims the directory ([`RunDir::claim`]),
+//! clearing a previous run only when told to (`--force`).
 
+use std::fmt;
 use std::fs::OpenOptions;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::env::ScenarioConfig;
+use crate::rl::TrainConfig;
 
 use super::split::Split;
-use super::{io_err, ExpError, Result};
+use super::{io_err, read_json, write_atomic, ExpError, Result};
 
 /// The resolved config.
 pub const CONFIG: &str = "config.json";
@@ -119,22 +123,108 @@ fn other_evals(dir: &Path) -> Vec<String> {
     names
 }
 
-/// Refuses an occupied `dir` unless `force`, then clears the run files. Called under the
-/// directory's lock, so no other process is writing them.
-pub(crate) fn claim_dir(dir: &Path, force: bool) -> Result<()> {
-    if let Some(file) = existing_run_file(dir) {
-        if !force {
-            return Err(ExpError::Occupied(dir.display().to_string(), file));
-        }
-        // The evaluations of the previous checkpoint on other scenarios go with it.
-        for f in RUN_FILES.into_iter().map(str::to_owned).chain(other_evals(dir)) {
-            let p = dir.join(f);
-            if p.exists() {
-                std::fs::remove_file(&p).map_err(io_err(&p))?;
+/// A run directory: its path, and the rules of the files a run keeps in it (their names above,
+/// the lock, what counts as an occupied directory). It need not exist until [`RunDir::create`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `path`.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        RunDir { path: path.into() }
+    }
+
+    /// Its path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The path of its file `name` (one of [`RUN_FILES`], an evaluation's, [`LOCK`]).
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.path.join(name)
+    }
+
+    /// Whether it holds the file `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.file(name).exists()
+    }
+
+    /// The first run file it holds ([`existing_run_file`]).
+    pub fn existing_run_file(&self) -> Option<String> {
+        existing_run_file(&self.path)
+    }
+
+    /// Creates the directory and its parents.
+    pub(crate) fn create(&self) -> Result<()> {
+        std::fs::create_dir_all(&self.path).map_err(io_err(&self.path))
+    }
+
+    /// Takes its lock, held until the returned value drops ([`RunLock`]); the directory must
+    /// exist.
+    pub(crate) fn lock(&self) -> Result<RunLock> {
+        RunLock::acquire(&self.path)
+    }
+
+    /// Refuses an occupied directory unless `force`, then clears its run files and the
+    /// evaluations of the previous checkpoint on other scenarios. Called under the directory's
+    /// lock, so no other process is writing them.
+    pub(crate) fn claim(&self, force: bool) -> Result<()> {
+        if let Some(file) = self.existing_run_file() {
+            if !force {
+                return Err(ExpError::Occupied(self.to_string(), file));
+            }
+            for f in RUN_FILES.into_iter().map(str::to_owned).chain(other_evals(&self.path)) {
+                self.remove(&f)?;
             }
         }
+        Ok(())
     }
-    Ok(())
+
+    /// Removes its file `name`, if it holds one.
+    pub(crate) fn remove(&self, name: &str) -> Result<()> {
+        let p = self.file(name);
+        if p.exists() {
+            std::fs::remove_file(&p).map_err(io_err(&p))?;
+        }
+        Ok(())
+    }
+
+    /// Writes its file `name` atomically (a temporary file renamed over it).
+    pub(crate) fn write(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        write_atomic(&self.file(name), bytes)
+    }
+
+    /// Appends `text` to its file `name` (a CSV's rows), creating the file when missing.
+    pub(crate) fn append(&self, name: &str, text: &str) -> Result<()> {
+        let p = self.file(name);
+        let mut f = OpenOptions::new().append(true).create(true).open(&p).map_err(io_err(&p))?;
+        f.write_all(text.as_bytes()).map_err(io_err(&p))
+    }
+
+    /// The bytes of its file `name`.
+    pub(crate) fn read(&self, name: &str) -> Result<Vec<u8>> {
+        let p = self.file(name);
+        std::fs::read(&p).map_err(io_err(&p))
+    }
+
+    /// The config its `config.json` records, if it holds one.
+    pub(crate) fn recorded_config(&self) -> Result<Option<TrainConfig>> {
+        let p = self.file(CONFIG);
+        if p.exists() {
+            Ok(Some(read_json(&p, "run config")?))
+        } else {
+            Ok(None)
+        }
+    }
+}
+
+impl fmt::Display for RunDir {
+    /// The path, as errors and progress lines name the run.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.path.display())
+    }
 }
 
 /// The exclusive lock on a run directory, held until dropped.
@@ -149,7 +239,7 @@ pub(crate) struct RunLock {
 
 impl RunLock {
     /// Takes the lock of `dir` (which must exist), or fails at once naming the holder.
-    pub(crate) fn acquire(dir: &Path) -> Result<Self> {
+    fn acquire(dir: &Path) -> Result<Self> {
         let path = dir.join(LOCK);
         let mut file = OpenOptions::new()
             .read(true)
@@ -210,7 +300,7 @@ mod tests {
         assert_eq!(existing_run_file(&dir), None);
         std::fs::write(dir.join(&other), "{}").unwrap();
         assert_eq!(existing_run_file(&dir), Some(other.clone()));
-        claim_dir(&dir, true).unwrap();
+        RunDir::new(&dir).claim(true).unwrap();
         assert!(!dir.join(&other).exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -61,15 +61,14 @@ use crate::rl::{TrainConfig, TrainState, Trainer, UpdateReport};
 
 use super::interrupt::{self, StopSignal};
 use super::layout::{
-    claim_dir, existing_run_file, RunLock, CHECKPOINT, CHECKPOINT_HASHES, CONFIG, CURVE, EPISODES, MANIFEST, METRICS,
-    RUN_FILES, TIMING,
+    RunDir, RunLock, CHECKPOINT, CHECKPOINT_HASHES, CONFIG, CURVE, EPISODES, MANIFEST, METRICS, RUN_FILES, TIMING,
 };
 use super::manifest::Manifest;
 use super::run_csv::{
-    append, checkpoint_hash_row, cut_csvs, episode_rows, header, metrics_row, read_checkpoint_hashes, timing_row,
+    checkpoint_hash_row, cut_csvs, episode_rows, header, metrics_row, read_checkpoint_hashes, timing_row,
     write_headers, CHECKPOINT_HASHES_COLUMNS,
 };
-use super::{io_err, parse_json, pool, read_json, sha256_hex, to_json, write_atomic, ExpError, Result};
+use super::{io_err, parse_json, pool, sha256_hex, to_json, ExpError, Result};
 
 /// Whether the checkpoint's hash after `update` (of `total`, `per_episode` updates to an episode)
 /// is recorded: after every power-of-two number of episodes per actor, and after the last update.
@@ -148,8 +147,8 @@ fn checkpoint_json(trainer: &Trainer) -> Result<String> {
     serde_json::to_string(&state).map_err(|e| ExpError::Serialise(format!("checkpoint: {e}")))
 }
 
-fn write_checkpoint(trainer: &Trainer, dir: &Path) -> Result<()> {
-    write_atomic(&dir.join(CHECKPOINT), checkpoint_json(trainer)?.as_bytes())
+fn write_checkpoint(trainer: &Trainer, dir: &RunDir) -> Result<()> {
+    dir.write(CHECKPOINT, checkpoint_json(trainer)?.as_bytes())
 }
 
 /// A training checkpoint, read and restored.
@@ -186,9 +185,9 @@ pub fn load_checkpoint(path: &Path) -> Result<LoadedCheckpoint> {
 /// runs), every checkpoint hash recorded so far is dropped: those were the hashes of checkpoints
 /// that recorded the old length, which no run of the new length writes. Returns the files and
 /// whether the length changed.
-fn resumed_files(dir: &Path, trainer: &Trainer) -> Result<(Vec<(PathBuf, String)>, bool)> {
-    let path = dir.join(CONFIG);
-    let recorded: Option<TrainConfig> = if path.exists() { Some(read_json(&path, "run config")?) } else { None };
+fn resumed_files(dir: &RunDir, trainer: &Trainer) -> Result<(Vec<(PathBuf, String)>, bool)> {
+    let path = dir.file(CONFIG);
+    let recorded = dir.recorded_config()?;
     let changed = recorded.is_some_and(|c| c.episodes != trainer.config().episodes);
     let mut files = cut_csvs(dir, trainer.updates_done())?;
     if changed {
@@ -242,7 +241,7 @@ fn config_diff(recorded: &TrainConfig, given: &TrainConfig) -> Vec<String> {
 /// `check_config`, `given` must equal the recorded config (`episodes` aside when `episodes` is
 /// given); a difference is refused, naming the fields.
 fn resumed_config(
-    dir: &Path,
+    dir: &RunDir,
     recorded: &TrainConfig,
     given: &TrainConfig,
     check_config: bool,
@@ -255,7 +254,7 @@ fn resumed_config(
         if !diff.is_empty() {
             let more = if diff.len() > 3 { format!("; and {} more", diff.len() - 3) } else { String::new() };
             return Err(ExpError::OtherConfig {
-                dir: dir.display().to_string(),
+                dir: dir.to_string(),
                 diff: diff[..diff.len().min(3)].join("; ") + &more,
             });
         }
@@ -267,15 +266,15 @@ fn resumed_config(
 /// resume asks for ([`resumed_config`], [`Trainer::set_episodes`]); returns the trainer and
 /// the file's bytes. Nothing is written.
 fn open_checkpoint(
-    dir: &Path,
+    dir: &RunDir,
     given: &TrainConfig,
     check_config: bool,
     episodes: Option<usize>,
 ) -> Result<(Trainer, Vec<u8>)> {
-    let c = load_checkpoint(&dir.join(CHECKPOINT))?;
+    let c = load_checkpoint(&dir.file(CHECKPOINT))?;
     let config = resumed_config(dir, &c.config, given, check_config, episodes)?;
     let mut trainer = c.trainer;
-    trainer.set_episodes(config.episodes).map_err(|e| ExpError::Usage(format!("{}: {e}", dir.display())))?;
+    trainer.set_episodes(config.episodes).map_err(|e| ExpError::Usage(format!("{dir}: {e}")))?;
     Ok((trainer, c.bytes))
 }
 
@@ -283,16 +282,16 @@ fn open_checkpoint(
 /// back, rewrites `config.json` if the run's length changed, and removes the finished run's
 /// curve and manifest.
 fn resume_run(
-    dir: &Path,
+    dir: &RunDir,
     given: &TrainConfig,
     check_config: bool,
     episodes: Option<usize>,
 ) -> Result<(Trainer, RunLock)> {
-    let path = dir.join(CHECKPOINT);
+    let path = dir.file(CHECKPOINT);
     // Checked before the lock is taken, so a checkpoint that does not fit changes no file at all.
     let (trainer, bytes) = open_checkpoint(dir, given, check_config, episodes)?;
     resumed_files(dir, &trainer)?;
-    let lock = RunLock::acquire(dir)?;
+    let lock = dir.lock()?;
     // Another process may have written the run between the check and the lock: then check the
     // checkpoint as it is now. The CSVs are read again in any case, under the lock.
     let unchanged = std::fs::read(&path).is_ok_and(|b| b == bytes);
@@ -304,13 +303,10 @@ fn resume_run(
         write_checkpoint(&trainer, dir)?;
     }
     for (p, text) in files {
-        write_atomic(&p, text.as_bytes())?;
+        super::write_atomic(&p, text.as_bytes())?;
     }
     for f in [CURVE, MANIFEST] {
-        let p = dir.join(f);
-        if p.exists() {
-            std::fs::remove_file(&p).map_err(io_err(&p))?;
-        }
+        dir.remove(f)?;
     }
     Ok((trainer, lock))
 }
@@ -322,13 +318,11 @@ const BEFORE_CHECKPOINT: [&str; 5] = [CONFIG, METRICS, EPISODES, TIMING, CHECKPO
 /// The config `--resume` starts from when `dir` has no checkpoint: the one in `config.json`
 /// (the leftover of a run stopped before its first checkpoint, [`resumed_config`]) or else
 /// `given`.
-fn start_config(dir: &Path, given: &TrainConfig, check_config: bool, episodes: Option<usize>) -> Result<TrainConfig> {
-    let path = dir.join(CONFIG);
-    if !path.exists() {
-        return Ok(given.clone());
+fn start_config(dir: &RunDir, given: &TrainConfig, check_config: bool, episodes: Option<usize>) -> Result<TrainConfig> {
+    match dir.recorded_config()? {
+        None => Ok(given.clone()),
+        Some(recorded) => resumed_config(dir, &recorded, given, check_config, episodes),
     }
-    let recorded: TrainConfig = read_json(&path, "run config")?;
-    resumed_config(dir, &recorded, given, check_config, episodes)
 }
 
 /// Opens `dir` for `--resume`: the run in it continues from its checkpoint ([`resume_run`]);
@@ -336,54 +330,54 @@ fn start_config(dir: &Path, given: &TrainConfig, check_config: bool, episodes: O
 /// checkpoint, every row of which a resume would replay) a fresh run starts, and says so.
 /// Returns whether it started fresh.
 fn resume_or_start(
-    dir: &Path,
+    dir: &RunDir,
     given: &TrainConfig,
     check_config: bool,
     episodes: Option<usize>,
 ) -> Result<(Trainer, RunLock, bool)> {
     let resume = || resume_run(dir, given, check_config, episodes).map(|(t, lock)| (t, lock, false));
-    if dir.join(CHECKPOINT).exists() {
+    if dir.has(CHECKPOINT) {
         return resume();
     }
     // Validated before anything is created.
     let config = start_config(dir, given, check_config, episodes)?;
     let trainer = Trainer::new(config.clone())?;
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let lock = RunLock::acquire(dir)?;
+    dir.create()?;
+    let lock = dir.lock()?;
     // Under the lock, as things are now: another process may have started the run meanwhile.
-    if dir.join(CHECKPOINT).exists() {
+    if dir.has(CHECKPOINT) {
         drop(lock);
         return resume();
     }
     let now = start_config(dir, given, check_config, episodes)?;
     let trainer = if now == config { trainer } else { Trainer::new(now.clone())? };
-    if let Some(file) = RUN_FILES.into_iter().find(|f| !BEFORE_CHECKPOINT.contains(f) && dir.join(f).exists()) {
-        return Err(ExpError::Occupied(dir.display().to_string(), format!("{file} but no {CHECKPOINT}")));
+    if let Some(file) = RUN_FILES.into_iter().find(|f| !BEFORE_CHECKPOINT.contains(f) && dir.has(f)) {
+        return Err(ExpError::Occupied(dir.to_string(), format!("{file} but no {CHECKPOINT}")));
     }
-    eprintln!("{}: no checkpoint to resume yet, starting a fresh run", dir.display());
-    claim_dir(dir, true)?;
+    eprintln!("{dir}: no checkpoint to resume yet, starting a fresh run");
+    dir.claim(true)?;
     write_fresh_files(dir, &now)?;
     Ok((trainer, lock, true))
 }
 
 /// Opens `dir` for a fresh run of `config`: validates the config, takes the lock, and only then
 /// clears a previous run (with `force`) and writes the config and the CSV headers.
-fn fresh_run(dir: &Path, config: &TrainConfig, force: bool) -> Result<(Trainer, RunLock)> {
+fn fresh_run(dir: &RunDir, config: &TrainConfig, force: bool) -> Result<(Trainer, RunLock)> {
     let trainer = Trainer::new(config.clone())?;
     // Refused before anything is created; checked again under the lock.
-    if let (Some(file), false) = (existing_run_file(dir), force) {
-        return Err(ExpError::Occupied(dir.display().to_string(), file));
+    if let (Some(file), false) = (dir.existing_run_file(), force) {
+        return Err(ExpError::Occupied(dir.to_string(), file));
     }
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let lock = RunLock::acquire(dir)?;
-    claim_dir(dir, force)?;
+    dir.create()?;
+    let lock = dir.lock()?;
+    dir.claim(force)?;
     write_fresh_files(dir, config)?;
     Ok((trainer, lock))
 }
 
 /// Writes a fresh run's `config.json` and the CSVs' headers.
-fn write_fresh_files(dir: &Path, config: &TrainConfig) -> Result<()> {
-    write_atomic(&dir.join(CONFIG), to_json(config)?.as_bytes())?;
+fn write_fresh_files(dir: &RunDir, config: &TrainConfig) -> Result<()> {
+    dir.write(CONFIG, to_json(config)?.as_bytes())?;
     write_headers(dir)
 }
 
@@ -414,7 +408,7 @@ struct ProgressLines {
 }
 
 impl Progress {
-    fn new(show: bool, bar: bool, dir: &Path, trainer: &Trainer) -> Self {
+    fn new(show: bool, bar: bool, dir: &RunDir, trainer: &Trainer) -> Self {
         use std::io::IsTerminal;
         let total = trainer.total_updates();
         if !show {
@@ -422,7 +416,7 @@ impl Progress {
         }
         if !bar || !std::io::stderr().is_terminal() {
             return Progress::Lines(ProgressLines {
-                dir: dir.display().to_string(),
+                dir: dir.to_string(),
                 total,
                 every: total.div_ceil(10).max(1),
                 episodes: trainer.config().episodes,
@@ -501,7 +495,7 @@ impl Progress {
 /// an episode boundary (where a checkpoint can be taken; every update is one when a rollout is
 /// a whole episode), and the run is left exactly as a `max_updates` stop leaves it.
 pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
-    let dir = &job.out;
+    let dir = &RunDir::new(&job.out);
     // The lock is held to the end of this function, over every write of the run.
     let (mut trainer, _lock, fresh) = match job.existing {
         Existing::Refuse => fresh_run(dir, &job.config, false).map(|(t, l)| (t, l, true))?,
@@ -509,7 +503,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
         Existing::Resume { check_config, episodes } => resume_or_start(dir, &job.config, check_config, episodes)?,
     };
     if let (true, true, Some(note)) = (fresh, job.progress, &job.start_note) {
-        eprintln!("{}: {note}", dir.display());
+        eprintln!("{dir}: {note}");
     }
     let pool = pool(job.threads)?;
     let total = trainer.total_updates();
@@ -538,9 +532,9 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
             let r = trainer.update()?;
             done_here += 1;
             steps = r.env_steps;
-            append(&dir.join(METRICS), &metrics_row(&r))?;
-            append(&dir.join(EPISODES), &episode_rows(&r))?;
-            append(&dir.join(TIMING), &timing_row(r.update, &trainer.last_timing()))?;
+            dir.append(METRICS, &metrics_row(&r))?;
+            dir.append(EPISODES, &episode_rows(&r))?;
+            dir.append(TIMING, &timing_row(r.update, &trainer.last_timing()))?;
             let cadence = trainer.on_episode_boundary() && r.update / every > last_checkpoint / every;
             let point = is_hash_point(r.update, total, per_episode);
             if cadence || point {
@@ -548,10 +542,10 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
                 // The hash row goes first: a crash before the checkpoint is written leaves a row
                 // past the last checkpoint, which `--resume` cuts and replays like the CSVs'.
                 if point {
-                    append(&dir.join(CHECKPOINT_HASHES), &checkpoint_hash_row(r.update, &sha256_hex(json.as_bytes())))?;
+                    dir.append(CHECKPOINT_HASHES, &checkpoint_hash_row(r.update, &sha256_hex(json.as_bytes())))?;
                 }
                 if cadence {
-                    write_atomic(&dir.join(CHECKPOINT), json.as_bytes())?;
+                    dir.write(CHECKPOINT, json.as_bytes())?;
                     last_checkpoint = r.update;
                 }
             }
@@ -564,7 +558,7 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
     write_checkpoint(&trainer, dir)?;
     let finished = trainer.is_done();
     if finished {
-        let curves = super::report::read_episode_curve(&dir.join(EPISODES))?;
+        let curves = super::report::read_episode_curve(&dir.file(EPISODES))?;
         let config = trainer.config();
         let title = format!(
             "{} training on {}, seed {}",
@@ -572,15 +566,15 @@ pub fn train(job: &TrainJob) -> Result<TrainOutcome> {
             super::presets::scenario_label(&config.scenario)?,
             config.seed
         );
-        super::plot::run_curve(&curves, &dir.join(CURVE), &title)?;
+        super::plot::run_curve(&curves, &dir.file(CURVE), &title)?;
         let mut m = Manifest::new("train", job.threads, trainer.config().seed);
         m.train_config = Some(trainer.config().clone());
         for f in [CHECKPOINT, CONFIG, METRICS, EPISODES, CHECKPOINT_HASHES] {
-            let bytes = std::fs::read(dir.join(f)).map_err(io_err(&dir.join(f)))?;
+            let bytes = dir.read(f)?;
             m.sha256.push((f.into(), sha256_hex(&bytes)));
         }
-        m.checkpoint_sha256_at = read_checkpoint_hashes(&dir.join(CHECKPOINT_HASHES))?;
-        write_atomic(&dir.join(MANIFEST), to_json(&m)?.as_bytes())?;
+        m.checkpoint_sha256_at = read_checkpoint_hashes(&dir.file(CHECKPOINT_HASHES))?;
+        dir.write(MANIFEST, to_json(&m)?.as_bytes())?;
     }
     let steps_per_s = (steps - first_steps) as f64 / start.elapsed().as_secs_f64().max(1e-9);
     Ok(TrainOutcome { updates: trainer.updates_done(), total_updates: total, finished, interrupted, steps_per_s })

@@ -16,15 +16,13 @@
 //! rows. No cell holds a comma (numbers, empty cells and hex hashes only), so a row is split on
 //! commas without quoting.
 
-use std::fs::OpenOptions;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::rl::rollout::EpisodeReport;
 use crate::rl::{Timing, UpdateReport};
 
-use super::layout::{CHECKPOINT_HASHES, EPISODES, METRICS, TIMING};
-use super::{io_err, read_text, write_atomic, ExpError, Result};
+use super::layout::{RunDir, CHECKPOINT_HASHES, EPISODES, METRICS, TIMING};
+use super::{read_text, ExpError, Result};
 
 /// The column of every run CSV that holds the update number (from 1).
 pub const UPDATE: &str = "update";
@@ -181,17 +179,11 @@ pub(crate) fn checkpoint_hash_row(update: u64, sha256: &str) -> String {
 }
 
 /// Writes the header line of every CSV of [`RUN_CSVS`] into `dir`, each file atomically, in order.
-pub(crate) fn write_headers(dir: &Path) -> Result<()> {
+pub(crate) fn write_headers(dir: &RunDir) -> Result<()> {
     for (file, columns) in RUN_CSVS {
-        write_atomic(&dir.join(file), format!("{}\n", header(columns)).as_bytes())?;
+        dir.write(file, format!("{}\n", header(columns)).as_bytes())?;
     }
     Ok(())
-}
-
-/// Appends `text` to the file `path`, creating it when missing.
-pub(crate) fn append(path: &Path, text: &str) -> Result<()> {
-    let mut f = OpenOptions::new().append(true).create(true).open(path).map_err(io_err(path))?;
-    f.write_all(text.as_bytes()).map_err(io_err(path))
 }
 
 /// A CSV file read back: its header's column names and its rows' cells, split on commas.
@@ -301,11 +293,11 @@ fn truncated_csv(path: &Path, columns: &[&str], update: u64) -> Result<String> {
 
 /// Every CSV of the run in `dir` ([`RUN_CSVS`]), each with its contents cut back to `update`;
 /// nothing is written.
-pub(crate) fn cut_csvs(dir: &Path, update: u64) -> Result<Vec<(PathBuf, String)>> {
+pub(crate) fn cut_csvs(dir: &RunDir, update: u64) -> Result<Vec<(PathBuf, String)>> {
     RUN_CSVS
         .into_iter()
         .map(|(f, columns)| {
-            let p = dir.join(f);
+            let p = dir.file(f);
             truncated_csv(&p, columns, update).map(|text| (p, text))
         })
         .collect()
@@ -379,14 +371,15 @@ pub(crate) mod tests {
 
     /// The run CSVs with a header and two updates' rows, as a run writes them, in `dir`.
     pub(crate) fn write_run_csvs(dir: &Path) {
-        write_headers(dir).unwrap();
+        let dir = RunDir::new(dir);
+        write_headers(&dir).unwrap();
         for u in [1, 2] {
             let r = update(u);
-            append(&dir.join(METRICS), &metrics_row(&r)).unwrap();
-            append(&dir.join(EPISODES), &episode_rows(&r)).unwrap();
+            dir.append(METRICS, &metrics_row(&r)).unwrap();
+            dir.append(EPISODES, &episode_rows(&r)).unwrap();
             let t = Timing { inference_s: 0.5, env_s: 0.25, update_s: 1.0 };
-            append(&dir.join(TIMING), &timing_row(u, &t)).unwrap();
-            append(&dir.join(CHECKPOINT_HASHES), &checkpoint_hash_row(u, &"ab".repeat(32))).unwrap();
+            dir.append(TIMING, &timing_row(u, &t)).unwrap();
+            dir.append(CHECKPOINT_HASHES, &checkpoint_hash_row(u, &"ab".repeat(32))).unwrap();
         }
     }
 

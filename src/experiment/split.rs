@@ -10,7 +10,7 @@
 //!             (`reproduce --split test`), never to choose a setting
 //! ```
 //!
-//! The rule (README, "Splits"): no setting is chosen by looking at test numbers. A change to the
+//! The rule (docs/USAGE.md, "Splits"): no setting is chosen by looking at test numbers. A change to the
 //! code or a preset made after a test evaluation has been looked at needs a new test range:
 //! [`TEST_RANGE`] goes up by one, [`TEST_BASE`] moves to layouts no command has evaluated, and
 //! the CHANGELOG says so. Hand-given seeds inside the test range are refused, so the test layouts

@@ -9,8 +9,8 @@
 //! The gate is returned with the fused vector: it says how much the policy relies on each
 //! modality, which the trainer logs.
 //!
-//! Where the gate starts is [`GateInit`]: the paper does not say, and it matters (README,
-//! "Interpretations"). With orthogonal `W_g` the starting graph weight is whatever the seed draws
+//! Where the gate starts is [`GateInit`]: the paper does not say, and it matters
+//! (docs/EXPERIMENTS.md, "Interpretations of the paper"). With orthogonal `W_g` the starting graph weight is whatever the seed draws
 //! (0.56, 0.94 and 0.43 on the study's three seeds), and Adam then pushes the gate further the way
 //! it leaned: where it started near one half it shut the graph out (weight 0.02-0.06 after 40
 //! updates) and the UAVs flew at full speed. [`GateInit::Graph`] starts every seed at graph weight
