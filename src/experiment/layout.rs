@@ -27,8 +27,8 @@
 //! ([`super::run`]) and the CSV writers ([`super::run_csv`]) reach every file of a run through
 //! it. The CSVs' columns, and how their rows are written and read, are [`super::run_csv`]'s. Any
 //! file of [`RUN_FILES`] or any `eval_*.json` in a directory means it holds a run
-//! ([`existing_run_file`]). A training run takes the directory's lock ([`RunDir::lock`], an OS
-//! lock on [`LOCK`]) before it writes anything, then claims the directory ([`RunDir::claim`]),
+//! ([`existing_run_file`]). A training run takes the directory's lock (`RunDir::lock`, an OS
+//! lock on [`LOCK`]) before it writes anything, then claims the directory (`RunDir::claim`),
 //! clearing a previous run only when told to (`--force`).
 
 use std::fmt;
@@ -124,7 +124,7 @@ fn other_evals(dir: &Path) -> Vec<String> {
 }
 
 /// A run directory: its path, and the rules of the files a run keeps in it (their names above,
-/// the lock, what counts as an occupied directory). It need not exist until [`RunDir::create`].
+/// the lock, what counts as an occupied directory). It need not exist until `RunDir::create` makes it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunDir {
     path: PathBuf,
