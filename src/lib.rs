@@ -34,8 +34,8 @@
 //! 5. `rl/update.rs`: one PPO update end to end (Alg. 1).
 //! 6. `env/sim.rs`: one slot of the simulator (Section III), what the policy acts on.
 //!
-//! The "From the paper to the code" table of docs/ARCHITECTURE.md maps each equation of the paper to the
-//! function that implements it.
+//! The "From the paper to the code" table of docs/ARCHITECTURE.md maps each equation of the paper
+//! to the function that implements it.
 
 pub mod autodiff;
 pub mod cli;
