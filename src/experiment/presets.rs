@@ -323,27 +323,29 @@ pub struct PresetSpec {
     /// Use the small network ([`tiny_model`]) on a 16x16 image instead of the spec's sizes.
     pub tiny: bool,
     /// Give each UAV node its last move (`uav_velocity_features` of the scenario; not in the
-    /// paper): on in `study`, where it lifted DEGAT-PPO on the validation layouts. `quick` does
-    /// not set it: it was not measured with 50-slot episodes (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
+    /// paper): on in `study`, where it lifted DEGAT-PPO on the validation layouts. `quick` does not
+    /// set it: it was not measured with 50-slot episodes (measurements: docs/EXPERIMENTS.md, "The
+    /// measurements behind each preset setting").
     pub velocity_features: bool,
     /// The critic (`model.critic_head`): `per-uav` in `study`, where each UAV learns from its own
-    /// difference reward (not in the paper): with the team critic the mean action barely moved
-    /// and did not charge. The other presets keep the paper's team critic: `quick` was not
-    /// measured with it (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
+    /// difference reward (not in the paper): with the team critic the mean action barely moved and
+    /// did not charge. The other presets keep the paper's team critic: `quick` was not measured
+    /// with it (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
     pub critic_head: CriticHeadKind,
     /// What "without UAV k" means in each UAV's difference reward (`scenario.difference_reward`,
-    /// read by the per-UAV critic): `reassociate` in `study`, where the users k served go to
-    /// the other UAVs in range when k is taken out, so a UAV that only duplicates another's
-    /// service earns nothing. With the links kept, UAVs over the same users each earned credit for
-    /// their share, and MM-DEGAT's UAVs stayed together (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
-    /// The other presets use the team critic, which does not read it.
+    /// read by the per-UAV critic): `reassociate` in `study`, where the users k served go to the
+    /// other UAVs in range when k is taken out, so a UAV that only duplicates another's service
+    /// earns nothing. With the links kept, UAVs over the same users each earned credit for their
+    /// share, and MM-DEGAT's UAVs stayed together (measurements: docs/EXPERIMENTS.md, "The
+    /// measurements behind each preset setting"). The other presets use the team critic, which does
+    /// not read it.
     pub difference_reward: DifferenceReward,
-    /// Where MM-DEGAT's fusion gate starts (`model.gate_init`; the baselines have no gate):
-    /// `graph` in `study`, graph weight 0.953 in every state (not in the paper, which does not
-    /// say). With the orthogonal draw (`random`) the starting gate depended on the seed, and on the
-    /// two seeds where it started near one half Adam shut the graph out and the UAVs flew at full
-    /// speed (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting"). The other presets keep `random`: they were not measured
-    /// with it.
+    /// Where MM-DEGAT's fusion gate starts (`model.gate_init`; the baselines have no gate): `graph`
+    /// in `study`, graph weight 0.953 in every state (not in the paper, which does not say). With
+    /// the orthogonal draw (`random`) the starting gate depended on the seed, and on the two seeds
+    /// where it started near one half Adam shut the graph out and the UAVs flew at full speed
+    /// (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting"). The
+    /// other presets keep `random`: they were not measured with it.
     pub gate_init: GateInit,
     /// PPO settings (`actors` is set per run): Table II for `paper`, [`learning_ppo`] for the
     /// presets that must learn within a 2-core budget.
@@ -422,12 +424,12 @@ pub fn ablation_variants(base: &TrainConfig) -> Vec<TrainConfig> {
     ]
 }
 
-/// PPO settings that optimise within the `quick` and `study` budgets (50k-480k environment
-/// steps), in the style of CleanRL's `ppo_continuous_action.py`. Each departs from Table II for a
-/// measured reason (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting"): with Table II's 64-sample
-/// minibatches, 3 epochs and whole 500-slot episodes an update takes 3 Adam steps, too few to
-/// learn in this budget; the gradient clip of 250 never binds; reward normalisation puts the value
-/// targets on unit scale.
+/// PPO settings that optimise within the `quick` and `study` budgets (50k-480k environment steps),
+/// in the style of CleanRL's `ppo_continuous_action.py`. Each departs from Table II for a measured
+/// reason (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting"): with
+/// Table II's 64-sample minibatches, 3 epochs and whole 500-slot episodes an update takes 3 Adam
+/// steps, too few to learn in this budget; the gradient clip of 250 never binds; reward
+/// normalisation puts the value targets on unit scale.
 pub fn learning_ppo() -> PpoConfig {
     PpoConfig {
         learning_rate: 3e-4,
@@ -455,7 +457,8 @@ pub fn learning_ppo() -> PpoConfig {
 /// took large steps (KL 0.02, clip fraction 0.25) while its training composite fell.
 ///
 /// The log-std decays over the whole run: holding it after 0.6 of the run helped on one split and
-/// not on the other, and CNN-PPO's training reward then fell (measurements: docs/EXPERIMENTS.md, "The measurements behind each preset setting").
+/// not on the other, and CNN-PPO's training reward then fell (measurements: docs/EXPERIMENTS.md,
+/// "The measurements behind each preset setting").
 pub fn study_ppo() -> PpoConfig {
     PpoConfig { rollout_steps: None, minibatch_size: 64, final_log_std: Some(-1.5), anneal_lr: true, ..learning_ppo() }
 }
