@@ -406,6 +406,18 @@ fn local_reproduce_and_the_planned_jobs_write_the_same_files() {
 }
 
 #[test]
+fn a_zone_scenario_reproduces_to_a_report_with_the_zone_graph_run_and_the_zone_section() {
+    let out = scratch(SUITE, "zones");
+    run_ok(&["reproduce", "--preset", "smoke", "--scenarios", "k4n100-wall", "--out", &out.display().to_string()]);
+    let report = read(&out.join("REPORT.md"));
+    assert!(report.contains("## No-fly zones: does the image help where the graph cannot see the walls?"), "{report}");
+    assert!(report.contains("| mm-degat - degat-ppo/zone-graph |"), "{report}");
+    // A variant's method name (`degat-ppo/zone-graph`) becomes a file name without its `/`.
+    assert!(out.join("diagnostics_k4n100-wall_degat-ppo-zone-graph_s1.svg").is_file());
+    assert!(report.contains("(diagnostics_k4n100-wall_degat-ppo-zone-graph_s1.svg)"), "{report}");
+}
+
+#[test]
 fn a_scenario_file_takes_the_presets_difference_reward_unless_it_sets_one() {
     // `--max-updates 0` writes the run's config without training.
     let dir = scratch(SUITE, "preset-fields");

@@ -20,7 +20,7 @@
 //! whatever their seed counts, and the stratified bootstrap (as rliable does it: resampling runs
 //! within each task) gives its interval without assuming normality.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 
 use rand::{Rng, SeedableRng};
@@ -33,6 +33,16 @@ use super::stats::Summary;
 
 /// The learned methods, in the paper's table order.
 const LEARNED: [&str; 4] = ["mm-degat", "degat-ppo", "cnn-ppo", "gcn-ppo"];
+
+/// DEGAT-PPO trained on the zone-aware graph (`scenario.zone_graph`), as the report names it.
+const ZONE_GRAPH: &str = "degat-ppo/zone-graph";
+
+/// The contrasts that answer the image's case on a scenario with no-fly zones: does the image
+/// help MM-DEGAT where the blind graph cannot see the walls; does telling the graph about the
+/// zones help DEGAT-PPO (the information, not the architecture); and does the image do as well as
+/// being told.
+const ZONE_CONTRASTS: [(&str, &str); 3] =
+    [("mm-degat", "degat-ppo"), (ZONE_GRAPH, "degat-ppo"), ("mm-degat", ZONE_GRAPH)];
 
 /// Bootstrap resamples of the aggregate (fixed, as is the stream's seed: the report is a
 /// function of its inputs).
@@ -47,6 +57,9 @@ pub struct SeedScore {
     pub num_uavs: usize,
     /// Users N.
     pub num_users: usize,
+    /// Whether the scenario has no-fly zones (the paper ran none: its claims are judged on the
+    /// zone-free scenarios; the zoned ones answer the image's case in the report's zone section).
+    pub zoned: bool,
     /// The method's CLI name.
     pub method: String,
     /// The run seed.
@@ -167,6 +180,8 @@ pub struct Scores {
     by_cell: BTreeMap<(String, String), BTreeMap<u64, [f64; 3]>>,
     /// Scenario label -> (K, N), in the order first met.
     scenarios: Vec<(String, usize, usize)>,
+    /// The labels of the scenarios with no-fly zones.
+    zoned: BTreeSet<String>,
 }
 
 impl Scores {
@@ -174,13 +189,22 @@ impl Scores {
     pub fn new(scores: &[SeedScore]) -> Self {
         let mut by_cell: BTreeMap<(String, String), BTreeMap<u64, [f64; 3]>> = BTreeMap::new();
         let mut scenarios: Vec<(String, usize, usize)> = Vec::new();
+        let mut zoned = BTreeSet::new();
         for s in scores {
+            if s.zoned {
+                zoned.insert(s.scenario.clone());
+            }
             by_cell.entry((s.scenario.clone(), s.method.clone())).or_default().insert(s.seed, s.kpis);
             if !scenarios.iter().any(|(l, _, _)| *l == s.scenario) {
                 scenarios.push((s.scenario.clone(), s.num_uavs, s.num_users));
             }
         }
-        Scores { by_cell, scenarios }
+        Scores { by_cell, scenarios, zoned }
+    }
+
+    /// The scenarios with no-fly zones (`zoned`) or without, in the report's order.
+    fn scenarios_with(&self, zoned: bool) -> Vec<&str> {
+        self.scenarios.iter().map(|(s, _, _)| s.as_str()).filter(|s| self.zoned.contains(*s) == zoned).collect()
     }
 
     /// Whether `method` was evaluated on `scenario`.
@@ -220,13 +244,15 @@ impl Scores {
     }
 
     /// The report's composite contrasts, scenario by scenario: MM-DEGAT against each other learned
-    /// method, DEGAT-PPO against GCN-PPO, and every learned method against Greedy, Random and Patrol.
+    /// method, DEGAT-PPO against GCN-PPO, DEGAT-PPO on the zone-aware graph against both (where it
+    /// was run), and every learned method against Greedy, Random and Patrol.
     pub fn table(&self) -> Vec<Contrast> {
         let mut pairs: Vec<(&str, &str)> =
             vec![("mm-degat", "degat-ppo"), ("mm-degat", "cnn-ppo"), ("mm-degat", "gcn-ppo")];
         pairs.push(("degat-ppo", "gcn-ppo"));
+        pairs.extend(&ZONE_CONTRASTS[1..]);
         for reference in ["greedy", "random", "patrol"] {
-            pairs.extend(LEARNED.iter().map(|&m| (m, reference)));
+            pairs.extend(LEARNED.iter().chain([&ZONE_GRAPH]).map(|&m| (m, reference)));
         }
         self.scenarios
             .iter()
@@ -328,10 +354,12 @@ pub struct Fig3 {
     pub diffs: Vec<(u64, f64)>,
 }
 
-/// Judges the paper's claims by `scores` (and the Fig. 3 runs, if any).
+/// Judges the paper's claims by `scores` (and the Fig. 3 runs, if any). The claims of its tables
+/// are judged on the zone-free scenarios (the paper ran no zones); its argument for the image, on
+/// the scenarios with no-fly zones.
 pub fn claims(scores: &Scores, fig3: Option<&Fig3>) -> Vec<Claim> {
     let mut out = Vec::new();
-    let scenarios: Vec<&str> = scores.scenarios.iter().map(|(s, _, _)| s.as_str()).collect();
+    let scenarios = scores.scenarios_with(false);
     let c = |s: &str, a: &str, b: &str, kpi| scores.contrast(s, a, b, kpi);
 
     // 1. MM-DEGAT best in every scenario.
@@ -404,7 +432,7 @@ pub fn claims(scores: &Scores, fig3: Option<&Fig3>) -> Vec<Claim> {
     }
 
     // 5. The paper's ranking, scenario by scenario.
-    for (s, _, _) in &scores.scenarios {
+    for &s in &scenarios {
         let mut order: Vec<&paper::PaperRow> =
             paper::PAPER_ROWS.iter().filter(|r| r.scenario() == short(s) && scores.has(s, r.method)).collect();
         if order.len() < 2 {
@@ -451,7 +479,7 @@ pub fn claims(scores: &Scores, fig3: Option<&Fig3>) -> Vec<Claim> {
 
     // 7. Fairness and efficiency in the paper's direction.
     let mut cells = Vec::new();
-    for (s, _, _) in &scores.scenarios {
+    for &s in &scenarios {
         for b in ["degat-ppo", "cnn-ppo", "gcn-ppo", "greedy"] {
             for kpi in [Kpi::Fairness, Kpi::Efficiency] {
                 let (Some(pa), Some(pb)) = (paper::lookup(short(s), "mm-degat"), paper::lookup(short(s), b)) else {
@@ -484,6 +512,19 @@ pub fn claims(scores: &Scores, fig3: Option<&Fig3>) -> Vec<Claim> {
             verdict: Verdict::all(cells.iter().copied()),
         });
     }
+
+    // 8. The image's case: where there are walls the graph cannot see, the image helps.
+    let zoned: Vec<Contrast> =
+        scores.scenarios_with(true).iter().filter_map(|s| c(s, "mm-degat", "degat-ppo", Kpi::Composite)).collect();
+    if !zoned.is_empty() {
+        out.push(Claim {
+            claim: "Fusing the image helps where the graph is blind to geometry, such as a wall (Section I; the paper \
+                    ran no zones)"
+                .into(),
+            figure: format!("MM-DEGAT - DEGAT-PPO with no-fly zones: {}", listed(&zoned).join("; ")),
+            verdict: Verdict::all(zoned.iter().map(Verdict::of)),
+        });
+    }
     out
 }
 
@@ -499,6 +540,7 @@ pub fn markdown(scores: &Scores, fig3: Option<&Fig3>) -> String {
         let _ = writeln!(md, "| {} | {} | **{}** |", c.claim, c.figure, c.verdict.name());
     }
     md.push_str(&ablation(scores));
+    md.push_str(&zones(scores));
     let table = scores.table();
     md.push_str(
         "\n## Paired contrasts (composite)\n\nMean over seeds of the per-seed difference, with its 95% CI (Student t), \
@@ -593,6 +635,41 @@ fn ablation(scores: &Scores) -> String {
     md
 }
 
+/// The zone section, for the scenarios with no-fly zones: the [`ZONE_CONTRASTS`] with their CIs
+/// and a plain reading.
+fn zones(scores: &Scores) -> String {
+    let mut rows = Vec::new();
+    for s in scores.scenarios_with(true) {
+        for (a, b) in ZONE_CONTRASTS {
+            if let Some(x) = scores.contrast(s, a, b, Kpi::Composite) {
+                rows.push(format!(
+                    "| {s} | {a} - {b} | {} | {} | {:+.1} % | {} |",
+                    x.diff.n,
+                    signed(&x),
+                    x.relative_pct,
+                    Verdict::of(&x).plain(x.diff.n)
+                ));
+            }
+        }
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\n## No-fly zones: does the image help where the graph cannot see the walls?\n\nUAVs cannot fly into \
+         the zones. MM-DEGAT sees them in its image (channel 1); DEGAT-PPO's graph does not show them; \
+         `degat-ppo/zone-graph` is DEGAT-PPO on a graph that is told the zones (one node per zone). The first row \
+         asks whether the image helps where the paper says it should, the second whether the information helps \
+         the graph-only method, the third whether the image does as well as being told. Composite, paired by \
+         seed, 95% CI (Student t).\n\n| scenario | A - B | seeds | difference | relative | A against B |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(md, "{r}");
+    }
+    md
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -603,6 +680,7 @@ mod tests {
             scenario: scenario.into(),
             num_uavs: k,
             num_users: n,
+            zoned: scenario.contains("-wall"),
             method: method.into(),
             seed,
             kpis: [composite + 0.1, composite - 0.1, composite],
@@ -641,7 +719,8 @@ mod tests {
         assert_eq!(Verdict::of(&z).plain(z.diff.n), "too few seeds");
         // A scenario with no-fly zones has the size of k4n100 but none of the paper's numbers.
         let wall = "k4n100-wall (00000000)";
-        let zoned: Vec<SeedScore> = rows.iter().map(|r| SeedScore { scenario: wall.into(), ..r.clone() }).collect();
+        let zoned: Vec<SeedScore> =
+            rows.iter().map(|r| SeedScore { scenario: wall.into(), zoned: true, ..r.clone() }).collect();
         let w = Scores::new(&zoned).contrast(wall, "mm-degat", "degat-ppo", Kpi::Composite).unwrap();
         assert_eq!((w.diff.mean, w.paper_relative_pct), (x.diff.mean, None));
     }
@@ -707,10 +786,49 @@ mod tests {
         let md = markdown(&scores, Some(&fig3));
         assert!(md.contains("| k4n100 (00000000) | mm-degat - degat-ppo | 3 | -0.030 ± 0.000 |"), "{md}");
         assert!(!md.contains("## Ablation"), "no variants, no ablation table");
+        assert!(!md.contains("No-fly zones") && !md.contains("zone-graph"), "no zones, no zone section");
         // A variant of MM-DEGAT is set against the preset's MM-DEGAT, seed by seed.
         let mut with_variant = rows.clone();
         with_variant.extend((1..=3).map(|seed| score(s, "mm-degat/no-index", seed, 0.75 + seed as f64 * 0.005)));
         let md = markdown(&Scores::new(&with_variant), None);
         assert!(md.contains("| k4n100 (00000000) | no-index | 3 | 0.760 ± 0.012 | -0.050 ± 0.000 |"), "{md}");
+    }
+
+    #[test]
+    fn a_zoned_scenario_judges_the_images_case_and_stays_out_of_the_papers_claims() {
+        let (free, wall) = ("k4n100 (00000000)", "k4n100-wall (11111111)");
+        let mut rows = Vec::new();
+        for seed in 1..=3u64 {
+            let s = seed as f64;
+            for (m, c) in [("mm-degat", 0.80), ("degat-ppo", 0.83), ("greedy", 0.5)] {
+                rows.push(score(free, m, seed, c + 0.005 * s));
+            }
+            // With walls: MM-DEGAT above both DEGAT-PPOs, and Greedy above every learned method.
+            for (m, c) in [
+                ("mm-degat", 0.70 + 0.01 * s),
+                ("degat-ppo", 0.60),
+                (ZONE_GRAPH, 0.65 + 0.005 * s * s),
+                ("greedy", 0.9),
+            ] {
+                rows.push(score(wall, m, seed, c));
+            }
+        }
+        let scores = Scores::new(&rows);
+        let claims = claims(&scores, None);
+        let claim = |start: &str| claims.iter().find(|c| c.claim.starts_with(start)).unwrap();
+        assert_eq!(claim("Fusing the image helps").verdict, Verdict::Reproduced);
+        assert!(claim("Fusing the image helps").figure.contains("k4n100-wall +0.120 ± 0.025"), "{claims:?}");
+        // The paper's claims are judged where the paper ran: Greedy's lead with walls is not counted.
+        assert_eq!(claim("Every DRL method beats").verdict, Verdict::Reproduced);
+        assert!(!claim("MM-DEGAT has the best").figure.contains("wall"), "{claims:?}");
+        let md = markdown(&scores, None);
+        assert!(md.contains("## No-fly zones"), "{md}");
+        // Zone graph - blind graph per seed: 0.055, 0.070, 0.095.
+        let row = md.lines().find(|l| l.starts_with("| k4n100-wall (11111111) | degat-ppo/zone-graph - degat-ppo |"));
+        assert!(row.is_some_and(|r| r.contains("| 3 | +0.073 ±") && r.ends_with("| **above** |")), "{md}");
+        assert!(md.contains("| k4n100-wall (11111111) | mm-degat - degat-ppo/zone-graph | 3 | +0.047 ±"), "{md}");
+        // The zone-aware DEGAT-PPO meets the references in the contrast table.
+        assert!(md.contains("| k4n100-wall (11111111) | degat-ppo/zone-graph - greedy | 3 |"), "{md}");
+        assert!(!md.contains("| k4n100 (00000000) | degat-ppo/zone-graph"), "{md}");
     }
 }

@@ -179,6 +179,7 @@ pub(super) fn seed_scores(evals: &[FoundEval]) -> Vec<claims::SeedScore> {
                 scenario: f.scenario.label(),
                 num_uavs: f.result.num_uavs,
                 num_users: f.result.num_users,
+                zoned: f.scenario.zoned,
                 method: f.result.method.clone(),
                 seed: f.result.seed,
                 kpis: [s.fairness.mean, s.efficiency.mean, s.composite.mean],

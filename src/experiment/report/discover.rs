@@ -159,12 +159,22 @@ pub(super) struct ScenarioId {
     pub(super) name: String,
     /// The [`scenario_hash`] of the full config.
     pub(super) hash: String,
+    /// Whether it has no-fly zones: the paper's claims are judged on zone-free scenarios only,
+    /// and zoned ones get the report's zone section ([`claims`](super::super::claims)).
+    pub(super) zoned: bool,
 }
 
 impl ScenarioId {
     pub(super) fn of(config: &ScenarioConfig) -> Result<Self> {
         let (order, num_uavs, num_users) = scenario_key(config.num_uavs, config.num_users);
-        Ok(ScenarioId { order, num_uavs, num_users, name: scenario_name(config), hash: scenario_hash(config)? })
+        Ok(ScenarioId {
+            order,
+            num_uavs,
+            num_users,
+            name: scenario_name(config),
+            hash: scenario_hash(config)?,
+            zoned: !config.no_fly_zones.is_empty(),
+        })
     }
 
     /// `k4n100 (3fa2c1d0)`.

@@ -204,13 +204,15 @@ pub(super) struct DiagnosticsPicture {
     pub(super) missing: Vec<&'static str>,
 }
 
-/// The label of a training setup in file names and tables: the method, `-single` with one actor
-/// (as `reproduce` names the Fig. 3 runs).
+/// The label of a training setup in file names, as `reproduce` names its run directories: the
+/// method with a variant's `/` spelled `-` (`mm-degat/no-index` -> `mm-degat-no-index`: a `/`
+/// would be a directory), and `-single` with one actor (the Fig. 3 runs).
 pub(super) fn setup_name(method: &str, single: bool) -> String {
+    let method = method.replace('/', "-");
     if single {
         format!("{method}-single")
     } else {
-        method.to_owned()
+        method
     }
 }
 
