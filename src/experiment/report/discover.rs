@@ -32,6 +32,7 @@ pub(super) fn discover(inputs: &[PathBuf], split: Option<Split>) -> Result<Found
         return Err(ExpError::NoRuns(names()));
     }
     found.split = keep_split(&mut found.evals, split, &names())?;
+    attach_variants(&mut found);
     let mut notes = Vec::new();
     merge_repeats(
         &mut found.evals,
@@ -320,6 +321,56 @@ pub(super) fn scan(dir: &Path, input: usize, found: &mut Found) -> Result<()> {
     Ok(())
 }
 
+/// Whether two scenarios set the same task: equal in every field but those that shape only what
+/// a policy is trained on or observes (the fairness reward, the difference reward, the velocity
+/// features), which leave the physics, the layouts and the KPIs as they are.
+fn same_task(a: &ScenarioConfig, b: &ScenarioConfig) -> bool {
+    let a_as_b = ScenarioConfig {
+        fairness_reward: b.fairness_reward,
+        difference_reward: b.difference_reward,
+        uav_velocity_features: b.uav_velocity_features,
+        ..a.clone()
+    };
+    a_as_b == *b
+}
+
+/// Where each scenario met only by variants belongs: an ablation variant that undoes a reward or
+/// observation setting of its preset (keep-links, running-fairness, no-velocity, paper-literal)
+/// gets another [`scenario_hash`], yet meets its preset's layouts and KPIs, so it is reported in
+/// the one scenario of `presets` (those with a method's plain run) that sets the same task.
+/// Scenarios with no such home, or with two, stay as they are.
+fn variant_homes(
+    configs: &BTreeMap<ScenarioId, ScenarioConfig>,
+    presets: &BTreeSet<ScenarioId>,
+) -> BTreeMap<ScenarioId, ScenarioId> {
+    let mut homes = BTreeMap::new();
+    for (id, config) in configs.iter().filter(|(id, _)| !presets.contains(*id)) {
+        let mut home = presets.iter().filter(|p| configs.get(*p).is_some_and(|c| same_task(config, c)));
+        if let (Some(p), None) = (home.next(), home.next()) {
+            homes.insert(id.clone(), p.clone());
+        }
+    }
+    homes
+}
+
+/// Moves the runs of variants into their preset's scenario ([`variant_homes`]).
+fn attach_variants(found: &mut Found) {
+    let presets: BTreeSet<ScenarioId> =
+        found.evals.iter().filter(|e| !e.result.method.contains('/')).map(|e| e.scenario.clone()).collect();
+    let homes = variant_homes(&found.configs, &presets);
+    for e in &mut found.evals {
+        if let Some(home) = homes.get(&e.scenario) {
+            e.scenario = home.clone();
+        }
+    }
+    for t in &mut found.trains {
+        if let Some(home) = homes.get(&t.scenario) {
+            t.scenario = home.clone();
+        }
+    }
+    found.configs.retain(|id, _| !homes.contains_key(id));
+}
+
 /// Sorts `items` by `key` (stably, so the first found comes first) and keeps one of each key:
 /// a repeat that `same` finds equal to the kept one is dropped with a note, any other repeat is
 /// a [`ExpError::Conflict`] naming both places.
@@ -424,6 +475,38 @@ mod tests {
         let err = read_episode_curve(&dir.join(EPISODES)).unwrap_err().to_string();
         assert!(err.contains("episodes.csv") && err.contains("no `episode` column"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_variant_that_changes_only_a_reward_or_observation_field_is_reported_in_its_presets_scenario() {
+        use crate::env::{DifferenceReward, FairnessReward};
+        let preset = ScenarioConfig {
+            difference_reward: DifferenceReward::Reassociate,
+            uav_velocity_features: true,
+            ..ScenarioConfig::default()
+        };
+        let keep_links = ScenarioConfig { difference_reward: DifferenceReward::KeepLinks, ..preset.clone() };
+        let literal = ScenarioConfig {
+            fairness_reward: FairnessReward::Running,
+            uav_velocity_features: false,
+            ..keep_links.clone()
+        };
+        let higher = ScenarioConfig { uav_altitude_m: preset.uav_altitude_m + 20.0, ..keep_links.clone() };
+        let id = |c: &ScenarioConfig| ScenarioId::of(c).unwrap();
+        let configs: BTreeMap<ScenarioId, ScenarioConfig> =
+            [&preset, &keep_links, &literal, &higher].into_iter().map(|c| (id(c), c.clone())).collect();
+        assert_eq!(configs.len(), 4, "four hashes");
+        let homes = variant_homes(&configs, &BTreeSet::from([id(&preset)]));
+        assert_eq!(homes.get(&id(&keep_links)), Some(&id(&preset)));
+        assert_eq!(homes.get(&id(&literal)), Some(&id(&preset)));
+        assert_eq!(homes.get(&id(&higher)), None, "another altitude is another task");
+        assert_eq!(homes.len(), 2);
+        // With two scenarios that could be its home, a variant keeps its own.
+        let twin = ScenarioConfig { fairness_reward: FairnessReward::Running, ..preset.clone() };
+        let both = BTreeSet::from([id(&preset), id(&twin)]);
+        let mut with_twin = configs.clone();
+        with_twin.insert(id(&twin), twin);
+        assert_eq!(variant_homes(&with_twin, &both).get(&id(&keep_links)), None);
     }
 
     #[test]
