@@ -66,6 +66,9 @@ pub struct SeedScore {
     pub seed: u64,
     /// Mean fairness, normalised efficiency and composite over the seed's evaluation episodes.
     pub kpis: [f64; 3],
+    /// Mean over the same episodes of the UAV moves a no-fly zone stopped (0 without zones): what
+    /// the zones did to the policy, beside what it scored.
+    pub zone_blocked_moves: f64,
 }
 
 /// Which KPI a contrast is of.
@@ -178,6 +181,8 @@ impl Verdict {
 pub struct Scores {
     /// (scenario, method) -> seed -> KPIs.
     by_cell: BTreeMap<(String, String), BTreeMap<u64, [f64; 3]>>,
+    /// (scenario, method) -> seed -> moves a zone stopped per episode, for the zoned scenarios.
+    blocked: BTreeMap<(String, String), BTreeMap<u64, f64>>,
     /// Scenario label -> (K, N), in the order first met.
     scenarios: Vec<(String, usize, usize)>,
     /// The labels of the scenarios with no-fly zones.
@@ -190,16 +195,18 @@ impl Scores {
         let mut by_cell: BTreeMap<(String, String), BTreeMap<u64, [f64; 3]>> = BTreeMap::new();
         let mut scenarios: Vec<(String, usize, usize)> = Vec::new();
         let mut zoned = BTreeSet::new();
+        let mut blocked: BTreeMap<(String, String), BTreeMap<u64, f64>> = BTreeMap::new();
         for s in scores {
             if s.zoned {
                 zoned.insert(s.scenario.clone());
+                blocked.entry((s.scenario.clone(), s.method.clone())).or_default().insert(s.seed, s.zone_blocked_moves);
             }
             by_cell.entry((s.scenario.clone(), s.method.clone())).or_default().insert(s.seed, s.kpis);
             if !scenarios.iter().any(|(l, _, _)| *l == s.scenario) {
                 scenarios.push((s.scenario.clone(), s.num_uavs, s.num_users));
             }
         }
-        Scores { by_cell, scenarios, zoned }
+        Scores { by_cell, blocked, scenarios, zoned }
     }
 
     /// The scenarios with no-fly zones (`zoned`) or without, in the report's order.
@@ -210,6 +217,15 @@ impl Scores {
     /// Whether `method` was evaluated on `scenario`.
     fn has(&self, scenario: &str, method: &str) -> bool {
         self.by_cell.contains_key(&(scenario.to_owned(), method.to_owned()))
+    }
+
+    /// The paired difference `a - b` of the moves a zone stopped per episode on the zoned
+    /// `scenario`, over the seeds both have (`None` when they share none).
+    fn blocked_contrast(&self, scenario: &str, a: &str, b: &str) -> Option<Summary> {
+        let cell = |m: &str| self.blocked.get(&(scenario.to_owned(), m.to_owned()));
+        let (sa, sb) = (cell(a)?, cell(b)?);
+        let diffs: Vec<f64> = sa.iter().filter_map(|(s, x)| sb.get(s).map(|y| x - y)).collect();
+        (!diffs.is_empty()).then(|| Summary::of(&diffs))
     }
 
     /// The paired contrast `a - b` of `kpi` on `scenario`, over the seeds both have (`None` when
@@ -333,9 +349,15 @@ pub struct Claim {
 
 /// `mean ± ci` of a contrast, `+0.012 ± 0.020`.
 fn signed(c: &Contrast) -> String {
-    match c.diff.ci95 {
-        Some(ci) => format!("{:+.3} ± {:.3}", c.diff.mean, ci),
-        None => format!("{:+.3} (n={})", c.diff.mean, c.diff.n),
+    signed_summary(&c.diff, 3)
+}
+
+/// `mean ± ci` of a difference with its sign and `digits` decimals (`+0.012 (n=1)` without an
+/// interval).
+fn signed_summary(d: &Summary, digits: usize) -> String {
+    match d.ci95 {
+        Some(ci) => format!("{:+.digits$} ± {ci:.digits$}", d.mean),
+        None => format!("{:+.digits$} (n={})", d.mean, d.n),
     }
 }
 
@@ -636,20 +658,34 @@ fn ablation(scores: &Scores) -> String {
 }
 
 /// The zone section, for the scenarios with no-fly zones: the [`ZONE_CONTRASTS`] with their CIs
-/// and a plain reading.
+/// and a plain reading, and what the zones did to each policy (the moves they stopped).
 fn zones(scores: &Scores) -> String {
-    let mut rows = Vec::new();
+    let (mut rows, mut moves) = (Vec::new(), Vec::new());
     for s in scores.scenarios_with(true) {
         for (a, b) in ZONE_CONTRASTS {
             if let Some(x) = scores.contrast(s, a, b, Kpi::Composite) {
+                let stopped = scores.blocked_contrast(s, a, b).map_or_else(String::new, |d| signed_summary(&d, 0));
                 rows.push(format!(
-                    "| {s} | {a} - {b} | {} | {} | {:+.1} % | {} |",
+                    "| {s} | {a} - {b} | {} | {} | {:+.1} % | {} | {stopped} |",
                     x.diff.n,
                     signed(&x),
                     x.relative_pct,
                     Verdict::of(&x).plain(x.diff.n)
                 ));
             }
+        }
+        for ((scenario, method), seeds) in scores.blocked.iter().filter(|((sc, _), _)| sc == s) {
+            let per_seed: Vec<f64> = seeds.values().copied().collect();
+            let composite: Vec<f64> = scores.by_cell[&(scenario.clone(), method.clone())]
+                .values()
+                .map(|k| k[Kpi::Composite.index()])
+                .collect();
+            moves.push(format!(
+                "| {s} | {method} | {} | {} | {} |",
+                per_seed.len(),
+                Summary::of(&composite).display(3),
+                Summary::of(&per_seed).display(0)
+            ));
         }
     }
     if rows.is_empty() {
@@ -661,10 +697,19 @@ fn zones(scores: &Scores) -> String {
          `degat-ppo/zone-graph` is DEGAT-PPO on a graph that is told the zones (one node per zone). The first row \
          asks whether the image helps where the paper says it should, the second whether the information helps \
          the graph-only method, the third whether the image does as well as being told. Composite, paired by \
-         seed, 95% CI (Student t).\n\n| scenario | A - B | seeds | difference | relative | A against B |\n\
-         |---|---|---|---|---|---|\n",
+         seed, 95% CI (Student t); the last column is the paired difference of the UAV moves a zone stopped per \
+         evaluation episode (mean action).\n\n| scenario | A - B | seeds | difference | relative | A against B | \
+         moves stopped, A - B |\n|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
+        let _ = writeln!(md, "{r}");
+    }
+    md.push_str(
+        "\nWhat the zones did to each policy: the UAV moves a zone stopped per evaluation episode (summed over \
+         the UAVs and slots, mean action; an episode has K x T_max moves), mean ± 95% CI over seeds, beside the \
+         composite.\n\n| scenario | method | seeds | composite | moves stopped per episode |\n|---|---|---|---|---|\n",
+    );
+    for r in moves {
         let _ = writeln!(md, "{r}");
     }
     md
@@ -684,6 +729,7 @@ mod tests {
             method: method.into(),
             seed,
             kpis: [composite + 0.1, composite - 0.1, composite],
+            zone_blocked_moves: 0.0,
         }
     }
 
@@ -804,13 +850,14 @@ mod tests {
                 rows.push(score(free, m, seed, c + 0.005 * s));
             }
             // With walls: MM-DEGAT above both DEGAT-PPOs, and Greedy above every learned method.
-            for (m, c) in [
-                ("mm-degat", 0.70 + 0.01 * s),
-                ("degat-ppo", 0.60),
-                (ZONE_GRAPH, 0.65 + 0.005 * s * s),
-                ("greedy", 0.9),
+            // The zones stop MM-DEGAT's UAVs less often than the blind DEGAT-PPO's.
+            for (m, c, stopped) in [
+                ("mm-degat", 0.70 + 0.01 * s, 100.0 + 10.0 * s),
+                ("degat-ppo", 0.60, 200.0),
+                (ZONE_GRAPH, 0.65 + 0.005 * s * s, 150.0),
+                ("greedy", 0.9, 50.0),
             ] {
-                rows.push(score(wall, m, seed, c));
+                rows.push(SeedScore { zone_blocked_moves: stopped, ..score(wall, m, seed, c) });
             }
         }
         let scores = Scores::new(&rows);
@@ -825,8 +872,14 @@ mod tests {
         assert!(md.contains("## No-fly zones"), "{md}");
         // Zone graph - blind graph per seed: 0.055, 0.070, 0.095.
         let row = md.lines().find(|l| l.starts_with("| k4n100-wall (11111111) | degat-ppo/zone-graph - degat-ppo |"));
-        assert!(row.is_some_and(|r| r.contains("| 3 | +0.073 ±") && r.ends_with("| **above** |")), "{md}");
+        assert!(row.is_some_and(|r| r.contains("| 3 | +0.073 ±") && r.ends_with("| **above** | -50 ± 0 |")), "{md}");
         assert!(md.contains("| k4n100-wall (11111111) | mm-degat - degat-ppo/zone-graph | 3 | +0.047 ±"), "{md}");
+        // Moves stopped, MM-DEGAT - DEGAT-PPO per seed: -90, -80, -70 (t_{0.975,2} 10 / sqrt 3 = 24.8).
+        assert!(md.contains("| k4n100-wall (11111111) | mm-degat - degat-ppo | 3 | +0.120 ± 0.025 | +20.0 % | **above** | -80 ± 25 |"), "{md}");
+        assert!(md.contains("| k4n100-wall (11111111) | mm-degat | 3 | 0.720 ± 0.025 | 120 ± 25 |"), "{md}");
+        assert!(md.contains("| k4n100-wall (11111111) | greedy | 3 | 0.900 ± 0.000 | 50 ± 0 |"), "{md}");
+        // The zone-free scenario has no such rows.
+        assert!(!md.contains("| k4n100 (00000000) | mm-degat | 3 |"), "{md}");
         // The zone-aware DEGAT-PPO meets the references in the contrast table.
         assert!(md.contains("| k4n100-wall (11111111) | degat-ppo/zone-graph - greedy | 3 |"), "{md}");
         assert!(!md.contains("| k4n100 (00000000) | degat-ppo/zone-graph"), "{md}");

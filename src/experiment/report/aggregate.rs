@@ -183,9 +183,16 @@ pub(super) fn seed_scores(evals: &[FoundEval]) -> Vec<claims::SeedScore> {
                 method: f.result.method.clone(),
                 seed: f.result.seed,
                 kpis: [s.fairness.mean, s.efficiency.mean, s.composite.mean],
+                zone_blocked_moves: mean_blocked_moves(&f.result),
             }
         })
         .collect()
+}
+
+/// The mean over an evaluation's (mean-action) episodes of the UAV moves a no-fly zone stopped.
+fn mean_blocked_moves(e: &EvalResult) -> f64 {
+    let total: usize = e.episodes.iter().map(|x| x.zone_blocked_moves).sum();
+    total as f64 / e.episodes.len().max(1) as f64
 }
 
 /// The Fig. 3 runs as paired differences: per seed, the last tenth's training reward of MM-DEGAT
