@@ -20,7 +20,8 @@ Scenario = Union[str, "os.PathLike[str]", Mapping[str, Any]]
 
 def scenario_names() -> list[str]:
     """The names of the built-in scenarios: the paper's four (`k3n100`, `k4n100`, `k5n100`,
-    `k4n150`) and the no-fly-zone ones built from k4n100 (`k4n100-wall`, `k4n100-blocks`)."""
+    `k4n150`) and the no-fly-zone ones built from k4n100 (`k4n100-wall`, `k4n100-blocks`,
+    `k4n100-wide-wall`)."""
     return list(_core.scenario_names())
 
 

@@ -56,8 +56,8 @@ pub struct ReproduceArgs {
     #[arg(long, default_value = "validation")]
     pub split: Split,
     /// Only these of the preset's scenarios (comma-separated, e.g. `k4n100`), or the zoned ones
-    /// (`k4n100-wall`, `k4n100-blocks`, run with the preset's settings); default all. The
-    /// Fig. 3 single-environment run belongs to the first of them.
+    /// (`k4n100-wall`, `k4n100-blocks`, `k4n100-wide-wall`, run with the preset's settings);
+    /// default all. The Fig. 3 single-environment run belongs to the first of them.
     #[arg(long, value_delimiter = ',')]
     pub scenarios: Vec<String>,
 }

@@ -386,7 +386,7 @@ impl Default for ScenarioConfig {
 }
 
 /// The paper's evaluated scenarios (Tables III and IV; all other constants are the defaults) and
-/// two of ours with no-fly zones, built from k4n100 (docs/scenarios/).
+/// three of ours with no-fly zones, built from k4n100 (docs/scenarios/).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
     /// K = 3 UAVs, N = 100 users (Table III).
@@ -403,13 +403,18 @@ pub enum Preset {
     /// k4n100 with nine scattered blocks (five rectangles, four discs) over 17% of the area,
     /// each at least 100 m from a station. Not in the paper.
     K4N100Blocks,
+    /// k4n100-wall with the wall 100 m thick (x = 450-550 m) and the same gap: on a 16 x 16
+    /// image (62.5 m cells, the `study` preset's) the thin wall covers no cell centre, so the
+    /// image cannot show it; this one covers two columns of cells, with the gap two cells
+    /// open. Not in the paper.
+    K4N100WideWall,
 }
 
 impl Preset {
     /// The paper's four scenarios, in table order.
     pub const ALL: [Preset; 4] = [Preset::K3N100, Preset::K4N100, Preset::K5N100, Preset::K4N150];
     /// Our scenarios with no-fly zones (not in the paper).
-    pub const ZONED: [Preset; 2] = [Preset::K4N100Wall, Preset::K4N100Blocks];
+    pub const ZONED: [Preset; 3] = [Preset::K4N100Wall, Preset::K4N100Blocks, Preset::K4N100WideWall];
 
     /// Every scenario preset: the paper's, then the zoned ones.
     pub fn every() -> impl Iterator<Item = Preset> {
@@ -425,6 +430,7 @@ impl Preset {
             Preset::K4N150 => "k4n150",
             Preset::K4N100Wall => "k4n100-wall",
             Preset::K4N100Blocks => "k4n100-blocks",
+            Preset::K4N100WideWall => "k4n100-wide-wall",
         }
     }
 
@@ -432,7 +438,7 @@ impl Preset {
     pub fn config(self) -> ScenarioConfig {
         let (k, n) = match self {
             Preset::K3N100 => (3, 100),
-            Preset::K4N100 | Preset::K4N100Wall | Preset::K4N100Blocks => (4, 100),
+            Preset::K4N100 | Preset::K4N100Wall | Preset::K4N100Blocks | Preset::K4N100WideWall => (4, 100),
             Preset::K5N100 => (5, 100),
             Preset::K4N150 => (4, 150),
         };
@@ -440,6 +446,9 @@ impl Preset {
         let disc = |centre: [f64; 2], radius: f64| Zone::Circle { centre, radius };
         let no_fly_zones = match self {
             Preset::K4N100Wall => vec![rect([480.0, 0.0], [520.0, 450.0]), rect([480.0, 550.0], [520.0, 1000.0])],
+            Preset::K4N100WideWall => {
+                vec![rect([450.0, 0.0], [550.0, 450.0]), rect([450.0, 550.0], [550.0, 1000.0])]
+            }
             Preset::K4N100Blocks => vec![
                 rect([400.0, 380.0], [600.0, 620.0]),
                 rect([80.0, 420.0], [180.0, 580.0]),
@@ -791,6 +800,16 @@ mod tests {
             let clear = blocks.no_fly_zones.iter().all(|z| z.push_out(*s, 100.0) == *s);
             assert!(clear, "a block lies within 100 m of station {s:?}");
         }
+        // On the study preset's 16 x 16 image (62.5 m cells) the 40 m wall covers no cell centre;
+        // the 100 m one covers two columns (centres 468.75 and 531.25 m) and leaves the gap open.
+        use super::super::zones::unseen_in_image;
+        assert_eq!(unseen_in_image(&wall.no_fly_zones, 1000.0, 16), [0, 1]);
+        assert!(unseen_in_image(&wall.no_fly_zones, 1000.0, 64).is_empty());
+        let wide = Preset::K4N100WideWall.config();
+        assert!(unseen_in_image(&wide.no_fly_zones, 1000.0, 16).is_empty());
+        assert!(unseen_in_image(&blocks.no_fly_zones, 1000.0, 16).is_empty());
+        let wide_cross = |y: f64| super::super::zones::blocked_move(&wide.no_fly_zones, [300.0, y], [700.0, y]).1;
+        assert!(!wide_cross(500.0) && wide_cross(300.0) && wide_cross(800.0));
         // docs/scenarios/ holds each one as a file `trace --config` and `eval --config` read.
         for p in Preset::ZONED {
             let path = format!("{}/docs/scenarios/{}.json", env!("CARGO_MANIFEST_DIR"), p.name());

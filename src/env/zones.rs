@@ -222,6 +222,16 @@ pub fn inside_any(zones: &[Zone], p: [f64; 2]) -> bool {
     zones.iter().any(|z| z.contains(p))
 }
 
+/// The indices of the zones that hold no cell centre of a `cells` x `cells` image of a square
+/// area of side `side_m`. Image channel 1 marks exactly the cells whose centres lie in a zone, so
+/// it cannot show these (a 40 m wall on 62.5 m cells, say); the physics still stops UAVs at them.
+pub fn unseen_in_image(zones: &[Zone], side_m: f64, cells: usize) -> Vec<usize> {
+    let cell_m = side_m / cells as f64;
+    let centre = |i: usize| (i as f64 + 0.5) * cell_m;
+    let seen = |z: &Zone| (0..cells * cells).any(|i| z.contains([centre(i % cells), centre(i / cells)]));
+    zones.iter().enumerate().filter(|(_, z)| !seen(z)).map(|(i, _)| i).collect()
+}
+
 /// The straight move from `from` (outside every zone) to `to`: `(to, false)` when its segment
 /// enters no zone, else the point [`STOP_SHORT_M`] short of the first entry (or `from` when the
 /// entry is closer than that) and `true`. However fast the move, it never passes a corner or a

@@ -116,7 +116,7 @@ pub fn parse_model(s: &str) -> Result<ModelKind, ExpError> {
 }
 
 /// Parses a scenario preset name (`k3n100`, `k4n100`, `k5n100`, `k4n150`, `k4n100-wall`,
-/// `k4n100-blocks`).
+/// `k4n100-blocks`, `k4n100-wide-wall`).
 pub fn parse_scenario(s: &str) -> Result<Preset, ExpError> {
     Preset::every().find(|p| p.name() == s).ok_or_else(|| ExpError::Unknown {
         what: "scenario",
