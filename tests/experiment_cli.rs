@@ -437,3 +437,38 @@ fn a_scenario_file_takes_the_presets_difference_reward_unless_it_sets_one() {
     // The default is left out of the JSON.
     assert!(set.get("difference_reward").is_none(), "{set}");
 }
+
+#[test]
+fn training_an_image_model_warns_of_a_zone_its_image_cannot_show() {
+    // `--max-updates 0` resolves and writes the run's config without training.
+    let dir = scratch(SUITE, "unseen-zones");
+    let stderr = |scenario: &str, model: &str| {
+        let out = dir.join(format!("{scenario}-{model}")).display().to_string();
+        let o = run_ok(&[
+            "train",
+            "--preset",
+            "study",
+            "--scenario",
+            scenario,
+            "--model",
+            model,
+            "--max-updates",
+            "0",
+            "--quiet",
+            "--out",
+            &out,
+        ]);
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    // The study preset's image is 16 x 16 (62.5 m cells): both halves of the 40 m wall fall
+    // between cell centres; the 100 m wall and the blocks do not.
+    let thin = stderr("k4n100-wall", "mm-degat");
+    for i in 0..2 {
+        let line = format!("warning: no_fly_zones[{i}] holds no cell centre of the 16x16 image");
+        assert!(thin.contains(&line), "{thin}");
+    }
+    assert!(stderr("k4n100-wall", "cnn-ppo").contains("warning: no_fly_zones[0]"));
+    assert!(!stderr("k4n100-wall", "degat-ppo").contains("warning"), "a graph-only model reads no image");
+    assert!(!stderr("k4n100-wide-wall", "mm-degat").contains("warning"));
+    assert!(!stderr("k4n100-blocks", "mm-degat").contains("warning"));
+}

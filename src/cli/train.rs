@@ -19,7 +19,8 @@ pub struct TrainArgs {
     /// The network: mm-degat, cnn-ppo, degat-ppo or gcn-ppo (default mm-degat).
     #[arg(long)]
     pub model: Option<String>,
-    /// A scenario preset: k3n100, k4n100 (default), k5n100 or k4n150.
+    /// A scenario preset: k3n100, k4n100 (default), k5n100 or k4n150, or one with no-fly zones
+    /// (k4n100-wall, k4n100-blocks, k4n100-wide-wall).
     #[arg(long)]
     pub scenario: Option<String>,
     /// A JSON file holding either a full TrainConfig (keys `scenario`, `model`, `ppo`, `seed`,
@@ -327,6 +328,16 @@ pub fn run(args: &TrainArgs) -> Result<(), CliError> {
         return Err(ExpError::Usage("give --resume or --force, not both".into()).into());
     }
     let (config, sources) = resolve_with_sources(args)?;
+    if config.model.kind.uses_image() {
+        let s = &config.scenario;
+        for i in crate::env::zones::unseen_in_image(&s.no_fly_zones, s.area_side_m, s.image_cells) {
+            eprintln!(
+                "warning: no_fly_zones[{i}] holds no cell centre of the {0}x{0} image, so the image does not show it \
+                 (UAVs are still stopped at it)",
+                s.image_cells
+            );
+        }
+    }
     let existing = match (args.resume, args.force) {
         (true, _) => Existing::Resume { check_config: config_flags, episodes: args.episodes },
         (false, true) => Existing::Replace,
