@@ -3,6 +3,6 @@
 # Set MMDEGAT to the binary's path if `mmdegat` is not on PATH on the nodes.
 set -euo pipefail
 cd "$(dirname "$0")"
-train=$(sbatch --parsable --array=1-33 job.sbatch train_jobs.txt)
-eval=$(sbatch --parsable --dependency=afterok:$train --array=1-48 job.sbatch eval_jobs.txt)
+train=$(sbatch --parsable --array=1-48 job.sbatch train_jobs.txt)
+eval=$(sbatch --parsable --dependency=afterok:$train --array=1-72 job.sbatch eval_jobs.txt)
 sbatch --dependency=afterok:$eval --wrap "${MMDEGAT:-mmdegat} report runs --out ."
